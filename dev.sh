@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# fo-ros developer entry point.
+#   ./dev.sh main [ARGS]   set up (create or reuse .venv, install pinned deps) and run the main job
+#   ./dev.sh test [ARGS]   set up and run the test suite (pytest ARGS)
+#   ./dev.sh setup         set up only
+# Needs only Python 3.11 (python3.11 or python3 of that version) on a Debian-like machine.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+cd "$here"
+VENV="${FO_VENV:-$here/.venv}"
+
+find_python() {
+    for c in "${FO_PYTHON:-}" python3.11 python3; do
+        [ -n "$c" ] || continue
+        if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)'; then
+            echo "$c"; return 0
+        fi
+    done
+    echo "dev.sh: Python 3.11 not found (set FO_PYTHON)" >&2; return 1
+}
+
+setup() {
+    local stamp="$VENV/.fo-ros-installed"
+    local want
+    want="$(cat requirements.txt requirements-test.txt src/*/setup.py src/*/package.xml | sha256sum | cut -d' ' -f1)"
+    if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+        return 0
+    fi
+    if [ ! -x "$VENV/bin/python" ]; then
+        local py; py="$(find_python)"
+        if ! "$py" -m venv "$VENV" 2>/dev/null; then
+            echo "dev.sh: python venv module missing; installing python3-venv" >&2
+            (apt-get update -qq && apt-get install -y -qq python3-venv) >&2
+            "$py" -m venv "$VENV"
+        fi
+    fi
+    "$VENV/bin/python" -m pip install -q --upgrade pip==23.2.1 >/dev/null 2>&1 || true
+    "$VENV/bin/python" -m pip install -q -r requirements.txt -r requirements-test.txt
+    "$VENV/bin/python" -m pip install -q --no-deps -e src/fo_robot_sim -e src/fo_controllers -e src/fo_tuner
+    echo "$want" > "$stamp"
+}
+
+activate() {
+    # shellcheck disable=SC1091
+    source "$VENV/bin/activate"
+    export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+    export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    export PYTHONUNBUFFERED=1
+}
+
+cmd="${1:-main}"; shift || true
+case "$cmd" in
+    setup) setup ;;
+    main) setup; activate; exec fo-reproduce "$@" ;;
+    test) setup; activate; exec python -m pytest "$@" ;;
+    *) echo "usage: ./dev.sh main|test|setup [ARGS]" >&2; exit 2 ;;
+esac

@@ -1,0 +1,1 @@
+"""fo_robot_sim: RX-60 plant model, kinematics, trajectories and disturbance (no rclpy here)."""
