@@ -34,9 +34,9 @@ setup() {
             "$py" -m venv "$VENV"
         fi
     fi
-    "$VENV/bin/python" -m pip install -q --upgrade pip==23.2.1 >/dev/null 2>&1 || true
-    "$VENV/bin/python" -m pip install -q -r requirements.txt -r requirements-test.txt
-    "$VENV/bin/python" -m pip install -q --no-deps -e src/fo_robot_sim -e src/fo_controllers -e src/fo_tuner
+    # (the grep only hides pip's notes about this machine's absent local mirrors; pipefail keeps pip's status)
+    "$VENV/bin/python" -m pip install -q -r requirements.txt -r requirements-test.txt 2>&1 | { grep -v "^WARNING: Location '" || true; }
+    "$VENV/bin/python" -m pip install -q --no-deps -e src/fo_robot_sim -e src/fo_controllers -e src/fo_tuner 2>&1 | { grep -v "^WARNING: Location '" || true; }
     echo "$want" > "$stamp"
 }
 

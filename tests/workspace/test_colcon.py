@@ -1,0 +1,69 @@
+"""The colcon front door: ``cd ros_ws && colcon build`` builds all three packages from ``../src``,
+``source install/setup.bash`` works, and the install layout has what ``ros2 run`` needs
+(the executable under ``lib/<package>/`` and the ament index entry)."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ('fo_robot_sim', 'fo_controllers', 'fo_tuner')
+EXECUTABLES = {
+    'fo_robot_sim': ('simulator', 'reference', 'disturbance', 'bringup'),
+    'fo_controllers': ('controller',),
+    'fo_tuner': ('tune', 'reproduce'),
+}
+
+
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory):
+    colcon = shutil.which('colcon') or str(Path(sys.executable).with_name('colcon'))
+    assert Path(colcon).exists(), 'colcon (colcon-common-extensions) must be installed'
+    ws = tmp_path_factory.mktemp('ws')
+    # Copy the workspace as a user would have it: ros_ws/ beside src/ (ros_ws/src -> ../src).
+    shutil.copytree(ROOT / 'src', ws / 'src', ignore=shutil.ignore_patterns('__pycache__', '*.egg-info'))
+    shutil.copytree(ROOT / 'ros_ws', ws / 'ros_ws', symlinks=True,
+                    ignore=shutil.ignore_patterns('build', 'install', 'log'))
+    r = subprocess.run([colcon, 'build'], cwd=ws / 'ros_ws', capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return ws / 'ros_ws' / 'install'
+
+
+def test_all_packages_built(workspace):
+    for pkg in PACKAGES:
+        assert (workspace / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages' / pkg).is_file()
+        assert (workspace / pkg / 'share' / pkg / 'package.xml').is_file()
+
+
+def test_ros2_run_layout(workspace):
+    for pkg, exes in EXECUTABLES.items():
+        for exe in exes:
+            path = workspace / pkg / 'lib' / pkg / exe
+            assert path.is_file() and os.access(path, os.X_OK), path
+
+
+def test_launch_and_params_installed(workspace):
+    assert list((workspace / 'fo_robot_sim' / 'share' / 'fo_robot_sim' / 'launch').glob('*.launch.py'))
+
+
+def test_setup_bash_and_ros2_run_resolution(workspace):
+    """``source install/setup.bash`` then resolve an executable the way ``ros2 run`` does:
+    ament index -> package prefix -> lib/<package>/<executable>, and run it."""
+    script = (
+        'set -e; source "{ws}/setup.bash"; '
+        '"{py}" -c "from ament_index_python.packages import get_package_prefix; '
+        "import os; p = os.path.join(get_package_prefix('fo_tuner'), 'lib', 'fo_tuner', 'tune'); "
+        'print(p)"'
+    ).format(ws=workspace, py=sys.executable)
+    r = subprocess.run(['bash', '-c', script], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    exe = r.stdout.strip().splitlines()[-1]
+    assert exe == str(workspace / 'fo_tuner' / 'lib' / 'fo_tuner' / 'tune')
+    env = dict(os.environ)
+    r = subprocess.run(['bash', '-c', 'source "{}/setup.bash"; "{}" --help'.format(workspace, exe)],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert '--controllers' in r.stdout
