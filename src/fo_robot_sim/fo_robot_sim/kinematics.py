@@ -227,6 +227,8 @@ def _planar(x, geo):
 
 
 def _reach_masks(x, geo):
+    """Per shoulder side (index 0: ``left``, 1: ``right``) masks ``(..., 2)`` of points inside
+    the offset cylinder, too far from and too near to the shoulder."""
     x, u, v, rho2 = _planar(x, geo)
     scale = geo.r_out + abs(geo.h) + abs(geo.a1) + 1.0
     tol = _REACH_TOL * scale * scale
@@ -234,20 +236,20 @@ def _reach_masks(x, geo):
     inner = R2 < -tol
     R = np.sqrt(np.maximum(R2, 0.0))
     Y = geo.s1 * (x[..., 2] - geo.d1)
-    # worst (largest / smallest) planar distance over the two shoulder branches
-    D2_f = (R - geo.a1) ** 2 + Y * Y
-    D2_b = (-R - geo.a1) ** 2 + Y * Y
-    too_far = np.maximum(D2_f, D2_b) > geo.r_out ** 2 + tol
-    too_near = np.minimum(D2_f, D2_b) < geo.r_in ** 2 - tol
-    return inner, too_far, too_near
+    D2 = np.stack([(s * geo.sig_left * R - geo.a1) ** 2 + Y * Y for s in (1.0, -1.0)], axis=-1)
+    too_far = D2 > geo.r_out ** 2 + tol
+    too_near = D2 < geo.r_in ** 2 - tol
+    return np.broadcast_to(inner[..., None], too_far.shape), too_far, too_near
 
 
-def is_reachable(x, dh=None, tool=None):
-    """Boolean mask ``(...)``: wrist-centre positions with all four IK branches defined."""
+def is_reachable(x, dh=None, tool=None, *, all_branches=False):
+    """Boolean mask ``(...)``: wrist-centre positions with at least one IK branch (with all four
+    if ``all_branches``; the same thing for the RX-60, whose shoulder has no forward offset a1)."""
     dh, tool, _, _ = resolve(dh, tool)
     geo = _Geo(dh, tool)
     inner, far, near = _reach_masks(x, geo)
-    return ~(inner | far | near)
+    ok = ~(inner | far | near)
+    return np.all(ok, axis=-1) if all_branches else np.any(ok, axis=-1)
 
 
 def ik(x, dh=None, tool=None, *, unreachable='raise', return_mask=False, q_min=None, q_max=None):
@@ -256,9 +258,11 @@ def ik(x, dh=None, tool=None, *, unreachable='raise', return_mask=False, q_min=N
     Returns ``q`` of shape ``(..., 4, 3)`` in the branch order :data:`BRANCHES`.
 
     ``unreachable='raise'`` (default) raises :class:`UnreachableError` if any point is outside the
-    workspace; ``'nan'`` fills those points' solutions with NaN instead.
+    workspace (no branch reaches it); ``'nan'`` fills those points' solutions with NaN instead.
+    Branches that do not exist for a reachable point (only possible with a forward shoulder
+    offset a1 != 0, not on the RX-60) are NaN.
     ``return_mask=True`` also returns a boolean ``(..., 4)`` mask of the solutions inside the
-    joint limits (``q_min``/``q_max`` or the arm's or the RX-60's).
+    joint limits (``q_min``/``q_max`` or the arm's or the RX-60's; NaN solutions are False).
     """
     dh, tool, qmn, qmx = resolve(dh, tool)
     if q_min is not None:
@@ -270,16 +274,17 @@ def ik(x, dh=None, tool=None, *, unreachable='raise', return_mask=False, q_min=N
     geo = _Geo(dh, tool)
     x, u, v, rho2 = _planar(x, geo)
     inner, far, near = _reach_masks(x, geo)
-    bad = inner | far | near
+    side_bad = inner | far | near                     # (..., 2)
+    bad = np.all(side_bad, axis=-1)
     if unreachable == 'raise' and np.any(bad):
         k = int(np.flatnonzero(np.ravel(bad))[0])
         xb = x.reshape(-1, 3)[k]
-        if np.ravel(inner)[k]:
+        if inner.reshape(-1, 2)[k, 0]:
             why = 'inside the cylinder of radius %.4g m (shoulder offset) around the base axis' % abs(geo.h)
-        elif np.ravel(far)[k]:
-            why = 'farther than %.4g m from the shoulder on some branch' % geo.r_out
+        elif far.reshape(-1, 2)[k].any():
+            why = 'farther than %.4g m from the shoulder' % geo.r_out
         else:
-            why = 'nearer than %.4g m to the shoulder on some branch' % geo.r_in
+            why = 'nearer than %.4g m to the shoulder' % geo.r_in
         raise UnreachableError(f'{int(np.count_nonzero(bad))} point(s) unreachable, e.g. x = '
                                f'{np.array2string(xb, precision=6)}: {why}')
     R = np.sqrt(np.maximum(rho2 - geo.ell ** 2, 0.0))
@@ -302,8 +307,8 @@ def ik(x, dh=None, tool=None, *, unreachable='raise', return_mask=False, q_min=N
         out[..., bi, 1] = th2 - geo.off[1]
         out[..., bi, 2] = th3 - geo.off[2]
     out = wrap_angle(out)
-    if np.any(bad):
-        out[bad] = np.nan
+    if np.any(side_bad):
+        out[np.repeat(side_bad, 2, axis=-1)] = np.nan
     if return_mask:
         return out, within_limits(out, qmn, qmx)
     return out
