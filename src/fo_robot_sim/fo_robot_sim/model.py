@@ -1,0 +1,615 @@
+"""Rigid-body model of the first three links of a Staubli RX-60: the `Arm` class.
+
+Conventions
+-----------
+* Modified (Craig) Denavit-Hartenberg: the transform from link frame i-1 to link frame i is
+  ``RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)`` with ``theta_i = q_i +
+  theta_offset_i``; joint i turns about z_i. ``Arm.dh`` rows are ``[alpha_prev, a_prev, d,
+  theta_offset]`` (rad, m). The wrist centre is a massless tool frame ``[alpha_prev, a_prev, d]``
+  after the last link (theta = 0).
+* Per-link inertials are expressed in the D-H frame of their link: ``com[i]`` (m) is the centre of
+  mass in frame i, ``inertia[i]`` (kg m^2, 3x3) is the inertia tensor about that centre of mass,
+  with frame-i axes (the URDF ``<inertial>`` convention with rpy = 0).
+* Gravity is a vector in the base (world) frame, default (0, 0, -9.81) m/s^2.
+* Every method takes batch-leading arrays of shape (..., n) (n = 3 for the RX-60) and broadcasts
+  the leading axes of its arguments; bad input raises ``ValueError`` naming the argument.
+
+Dynamics (paper Eqs. 1-3): ``tau = D(q) ddq + C(q, dq) + G(q) + tau_f(dq)`` with
+``tau_f = Fc sign(dq) + Fv dq``. ``inverse_dynamics`` is the recursive Newton-Euler algorithm;
+``mass_matrix`` is built from unit-acceleration RNEA passes; ``coriolis_matrix`` is the
+Christoffel-symbol matrix built from ``dmass_dq`` (exact complex-step derivatives of the RNEA mass
+matrix), so that ``dD/dt - 2 C`` is skew-symmetric.
+
+The RX-60 surrogate (``data/rx60.yaml``, spec section 1)
+--------------------------------------------------------
+No identified RX-60 dynamic parameter set is public, and the paper's own set (its ref. [27]) was
+not available. The default model is therefore a documented surrogate:
+
+* geometry: RX-60 modified D-H as published for the RX60L, d1 = 0.341 m, a2 = 0.29 m, shoulder
+  offset d3 = 0.049 m, d4 = 0.31 m; D-H offsets -90 deg (joint 2) and +90 deg (joint 3) so that
+  q = 0 is the upright arm (Staubli's zero), z1 = +z and z2 = z3 = +y of the world at q1 = 0;
+* limits: RX-60 manual (+-160, +-127.5, +-134.5 deg; 287, 287, 319 deg/s);
+* inertials: the CAD inertials of the Staubli TX60 (RX-60's successor, same a2 and d4) from the
+  ros-industrial staubli_tx60_support URDF (``TX60_INERTIALS`` below), placed on the RX-60
+  geometry (joint_1 at 0.341 m, net shoulder offset 0.049 m instead of 0.020 m), with the forearm
+  (TX60 link 4) and the wrist links 5 and 6 (point masses at the wrist centre, i.e. the wrist's
+  own rotational inertia neglected) rigidly lumped into link 3; then re-expressed in the D-H
+  frames by ``rx60_surrogate_links`` (the function that produced the YAML numbers);
+* friction: paper Table 2 (Fc = 0.5, 1.5, 2.5 N m; Fv = 5.5, 1.5, 3.5 N m s/rad);
+* tau_max: the TX60 URDF effort ratings (126, 71, 38 N m). Informational only (URDF ``effort``);
+  the model never clips torques, and the paper's protocol applies no saturation (its Table 3 RMS
+  torques exceed these ratings).
+
+A user with identified parameters writes them into a YAML file of the same layout and loads it
+with ``Arm.from_yaml``.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+__all__ = ['Arm', 'DEFAULT_YAML', 'TX60_INERTIALS', 'rx60_surrogate_links',
+           'lump_inertials', 'dh_transform']
+
+DEFAULT_YAML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'rx60.yaml')
+
+# TX60 CAD inertials (ros-industrial/staubli_experimental, staubli_tx60_support/urdf/
+# tx60_macro.xacro, commit 12c677d), each in its own URDF link frame (all joint rpy = 0, so at
+# q = 0 every link frame is parallel to the world): mass kg, COM m,
+# inertia about the COM [ixx, iyy, izz, ixy, ixz, iyz] kg m^2.
+TX60_INERTIALS = {
+    'link_1': (6.99103376, (0.0, 0.0246768, -0.05265925),
+               (0.05672953, 0.04909238, 0.03457565, 0.00000037, -0.00000049, 0.01016069)),
+    'link_2': (4.29177, (-0.00000313, 0.17159103, 0.12393869),
+               (0.07028551, 0.07597923, 0.00928775, 0.00000037, -0.00000033, -0.00033734)),
+    'link_3': (4.52768, (0.00424668, 0.02553862, -0.00735408),
+               (0.02469218, 0.02222651, 0.01657366, 0.00032528, 0.00063194, -0.00155762)),
+    'link_4': (2.16976, (-0.00156932, 0.0, 0.21400361),
+               (0.01161479, 0.01033617, 0.00409557, 0.0, -0.00034929, 0.00000001)),
+    'link_5': (0.16254714, (-0.00000105, 0.0, 0.01268974),
+               (0.00012557, 0.00013289, 0.00006342, 0.0, 0.0, 0.0)),
+    'link_6': (0.0082, (-0.00022629, 0.0, -0.00597808),
+               (0.00000096, 0.00000093, 0.00000154, 0.0, 0.0, 0.0)),
+}
+# TX60 URDF: joint_2 origin is 0.2175 m along +y of link_1 (the upper arm sits beside the
+# column); joint_4 origin -0.1975 m along y of link_3, net shoulder offset 0.020 m.
+TX60_JOINT2_Y = 0.2175
+
+_JOINT_KEYS = ('alpha_prev_deg', 'a_prev', 'd', 'theta_offset_deg', 'q_min_deg', 'q_max_deg',
+               'dq_max_deg_s', 'tau_max', 'Fc', 'Fv')
+
+
+# --------------------------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------------------------
+def inertia6_to_matrix(v):
+    """[ixx, iyy, izz, ixy, ixz, iyz] -> symmetric 3x3 tensor."""
+    ixx, iyy, izz, ixy, ixz, iyz = (float(x) for x in v)
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def inertia_matrix_to6(m):
+    """Symmetric 3x3 tensor -> [ixx, iyy, izz, ixy, ixz, iyz]."""
+    m = np.asarray(m, dtype=float)
+    return [m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2]]
+
+
+def dh_transform(alpha_prev, a_prev, d, theta):
+    """4x4 modified D-H transform RotX(alpha) TransX(a) RotZ(theta) TransZ(d) (scalars)."""
+    ca, sa = math.cos(alpha_prev), math.sin(alpha_prev)
+    ct, st = math.cos(theta), math.sin(theta)
+    return np.array([[ct, -st, 0.0, a_prev],
+                     [st * ca, ct * ca, -sa, -sa * d],
+                     [st * sa, ct * sa, ca, ca * d],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def lump_inertials(bodies):
+    """Rigidly combine bodies given in one common frame.
+
+    ``bodies``: iterable of ``(mass, com (3,), inertia (3, 3) about that com)``. Returns
+    ``(mass, com, inertia about the combined com)`` (parallel-axis theorem).
+    """
+    bodies = [(float(m), np.asarray(c, dtype=float), np.asarray(i, dtype=float))
+              for m, c, i in bodies]
+    mass = sum(m for m, _, _ in bodies)
+    if mass <= 0.0:
+        raise ValueError('lump_inertials: total mass must be positive')
+    com = sum(m * c for m, c, _ in bodies) / mass
+    inertia = np.zeros((3, 3))
+    for m, c, i in bodies:
+        r = c - com
+        inertia += i + m * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+    return mass, com, inertia
+
+
+def _rx60_dh_rows(d1, a2, d3, d4):
+    deg = math.pi / 180.0
+    dh = np.array([[0.0, 0.0, d1, 0.0],
+                   [-90.0 * deg, 0.0, 0.0, -90.0 * deg],
+                   [0.0, a2, d3, 90.0 * deg]])
+    tool = np.array([90.0 * deg, 0.0, d4])
+    return dh, tool
+
+
+def rx60_surrogate_links(d1=0.341, a2=0.29, d3=0.049, d4=0.31):
+    """Build the D-H-frame inertials of the RX-60 surrogate from the TX60 URDF inertials.
+
+    Steps (spec section 1): place the TX60 links on the RX-60 geometry at q = 0 (URDF frames
+    parallel to the world, upright arm): link_1 frame at (0, 0, d1); link_2 and link_3 frames at
+    y = 0.2175 (TX60 joint_2 offset, kept so that the link CADs keep their pose relative to
+    their joints), heights d1 and d1 + a2; forearm link_4 frame at (0, d3, d1 + a2) (RX-60 net
+    shoulder offset d3, i.e. joint_4 y = d3 - 0.2175 = -0.1685), the wrist links 5 and 6 as point
+    masses at the wrist centre (0, d3, d1 + a2 + d4). Links 3, 4, 5, 6 are lumped rigidly
+    (parallel-axis theorem) into link 3. Each lumped body is then expressed in the D-H frame of its
+    link at q = 0: ``com_dh = R^T (com_world - o)``, ``I_dh = R^T I_world R``. Both frames are
+    fixed to the same body and turn about the same joint axis, so the relation holds for all q
+    (tests/fo_robot_sim/test_model.py proves it against a pinocchio model of the URDF-frame
+    description).
+
+    Returns a list of 3 dicts ``{name, mass, com: [3], inertia: [ixx, iyy, izz, ixy, ixz, iyz]}``
+    (the ``links`` block of ``data/rx60.yaml``).
+    """
+    y2 = TX60_JOINT2_Y
+    origins = {'link_1': (0.0, 0.0, d1), 'link_2': (0.0, y2, d1), 'link_3': (0.0, y2, d1 + a2),
+               'link_4': (0.0, d3, d1 + a2)}
+
+    wrist = (0.0, d3, d1 + a2 + d4)
+    groups = [['link_1'], ['link_2'], ['link_3', 'link_4', 'link_5', 'link_6']]
+    dh, _ = _rx60_dh_rows(d1, a2, d3, d4)
+    T = np.eye(4)
+    out = []
+    for i, group in enumerate(groups):
+        A = dh_transform(dh[i, 0], dh[i, 1], dh[i, 2], dh[i, 3])
+        # at q = 0 the D-H rotations are axis permutations: snap cos(+-90 deg) = 6e-17 to 0
+        A[:3, :3] = np.where(np.abs(A[:3, :3] - np.round(A[:3, :3])) < 1e-12,
+                             np.round(A[:3, :3]), A[:3, :3])
+        T = T @ A                                   # D-H frame i in the world at q = 0
+        R, o = T[:3, :3], T[:3, 3]
+        bodies = []                                 # (mass, com rel. to o, inertia), world axes
+        for name in group:
+            m, c, i6 = TX60_INERTIALS[name]
+            if name in ('link_5', 'link_6'):        # point masses at the wrist centre
+                bodies.append((m, np.subtract(wrist, o), np.zeros((3, 3))))
+            else:
+                bodies.append((m, np.subtract(origins[name], o) + c, inertia6_to_matrix(i6)))
+        m, c, inertia = lump_inertials(bodies)
+        c_dh = R.T @ c
+        i_dh = R.T @ inertia @ R
+        i_dh = 0.5 * (i_dh + i_dh.T)
+        out.append({'name': 'link_%d' % (i + 1), 'mass': float(m),
+                    'com': [float(x) for x in c_dh],
+                    'inertia': [float(x) for x in inertia_matrix_to6(i_dh)]})
+    return out
+
+
+def _fmt(x):
+    s = '%.15g' % x
+    return s if ('.' in s or 'e' in s) else s + '.0'
+
+
+def rx60_links_yaml(**kw):
+    """The ``links:`` block of data/rx60.yaml as YAML text (regenerate with this)."""
+    lines = ['links:']
+    for link in rx60_surrogate_links(**kw):
+        lines.append('  - name: %s' % link['name'])
+        lines.append('    mass: %s' % _fmt(link['mass']))
+        lines.append('    com: [%s]' % ', '.join(_fmt(x) for x in link['com']))
+        lines.append('    inertia: [%s]' % ', '.join(_fmt(x) for x in link['inertia']))
+    return '\n'.join(lines) + '\n'
+
+
+# --------------------------------------------------------------------------------------------
+# YAML parsing / validation
+# --------------------------------------------------------------------------------------------
+def _number(v, where):
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError('%s: expected a number, got %r' % (where, v))
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError('%s: must be finite, got %r' % (where, v))
+    return v
+
+
+def _vector(v, length, where):
+    if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != length:
+        raise ValueError('%s: expected a list of %d numbers, got %r' % (where, length, v))
+    return [_number(x, '%s[%d]' % (where, k)) for k, x in enumerate(v)]
+
+
+def _get(d, key, where):
+    if not isinstance(d, dict):
+        raise ValueError('%s: expected a mapping, got %r' % (where, type(d).__name__))
+    if key not in d:
+        raise ValueError('%s: missing key %r' % (where, key))
+    return d[key]
+
+
+# --------------------------------------------------------------------------------------------
+# the arm
+# --------------------------------------------------------------------------------------------
+class Arm:
+    """Serial revolute arm in modified D-H form with per-link inertials (see module docstring).
+
+    Attributes (read-only numpy arrays): ``n``, ``name``, ``joint_names``, ``link_names``,
+    ``tool_name``, ``dh`` (n, 4) [alpha_prev, a_prev, d, theta_offset] rad/m, ``tool`` (3,)
+    [alpha_prev, a_prev, d], ``q_min``, ``q_max`` (rad), ``dq_max`` (rad/s), ``tau_max`` (N m,
+    informational), ``Fc`` (N m), ``Fv`` (N m s/rad), ``gravity`` (3,) m/s^2, ``mass`` (n,),
+    ``com`` (n, 3), ``inertia`` (n, 3, 3).
+    """
+
+    def __init__(self, *, dh, tool, mass, com, inertia, q_min, q_max, dq_max, tau_max, Fc, Fv,
+                 gravity=(0.0, 0.0, -9.81), joint_names=None, link_names=None,
+                 tool_name='wrist_centre', name='arm'):
+        dh = self._const(dh, 'dh', ndim=2)
+        n = dh.shape[0]
+        if dh.shape != (n, 4) or n < 1:
+            raise ValueError('dh: expected shape (n, 4), got %s' % (dh.shape,))
+        self.n = n
+        self.name = str(name)
+        self.dh = dh
+        self.tool = self._const(tool, 'tool', shape=(3,))
+        self.mass = self._const(mass, 'mass', shape=(n,))
+        self.com = self._const(com, 'com', shape=(n, 3))
+        self.inertia = self._const(inertia, 'inertia', shape=(n, 3, 3))
+        self.q_min = self._const(q_min, 'q_min', shape=(n,))
+        self.q_max = self._const(q_max, 'q_max', shape=(n,))
+        self.dq_max = self._const(dq_max, 'dq_max', shape=(n,))
+        self.tau_max = self._const(tau_max, 'tau_max', shape=(n,))
+        self.Fc = self._const(Fc, 'Fc', shape=(n,))
+        self.Fv = self._const(Fv, 'Fv', shape=(n,))
+        self.gravity = self._const(gravity, 'gravity', shape=(3,))
+        for i in range(n):
+            if self.mass[i] < 0.0:
+                raise ValueError('mass[%d]: must be >= 0, got %g' % (i, self.mass[i]))
+            I = self.inertia[i]
+            if not np.allclose(I, I.T, rtol=0.0, atol=1e-12):
+                raise ValueError('inertia[%d]: must be symmetric' % i)
+            if np.linalg.eigvalsh(I).min() < -1e-12:
+                raise ValueError('inertia[%d]: must be positive semi-definite' % i)
+            if not self.q_min[i] < self.q_max[i]:
+                raise ValueError('q_min[%d] must be < q_max[%d]' % (i, i))
+            for key in ('dq_max', 'tau_max'):
+                if not getattr(self, key)[i] > 0.0:
+                    raise ValueError('%s[%d]: must be > 0' % (key, i))
+            for key in ('Fc', 'Fv'):
+                if getattr(self, key)[i] < 0.0:
+                    raise ValueError('%s[%d]: must be >= 0' % (key, i))
+        if self.mass.sum() <= 0.0:
+            raise ValueError('mass: total mass must be positive')
+        self.joint_names = tuple(joint_names or ['joint_%d' % (i + 1) for i in range(n)])
+        self.link_names = tuple(link_names or ['link_%d' % (i + 1) for i in range(n)])
+        if len(self.joint_names) != n or len(set(self.joint_names)) != n:
+            raise ValueError('joint_names: expected %d distinct names' % n)
+        if len(self.link_names) != n or len(set(self.link_names)) != n:
+            raise ValueError('link_names: expected %d distinct names' % n)
+        self.tool_name = str(tool_name)
+        # precomputed constants of the recursion
+        self._ca = np.cos(self.dh[:, 0])
+        self._sa = np.sin(self.dh[:, 0])
+        # origin of frame i in frame i-1 (constant in modified D-H): (a, -sin(alpha) d, cos(alpha) d)
+        self._p = np.stack([self.dh[:, 1], -self._sa * self.dh[:, 2], self._ca * self.dh[:, 2]],
+                           axis=1)
+        self._mc = self.mass[:, None] * self.com
+        self._T_tool = dh_transform(self.tool[0], self.tool[1], self.tool[2], 0.0)
+
+    @staticmethod
+    def _const(x, where, shape=None, ndim=None):
+        try:
+            a = np.array(x, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError('%s: expected numbers, got %r' % (where, x)) from None
+        if shape is not None and a.shape != shape:
+            raise ValueError('%s: expected shape %s, got %s' % (where, shape, a.shape))
+        if ndim is not None and a.ndim != ndim:
+            raise ValueError('%s: expected %d dimensions, got shape %s' % (where, ndim, a.shape))
+        if not np.all(np.isfinite(a)):
+            raise ValueError('%s: contains NaN or inf' % where)
+        a.setflags(write=False)
+        return a
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def from_dict(cls, data, source='arm description'):
+        """Build from the YAML layout (angles in degrees); raises ValueError naming bad fields."""
+        if not isinstance(data, dict):
+            raise ValueError('%s: top level must be a mapping' % source)
+        deg = math.pi / 180.0
+        joints = _get(data, 'joints', source)
+        if not isinstance(joints, list) or not joints:
+            raise ValueError('%s: joints: expected a non-empty list' % source)
+        n = len(joints)
+        rows, lim, names = [], {k: [] for k in _JOINT_KEYS[4:]}, []
+        for i, j in enumerate(joints):
+            where = '%s: joints[%d]' % (source, i)
+            names.append(str(_get(j, 'name', where)))
+            v = {k: _number(_get(j, k, where), '%s.%s' % (where, k)) for k in _JOINT_KEYS}
+            rows.append([v['alpha_prev_deg'] * deg, v['a_prev'], v['d'],
+                         v['theta_offset_deg'] * deg])
+            for k in _JOINT_KEYS[4:]:
+                lim[k].append(v[k])
+        tool_d = _get(data, 'tool', source)
+        where = '%s: tool' % source
+        tool = [_number(_get(tool_d, 'alpha_prev_deg', where), where + '.alpha_prev_deg') * deg,
+                _number(_get(tool_d, 'a_prev', where), where + '.a_prev'),
+                _number(_get(tool_d, 'd', where), where + '.d')]
+        tool_name = str(tool_d.get('name', 'wrist_centre'))
+        links = _get(data, 'links', source)
+        if not isinstance(links, list) or len(links) != n:
+            raise ValueError('%s: links: expected a list of %d links (one per joint)' % (source, n))
+        mass, com, inertia, lnames = [], [], [], []
+        for i, link in enumerate(links):
+            where = '%s: links[%d]' % (source, i)
+            mass.append(_number(_get(link, 'mass', where), where + '.mass'))
+            com.append(_vector(_get(link, 'com', where), 3, where + '.com'))
+            inertia.append(inertia6_to_matrix(
+                _vector(_get(link, 'inertia', where), 6, where + '.inertia')))
+            lnames.append(str(link.get('name', 'link_%d' % (i + 1))))
+        gravity = _vector(data.get('gravity', [0.0, 0.0, -9.81]), 3, source + ': gravity')
+        try:
+            return cls(dh=rows, tool=tool, mass=mass, com=com, inertia=inertia,
+                       q_min=np.multiply(lim['q_min_deg'], deg),
+                       q_max=np.multiply(lim['q_max_deg'], deg),
+                       dq_max=np.multiply(lim['dq_max_deg_s'], deg),
+                       tau_max=lim['tau_max'], Fc=lim['Fc'], Fv=lim['Fv'], gravity=gravity,
+                       joint_names=names, link_names=lnames, tool_name=tool_name,
+                       name=data.get('name', 'arm'))
+        except ValueError as exc:
+            raise ValueError('%s: %s' % (source, exc)) from None
+
+    @classmethod
+    def from_yaml(cls, path):
+        """Load an arm description (layout of data/rx60.yaml)."""
+        import yaml
+        path = os.fspath(path)
+        try:
+            with open(path) as f:
+                data = yaml.safe_load(f)
+        except OSError as exc:
+            raise ValueError('%s: cannot read arm description: %s' % (path, exc)) from None
+        except yaml.YAMLError as exc:
+            raise ValueError('%s: malformed YAML: %s' % (path, exc)) from None
+        return cls.from_dict(data, source=path)
+
+    @classmethod
+    def rx60(cls):
+        """The default RX-60 surrogate (data/rx60.yaml)."""
+        return cls.from_yaml(DEFAULT_YAML)
+
+    def to_dict(self):
+        """The YAML layout of this arm (degrees), inverse of ``from_dict``."""
+        deg = 180.0 / math.pi
+        joints = []
+        for i in range(self.n):
+            joints.append({'name': self.joint_names[i],
+                           'alpha_prev_deg': float(self.dh[i, 0] * deg),
+                           'a_prev': float(self.dh[i, 1]), 'd': float(self.dh[i, 2]),
+                           'theta_offset_deg': float(self.dh[i, 3] * deg),
+                           'q_min_deg': float(self.q_min[i] * deg),
+                           'q_max_deg': float(self.q_max[i] * deg),
+                           'dq_max_deg_s': float(self.dq_max[i] * deg),
+                           'tau_max': float(self.tau_max[i]),
+                           'Fc': float(self.Fc[i]), 'Fv': float(self.Fv[i])})
+        links = [{'name': self.link_names[i], 'mass': float(self.mass[i]),
+                  'com': [float(x) for x in self.com[i]],
+                  'inertia': [float(x) for x in inertia_matrix_to6(self.inertia[i])]}
+                 for i in range(self.n)]
+        return {'name': self.name, 'gravity': [float(x) for x in self.gravity], 'joints': joints,
+                'tool': {'name': self.tool_name, 'alpha_prev_deg': float(self.tool[0] * deg),
+                         'a_prev': float(self.tool[1]), 'd': float(self.tool[2])},
+                'links': links}
+
+    def __repr__(self):
+        return 'Arm(name=%r, n=%d, mass=%s)' % (self.name, self.n, np.round(self.mass, 4).tolist())
+
+    # ---------------------------------------------------------------- input checks
+    def _arr(self, x, where):
+        if np.iscomplexobj(x):
+            raise ValueError('%s: expected real numbers, got complex' % where)
+        try:
+            a = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError('%s: expected a real array of shape (..., %d)' % (where, self.n)) \
+                from None
+        if a.ndim == 0 or a.shape[-1] != self.n:
+            raise ValueError('%s: last axis must have length %d, got shape %s'
+                             % (where, self.n, a.shape))
+        if not np.all(np.isfinite(a)):
+            raise ValueError('%s: contains NaN or inf' % where)
+        return a
+
+    def _args(self, **kw):
+        arrs = [self._arr(v, k) for k, v in kw.items()]
+        try:
+            return np.broadcast_arrays(*arrs)
+        except ValueError:
+            raise ValueError('cannot broadcast %s' % ', '.join(
+                '%s %s' % (k, a.shape) for k, a in zip(kw, arrs))) from None
+
+    # ---------------------------------------------------------------- kernels (no checks)
+    def _rnea(self, q, dq, ddq, g):
+        """Recursive Newton-Euler (Craig, modified D-H); q, dq, ddq (..., n) real or complex,
+        g the gravity vector (3,) or None. Returns tau (..., n)."""
+        n = self.n
+        shape = np.broadcast_shapes(q.shape, dq.shape, ddq.shape)[:-1]
+        dtype = np.result_type(q, dq, ddq, float)
+        th = q + self.dh[:, 3]
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa, P = self._ca, self._sa, self._p
+        zero = np.zeros(shape, dtype)
+
+        def to_child(u, i):      # R_{i-1,i}^T u : frame i-1 -> frame i (u a tuple of 3 arrays)
+            x, y, z = u[0], ca[i] * u[1] + sa[i] * u[2], -sa[i] * u[1] + ca[i] * u[2]
+            return (ct[..., i] * x + st[..., i] * y, -st[..., i] * x + ct[..., i] * y, z)
+
+        def to_parent(u, i):     # R_{i-1,i} u : frame i -> frame i-1
+            x, y = ct[..., i] * u[0] - st[..., i] * u[1], st[..., i] * u[0] + ct[..., i] * u[1]
+            return (x, ca[i] * y - sa[i] * u[2], sa[i] * y + ca[i] * u[2])
+
+        def cross(a, b):
+            return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0])
+
+        def add(*vs):
+            return tuple(sum(c) for c in zip(*vs))
+
+        def const(v):
+            return (v[0], v[1], v[2])
+
+        w = (zero, zero, zero)
+        dw = (zero, zero, zero)
+        if g is None:
+            dv = (zero, zero, zero)
+        else:
+            dv = (zero - g[0], zero - g[1], zero - g[2])   # gravity as base acceleration
+        F, N = [], []
+        for i in range(n):
+            p = const(P[i])
+            # acceleration of origin i, in frame i-1
+            a = add(dv, cross(dw, p), cross(w, cross(w, p)))
+            wr = to_child(w, i)
+            qd, qdd = dq[..., i], ddq[..., i]
+            w = (wr[0], wr[1], wr[2] + qd)
+            dwr = to_child(dw, i)
+            dw = (dwr[0] + wr[1] * qd, dwr[1] - wr[0] * qd, dwr[2] + qdd)   # + (R^T w) x qd z
+            dv = to_child(a, i)
+            c = const(self.com[i])
+            acc_c = add(dv, cross(dw, c), cross(w, cross(w, c)))
+            m = self.mass[i]
+            F.append(tuple(m * x for x in acc_c))
+            I = self.inertia[i]
+            Iw = tuple(I[r, 0] * w[0] + I[r, 1] * w[1] + I[r, 2] * w[2] for r in range(3))
+            Idw = tuple(I[r, 0] * dw[0] + I[r, 1] * dw[1] + I[r, 2] * dw[2] for r in range(3))
+            N.append(add(Idw, cross(w, Iw)))
+        tau = [None] * n
+        f = nm = None
+        for i in range(n - 1, -1, -1):
+            c = const(self.com[i])
+            if f is None:
+                f_i = F[i]
+                n_i = add(N[i], cross(c, F[i]))
+            else:
+                fr, nr = to_parent(f, i + 1), to_parent(nm, i + 1)
+                f_i = add(F[i], fr)
+                n_i = add(N[i], nr, cross(c, F[i]), cross(const(P[i + 1]), fr))
+            f, nm = f_i, n_i
+            tau[i] = n_i[2]
+        out = np.empty(shape + (n,), dtype)
+        for i in range(n):
+            out[..., i] = tau[i]
+        return out
+
+    def _mass_matrix(self, q):
+        n = self.n
+        eye = np.eye(n)
+        qq = q[..., None, :]
+        cols = self._rnea(qq, np.zeros_like(eye, dtype=q.dtype), eye, None)   # [..., j, i]
+        D = np.swapaxes(cols, -1, -2)
+        return 0.5 * (D + np.swapaxes(D, -1, -2))
+
+    def _frames(self, q):
+        th = q + self.dh[:, 3]
+        ct, st = np.cos(th), np.sin(th)
+        shape = q.shape[:-1]
+        out = np.zeros(shape + (self.n + 1, 4, 4), dtype=q.dtype)
+        T = np.broadcast_to(np.eye(4), shape + (4, 4))
+        for i in range(self.n):
+            A = np.zeros(shape + (4, 4), dtype=q.dtype)
+            ca, sa = self._ca[i], self._sa[i]
+            A[..., 0, 0], A[..., 0, 1] = ct[..., i], -st[..., i]
+            A[..., 1, 0], A[..., 1, 1], A[..., 1, 2] = st[..., i] * ca, ct[..., i] * ca, -sa
+            A[..., 2, 0], A[..., 2, 1], A[..., 2, 2] = st[..., i] * sa, ct[..., i] * sa, ca
+            A[..., :3, 3] = self._p[i]
+            A[..., 3, 3] = 1.0
+            T = T @ A
+            out[..., i, :, :] = T
+        out[..., self.n, :, :] = T @ self._T_tool
+        return out
+
+    # ---------------------------------------------------------------- public API
+    def inverse_dynamics(self, q, dq, ddq, friction=False):
+        """Joint torques tau (..., n) for (q, dq, ddq): recursive Newton-Euler of paper Eqs. 1-2
+        (tau = D ddq + C + G), plus Eq. 3 friction when ``friction`` is true."""
+        q, dq, ddq = self._args(q=q, dq=dq, ddq=ddq)
+        tau = self._rnea(q, dq, ddq, self.gravity)
+        if friction:
+            tau = tau + self._friction(dq)
+        return tau
+
+    def mass_matrix(self, q):
+        """Joint-space inertia matrix D(q), shape (..., n, n), symmetric positive definite."""
+        (q,) = self._args(q=q)
+        return self._mass_matrix(q)
+
+    def dmass_dq(self, q):
+        """Partial derivatives of D: ``out[..., i, j, k] = dD_ij / dq_k``, shape (..., n, n, n).
+
+        Computed by the complex-step method on the RNEA mass matrix (exact to rounding)."""
+        (q,) = self._args(q=q)
+        h = 1e-30
+        qc = q[..., None, :] + 1j * h * np.eye(self.n)          # (..., k, n)
+        dD = self._mass_matrix(qc).imag / h                      # (..., k, i, j)
+        return np.moveaxis(dD, -3, -1)
+
+    def coriolis(self, q, dq):
+        """Coriolis/centrifugal torque vector C(q, dq) dq, shape (..., n) (RNEA, g = 0, ddq = 0)."""
+        q, dq = self._args(q=q, dq=dq)
+        return self._rnea(q, dq, np.zeros_like(dq), None)
+
+    def coriolis_matrix(self, q, dq):
+        """Christoffel-symbol Coriolis matrix C(q, dq), shape (..., n, n):
+        ``C_ij = sum_k 1/2 (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) dq_k``, so that
+        ``C dq = coriolis(q, dq)`` and ``dD/dt - 2 C`` is skew-symmetric."""
+        q, dq = self._args(q=q, dq=dq)
+        dD = self.dmass_dq(q)                                   # [..., i, j, k]
+        # gamma[..., i, j, k] = 1/2 (dD[i, j, k] + dD[i, k, j] - dD[j, k, i])
+        gamma = 0.5 * (dD + np.swapaxes(dD, -1, -2) - np.moveaxis(dD, -1, -3))
+        return np.einsum('...ijk,...k->...ij', gamma, dq)
+
+    def gravity_torque(self, q):
+        """Gravity torque G(q) = dV/dq, shape (..., n)."""
+        (q,) = self._args(q=q)
+        z = np.zeros_like(q)
+        return self._rnea(q, z, z, self.gravity)
+
+    def _friction(self, dq):
+        return self.Fc * np.sign(dq) + self.Fv * dq
+
+    def friction_torque(self, dq):
+        """Paper Eq. 3: tau_f = Fc sign(dq) + Fv dq, shape (..., n) (sign(0) = 0)."""
+        (dq,) = self._args(dq=dq)
+        return self._friction(dq)
+
+    def forward_dynamics(self, q, dq, tau, friction=False):
+        """Joint accelerations ddq solving D(q) ddq = tau - C(q, dq) - G(q) [- tau_f(dq)]."""
+        q, dq, tau = self._args(q=q, dq=dq, tau=tau)
+        bias = self._rnea(q, dq, np.zeros_like(q), self.gravity)
+        rhs = tau - bias
+        if friction:
+            rhs = rhs - self._friction(dq)
+        D = self._mass_matrix(q)
+        return np.linalg.solve(D, rhs[..., None])[..., 0]
+
+    def energy(self, q, dq):
+        """(kinetic, potential) energies, each shape (...): T = 1/2 dq^T D dq,
+        V = -sum_i m_i gravity . p_ci (zero at the base frame origin)."""
+        q, dq = self._args(q=q, dq=dq)
+        D = self._mass_matrix(q)
+        kinetic = 0.5 * np.einsum('...i,...ij,...j->...', dq, D, dq)
+        T = self._frames(q)[..., :self.n, :, :]
+        pc = np.einsum('...ij,...j->...i', T[..., :3, :3], self.com) + T[..., :3, 3]
+        potential = -np.einsum('...ij,j,i->...', pc, self.gravity, self.mass)
+        return kinetic, potential
+
+    def frames(self, q):
+        """World transforms of the D-H link frames 1..n and of the tool (wrist-centre) frame:
+        shape (..., n + 1, 4, 4); ``frames(q)[..., -1, :3, 3]`` is the wrist-centre position."""
+        (q,) = self._args(q=q)
+        return self._frames(q)
+
+    def urdf(self, name=None, visuals=True):
+        """URDF text of this arm (D-H link frames, inertials, limits; wrist centre fixed frame)."""
+        from .urdf import arm_to_urdf
+        return arm_to_urdf(self, name=name, visuals=visuals)
