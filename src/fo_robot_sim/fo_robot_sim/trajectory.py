@@ -30,14 +30,16 @@ Joint space: q = IK(x) on the fixed branch ``'left_up'`` (forward reach, elbow u
 contains the upright q = 0), dq = J^{-1} dx, ddq = J^{-1} (ddx - dJ dq), with J and dJ/dt the
 analytic wrist-centre Jacobian and its derivative (:mod:`fo_robot_sim.kinematics`).  These are
 exact (to rounding) derivatives of one another, so finite differences of q match dq and of dq match
-ddq up to the finite-difference truncation error (O(dt^2), about 1e-7 rad/s at dt = 1 ms).
+ddq up to the finite-difference truncation error: central differences at dt = 1 ms are off by at
+most about 1.2e-6 rad/s (dq) and 7e-6 rad/s^2 (ddq); the tests allow 1e-5 and 1e-4.
 
 Sampling: ``t_k = k dt``, ``k = 0 .. N-1``, ``N = round(duration / dt)``: the episode runs N plant
 steps and ends exactly at ``duration``.
 
-Both paths stay inside the joint limits, away from the singular sets (elbow at least ~35 deg from
-straight, wrist centre at least ~0.25 m from the base axis) and far below the nominal joint speeds
-(287/287/319 deg/s); ``summary()`` prints the figures, and the tests check them.
+Both paths stay inside the joint limits (with >= 10 deg to spare), away from the singular sets
+(elbow at least 60 deg from straight, wrist centre at least 0.26 m from the base axis, smallest
+singular value of J above 0.1 m) and far below the nominal joint speeds (287/287/319 deg/s; peaks
+under 45 deg/s); ``Trajectory.summary()`` gives the figures, and the tests check them.
 """
 from __future__ import annotations
 
