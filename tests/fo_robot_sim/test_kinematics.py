@@ -270,3 +270,15 @@ def test_jacobian_dot_matches_finite_differences():
     fd = (jacobian(q + h * dq) - jacobian(q - h * dq)) / (2 * h)
     np.testing.assert_allclose(jacobian_dot(q, dq), fd, atol=1e-7)
     np.testing.assert_array_equal(jacobian_dot(q, np.zeros_like(dq)), 0.0)
+
+
+def test_agrees_with_model_arm():
+    """The shipped Arm (data/rx60.yaml) has the same geometry and the same frames."""
+    model = pytest.importorskip('fo_robot_sim.model')
+    arm = model.Arm.rx60()
+    np.testing.assert_allclose(arm.dh, RX60_DH, atol=1e-15)
+    np.testing.assert_allclose(arm.tool, RX60_TOOL, atol=1e-15)
+    np.testing.assert_allclose(arm.q_max, RX60_Q_MAX, atol=1e-15)
+    q = np.random.default_rng(8).uniform(-3, 3, (100, 3))
+    np.testing.assert_allclose(arm.frames(q), np.stack(kin.fk_frames(q, arm), axis=-3), atol=1e-12)
+    np.testing.assert_allclose(fk(q, arm), fk(q), atol=0)
