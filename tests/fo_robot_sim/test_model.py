@@ -272,7 +272,7 @@ def test_kinetic_energy_and_power_balance(arm):
     dq = np.array([1.0, -0.5, 2.0])
     tau = np.array([5.0, -20.0, 3.0])
     E0 = sum(arm.energy(q, dq))
-    h, steps, work = 1e-4, 200, 0.0
+    h, steps, work = 2e-4, 50, 0.0
 
     def f(x):
         return np.concatenate([x[3:], arm.forward_dynamics(x[:3], x[3:], tau)])

@@ -292,7 +292,10 @@ class Arm:
         # origin of frame i in frame i-1 (constant in modified D-H): (a, -sin(alpha) d, cos(alpha) d)
         self._p = np.stack([self.dh[:, 1], -self._sa * self.dh[:, 2], self._ca * self.dh[:, 2]],
                            axis=1)
-        self._mc = self.mass[:, None] * self.com
+        self._ca_l, self._sa_l, self._p_l = self._ca.tolist(), self._sa.tolist(), self._p.tolist()
+        self._mass_l = self.mass.tolist()
+        self._com_l = self.com.tolist()
+        self._inertia_l = self.inertia.tolist()
         self._T_tool = dh_transform(self.tool[0], self.tool[1], self.tool[2], 0.0)
 
     @staticmethod
@@ -436,16 +439,25 @@ class Arm:
         shape = np.broadcast_shapes(q.shape, dq.shape, ddq.shape)[:-1]
         dtype = np.result_type(q, dq, ddq, float)
         th = q + self.dh[:, 3]
-        ct, st = np.cos(th), np.sin(th)
-        ca, sa, P = self._ca, self._sa, self._p
-        zero = np.zeros(shape, dtype)
+        if shape == () and dtype == np.float64:
+            # one state: plain Python floats (numpy 0-d arithmetic is ~10x slower)
+            ct, st = np.cos(th).tolist(), np.sin(th).tolist()
+            dqs, ddqs = np.broadcast_to(dq, (n,)).tolist(), np.broadcast_to(ddq, (n,)).tolist()
+            g = None if g is None else [float(x) for x in g]
+            zero = 0.0
+        else:
+            cth, sth = np.cos(th), np.sin(th)
+            ct, st = [cth[..., i] for i in range(n)], [sth[..., i] for i in range(n)]
+            dqs, ddqs = [dq[..., i] for i in range(n)], [ddq[..., i] for i in range(n)]
+            zero = np.zeros(shape, dtype)
+        ca, sa, P = self._ca_l, self._sa_l, self._p_l
 
         def to_child(u, i):      # R_{i-1,i}^T u : frame i-1 -> frame i (u a tuple of 3 arrays)
             x, y, z = u[0], ca[i] * u[1] + sa[i] * u[2], -sa[i] * u[1] + ca[i] * u[2]
-            return (ct[..., i] * x + st[..., i] * y, -st[..., i] * x + ct[..., i] * y, z)
+            return (ct[i] * x + st[i] * y, -st[i] * x + ct[i] * y, z)
 
         def to_parent(u, i):     # R_{i-1,i} u : frame i -> frame i-1
-            x, y = ct[..., i] * u[0] - st[..., i] * u[1], st[..., i] * u[0] + ct[..., i] * u[1]
+            x, y = ct[i] * u[0] - st[i] * u[1], st[i] * u[0] + ct[i] * u[1]
             return (x, ca[i] * y - sa[i] * u[2], sa[i] * y + ca[i] * u[2])
 
         def cross(a, b):
@@ -455,9 +467,6 @@ class Arm:
         def add(*vs):
             return tuple(sum(c) for c in zip(*vs))
 
-        def const(v):
-            return (v[0], v[1], v[2])
-
         w = (zero, zero, zero)
         dw = (zero, zero, zero)
         if g is None:
@@ -466,36 +475,38 @@ class Arm:
             dv = (zero - g[0], zero - g[1], zero - g[2])   # gravity as base acceleration
         F, N = [], []
         for i in range(n):
-            p = const(P[i])
+            p = P[i]
             # acceleration of origin i, in frame i-1
             a = add(dv, cross(dw, p), cross(w, cross(w, p)))
             wr = to_child(w, i)
-            qd, qdd = dq[..., i], ddq[..., i]
+            qd, qdd = dqs[i], ddqs[i]
             w = (wr[0], wr[1], wr[2] + qd)
             dwr = to_child(dw, i)
             dw = (dwr[0] + wr[1] * qd, dwr[1] - wr[0] * qd, dwr[2] + qdd)   # + (R^T w) x qd z
             dv = to_child(a, i)
-            c = const(self.com[i])
+            c = self._com_l[i]
             acc_c = add(dv, cross(dw, c), cross(w, cross(w, c)))
-            m = self.mass[i]
+            m = self._mass_l[i]
             F.append(tuple(m * x for x in acc_c))
-            I = self.inertia[i]
-            Iw = tuple(I[r, 0] * w[0] + I[r, 1] * w[1] + I[r, 2] * w[2] for r in range(3))
-            Idw = tuple(I[r, 0] * dw[0] + I[r, 1] * dw[1] + I[r, 2] * dw[2] for r in range(3))
+            I = self._inertia_l[i]
+            Iw = tuple(I[r][0] * w[0] + I[r][1] * w[1] + I[r][2] * w[2] for r in range(3))
+            Idw = tuple(I[r][0] * dw[0] + I[r][1] * dw[1] + I[r][2] * dw[2] for r in range(3))
             N.append(add(Idw, cross(w, Iw)))
         tau = [None] * n
         f = nm = None
         for i in range(n - 1, -1, -1):
-            c = const(self.com[i])
+            c = self._com_l[i]
             if f is None:
                 f_i = F[i]
                 n_i = add(N[i], cross(c, F[i]))
             else:
                 fr, nr = to_parent(f, i + 1), to_parent(nm, i + 1)
                 f_i = add(F[i], fr)
-                n_i = add(N[i], nr, cross(c, F[i]), cross(const(P[i + 1]), fr))
+                n_i = add(N[i], nr, cross(c, F[i]), cross(P[i + 1], fr))
             f, nm = f_i, n_i
             tau[i] = n_i[2]
+        if shape == ():
+            return np.array(tau, dtype=dtype)
         out = np.empty(shape + (n,), dtype)
         for i in range(n):
             out[..., i] = tau[i]

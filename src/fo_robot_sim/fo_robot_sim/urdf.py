@@ -53,7 +53,9 @@ def _v(xs):
 
 
 def _origin(T):
-    return '<origin xyz="%s" rpy="%s"/>' % (_v(T[:3, 3]), _v(rpy_from_matrix(T[:3, :3])))
+    # cos(90 deg) * d leaves ~1e-17 m residues: print those as 0 (cosmetic, < 1e-15 m)
+    xyz = [0.0 if abs(x) < 1e-15 else x for x in T[:3, 3]]
+    return '<origin xyz="%s" rpy="%s"/>' % (_v(xyz), _v(rpy_from_matrix(T[:3, :3])))
 
 
 def _cylinder(p0, p1, radius, material):
