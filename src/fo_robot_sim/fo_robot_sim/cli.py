@@ -8,7 +8,9 @@ import sys
 def urdf_main(argv=None):
     """``fo-urdf [--yaml FILE] [--name NAME] [--no-visuals] [-o OUT]``: print the arm's URDF
     (default: the RX-60 surrogate), e.g. for ``robot_state_publisher``'s robot_description."""
-    parser = argparse.ArgumentParser(prog='fo-urdf', description='Print the URDF of an fo_robot_sim arm (default: the RX-60 surrogate).')
+    parser = argparse.ArgumentParser(
+        prog='fo-urdf',
+        description='Print the URDF of an fo_robot_sim arm (default: the RX-60 surrogate).')
     parser.add_argument('--yaml', metavar='FILE', help='arm description (default: data/rx60.yaml)')
     parser.add_argument('--name', help='robot name in the URDF (default: the YAML name)')
     parser.add_argument('--no-visuals', action='store_true', help='omit the cylinder visuals')

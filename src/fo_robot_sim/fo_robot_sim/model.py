@@ -289,7 +289,7 @@ class Arm:
         # precomputed constants of the recursion
         self._ca = np.cos(self.dh[:, 0])
         self._sa = np.sin(self.dh[:, 0])
-        # origin of frame i in frame i-1 (constant in modified D-H): (a, -sin(alpha) d, cos(alpha) d)
+        # origin of frame i in frame i-1, constant in modified D-H: (a, -sin(alpha) d, cos(alpha) d)
         self._p = np.stack([self.dh[:, 1], -self._sa * self.dh[:, 2], self._ca * self.dh[:, 2]],
                            axis=1)
         self._ca_l, self._sa_l, self._p_l = self._ca.tolist(), self._sa.tolist(), self._p.tolist()
