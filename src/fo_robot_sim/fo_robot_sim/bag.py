@@ -1,0 +1,1497 @@
+"""MCAP bags with a rosbag2 (Jazzy) ``metadata.yaml``: writer, reader and crash recovery.
+
+Part of the ROS shell (rclpy is used for CDR serialisation only; no node, no ``rclpy.init``).
+
+Layout written by :class:`BagWriter`::
+
+    bags/<name>/
+        metadata.yaml       rosbag2_bagfile_information, version 9 (what rosbag2 Jazzy writes)
+        <name>_0.mcap       profile "ros2", ros2msg schemas, cdr messages, zstd/lz4 chunks
+
+* Schemas: ``name = pkg/msg/Type``, ``encoding = ros2msg``, data = the complete concatenated
+  definition in the rosbag2 form (main ``.msg`` text, then for every dependency, depth first and
+  each once: ``\\n`` + 80 ``=`` + ``\\nMSG: pkg/Type\\n`` + its text), read from the installed
+  ``share/<pkg>/msg/<Type>.msg`` files (falls back to a definition generated from the rclpy
+  message class when no ``.msg`` file is installed).
+* Channels: ``message_encoding = cdr``, metadata ``offered_qos_profiles`` (a YAML string, the
+  rosbag2 v9 form with ``keep_last``/``reliable``/... names) and ``topic_type_hash`` (RIHS01 from
+  the installed ``<Type>.json`` type description, empty if unknown).
+* Chunks close every ``chunk_size`` bytes **and** at least every ``flush_interval_s`` seconds of
+  wall time (checked on each write and by a small background thread), and the file stream is
+  flushed to the OS each time: a process killed with SIGKILL leaves a file that is complete up to
+  its last chunk; :func:`recover` turns it into a valid bag again.
+* At close: a ``rosbag2`` metadata record (key ``serialized_metadata``, like rosbag2 Jazzy's
+  ``update_metadata``), summary (schemas, channels, statistics, chunk indexes, summary offsets),
+  footer, and ``metadata.yaml`` rewritten atomically (it is also written at open and whenever a
+  topic is registered, with the counts known then).
+
+Log times are whatever the caller gives (here: sim time in ns).
+"""
+from __future__ import annotations
+
+import atexit
+import importlib
+import importlib.util
+import io
+import json
+import os
+import re
+import signal
+import struct
+import sys
+import threading
+import time
+import weakref
+import zlib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Tuple, Union
+
+import yaml
+from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+
+try:  # pragma: no cover - version lookup only
+    from importlib.metadata import version as _pkg_version
+    _MCAP_VERSION = _pkg_version('mcap')
+except Exception:  # pragma: no cover
+    _MCAP_VERSION = '?'
+
+__all__ = [
+    'BagWriter', 'BagClosedError', 'read_bag', 'read_bag_raw', 'recover', 'RecoverResult',
+    'load_metadata', 'install_signal_handlers', 'message_definition', 'type_description_hash',
+    'type_name_of', 'exact_cdr', 'message_class', 'qos_profile', 'qos_yaml', 'DEFAULT_QOS', 'METADATA_VERSION',
+]
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+METADATA_VERSION = 9           # rosbag2 Jazzy
+ROS_DISTRO = 'jazzy'
+PROFILE = 'ros2'
+LIBRARY = f'fo-ros fo_robot_sim.bag; mcap-python/{_MCAP_VERSION}'
+SEPARATOR = '=' * 80
+INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
+
+PathLike = Union[str, os.PathLike]
+
+
+class BagClosedError(RuntimeError):
+    """Raised when writing to a bag closed by ``close()``."""
+
+
+# --------------------------------------------------------------------------------------------
+# type names, message definitions, type hashes
+# --------------------------------------------------------------------------------------------
+
+_PRIMITIVES = frozenset({
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
+    'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
+
+
+def _normalise_type(type_name: str) -> Tuple[str, str, str]:
+    """``'pkg/Type'`` or ``'pkg/msg/Type'`` -> ``('pkg', 'msg', 'Type')``."""
+    parts = type_name.strip().split('/')
+    if len(parts) == 2:
+        return parts[0], 'msg', parts[1]
+    if len(parts) == 3:
+        return parts[0], parts[1], parts[2]
+    raise ValueError(f'not a ROS message type name: {type_name!r}')
+
+
+def type_name_of(msg_or_type: Any) -> str:
+    """``'pkg/msg/Type'`` for an rclpy message instance, message class or type-name string."""
+    if isinstance(msg_or_type, str):
+        return '/'.join(_normalise_type(msg_or_type))
+    cls = msg_or_type if isinstance(msg_or_type, type) else type(msg_or_type)
+    mod = cls.__module__.split('.')
+    if len(mod) < 2:
+        raise ValueError(f'{cls!r} is not a generated ROS message class')
+    return f'{mod[0]}/{mod[1]}/{cls.__name__}'
+
+
+def message_class(type_name: str):
+    """The rclpy message class for ``pkg/msg/Type`` (imports ``pkg.msg``)."""
+    pkg, ns, name = _normalise_type(type_name)
+    return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+
+
+def _share_dirs(pkg: str) -> List[Path]:
+    """Candidate ``share/<pkg>`` directories: ament index, this interpreter's prefixes, and the
+    prefix the package's Python module was installed into."""
+    out: List[Path] = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        out.append(Path(get_package_share_directory(pkg)))
+    except Exception:
+        pass
+    for prefix in (sys.prefix, sys.base_prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+        if prefix:
+            out.append(Path(prefix) / 'share' / pkg)
+    try:
+        spec = importlib.util.find_spec(pkg)
+        if spec is not None and spec.origin:
+            # <prefix>/lib/pythonX.Y/site-packages/<pkg>/__init__.py -> <prefix>/share/<pkg>
+            out.append(Path(spec.origin).resolve().parents[4] / 'share' / pkg)
+    except Exception:
+        pass
+    seen, uniq = set(), []
+    for p in out:
+        if p not in seen:
+            seen.add(p)
+            uniq.append(p)
+    return uniq
+
+
+def _interface_file(type_name: str, ext: str) -> Optional[Path]:
+    pkg, ns, name = _normalise_type(type_name)
+    for d in _share_dirs(pkg):
+        f = d / ns / f'{name}.{ext}'
+        if f.is_file():
+            return f
+    return None
+
+
+def _msg_dependencies(text: str, pkg: str) -> List[str]:
+    """Non-primitive field types of a ``.msg`` text as ``pkg/Type``, sorted (rosbag2 order)."""
+    deps = set()
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith('#'):
+            continue
+        tok = line.split()[0]
+        tok = tok.split('[', 1)[0].split('<', 1)[0]
+        if not re.fullmatch(r'[A-Za-z0-9_/]+', tok) or tok in _PRIMITIVES:
+            continue
+        if '/' in tok:
+            parts = tok.split('/')
+            tok = f'{parts[0]}/{parts[-1]}'
+        else:
+            tok = f'{pkg}/{tok}'
+        deps.add(tok)
+    return sorted(deps)
+
+
+_IDL_TO_MSG = {'boolean': 'bool', 'octet': 'byte', 'float': 'float32', 'double': 'float64',
+               'long double': 'float64'}
+
+
+def _idl_field_to_msg(t: str) -> Tuple[str, Optional[str]]:
+    """rclpy ``get_fields_and_field_types`` entry -> (.msg type, nested ``pkg/Type`` or None)."""
+    suffix = ''
+    m = re.fullmatch(r'sequence<(.+?)(?:,\s*(\d+))?>', t)
+    if m:
+        t, bound = m.group(1), m.group(2)
+        suffix = f'[<={bound}]' if bound else '[]'
+    else:
+        m = re.fullmatch(r'(.+)\[(\d+)\]', t)
+        if m:
+            t, suffix = m.group(1), f'[{m.group(2)}]'
+    m = re.fullmatch(r'(w?string)<(\d+)>', t)
+    if m:
+        t = f'{m.group(1)}<={m.group(2)}'
+    t = _IDL_TO_MSG.get(t, t)
+    nested = t if '/' in t else None
+    if nested:
+        parts = nested.split('/')
+        nested = f'{parts[0]}/{parts[-1]}'
+        t = nested
+    return t + suffix, nested
+
+
+def _generated_msg_text(type_name: str) -> str:
+    """A ``.msg`` text rebuilt from the rclpy class (fields only, no constants/comments)."""
+    cls = message_class(type_name)
+    lines = []
+    for fname, ftype in cls.get_fields_and_field_types().items():
+        mtype, _ = _idl_field_to_msg(ftype)
+        lines.append(f'{mtype} {fname}')
+    return '\n'.join(lines) + '\n'
+
+
+@lru_cache(maxsize=None)
+def _msg_text(type_name: str) -> Tuple[str, bool]:
+    """(.msg text, from_file)."""
+    f = _interface_file(type_name, 'msg')
+    if f is not None:
+        return f.read_text(encoding='utf-8'), True
+    return _generated_msg_text(type_name), False
+
+
+@lru_cache(maxsize=None)
+def message_definition(type_name: str) -> str:
+    """Complete concatenated ros2msg definition, as rosbag2 writes it into MCAP schemas.
+
+    Raises ``LookupError`` if neither a ``.msg`` file nor the rclpy class can be found.
+    """
+    seen = set()
+
+    def rec(tname: str, depth: int) -> str:
+        if depth > 50:
+            raise RuntimeError(f'message definition recursion too deep for {type_name}')
+        try:
+            text, _ = _msg_text(tname)
+        except Exception as exc:
+            raise LookupError(f'no message definition found for {tname}') from exc
+        pkg = _normalise_type(tname)[0]
+        out = text
+        for dep in _msg_dependencies(text, pkg):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            out += '\n' + SEPARATOR + '\nMSG: ' + dep + '\n' + rec(dep, depth + 1)
+        return out
+
+    return rec(type_name_of(type_name), 0)
+
+
+@lru_cache(maxsize=None)
+def type_description_hash(type_name: str) -> str:
+    """RIHS01 type hash from the installed ``<Type>.json`` type description ('' if unknown)."""
+    tname = type_name_of(type_name)
+    f = _interface_file(tname, 'json')
+    if f is None:
+        return ''
+    try:
+        data = json.loads(f.read_text(encoding='utf-8'))
+        for entry in data.get('type_hashes', []):
+            if entry.get('type_name') == tname:
+                return str(entry.get('hash_string', ''))
+    except Exception:
+        pass
+    return ''
+
+
+# --------------------------------------------------------------------------------------------
+# exact CDR length of an rclpy message
+# --------------------------------------------------------------------------------------------
+# ``rclpy.serialization.serialize_message`` (rmw_fastrtps ``rmw_serialize``) returns a buffer of
+# the *estimated* serialized size, which counts alignment padding for empty sequences of 8-byte
+# types; the tail beyond the real CDR data is uninitialised memory. Over the wire (and hence in
+# rosbag2 recordings) only the real data is sent. ``exact_cdr`` cuts the buffer to the real
+# length, computed from the message (XCDR1 alignment, relative to the end of the 4-byte
+# encapsulation header), so bags hold deterministic, exactly sized payloads that strict readers
+# (e.g. rosbags) accept.
+
+_BASIC_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'int8': 1, 'uint8': 1, 'int16': 2,
+               'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8,
+               'double': 8}
+_SIZERS: Dict[type, Callable[[Any, int], int]] = {}
+
+
+def _type_sizer(t) -> Callable[[Any, int], int]:
+    from rosidl_parser import definition as d
+    if isinstance(t, d.BasicType):
+        sz = _BASIC_SIZE[t.typename]          # KeyError for wchar / long double: unsupported
+        return lambda v, p: p + (-p % sz) + sz
+    if isinstance(t, d.AbstractWString):
+        raise KeyError('wstring')
+    if isinstance(t, d.AbstractString):
+        def string(v, p):
+            p += (-p % 4) + 5
+            return p + (len(v) if v.isascii() else len(v.encode('utf-8')))
+        return string
+    if isinstance(t, d.NamespacedType):
+        name = '/'.join([*t.namespaces, t.name])
+        holder: List[Callable[[Any, int], int]] = []
+
+        def nested(v, p):
+            if not holder:
+                holder.append(_class_sizer(message_class(name)))
+            return holder[0](v, p)
+        return nested
+    if isinstance(t, (d.AbstractSequence, d.Array)):
+        vt = t.value_type
+        is_seq = isinstance(t, d.AbstractSequence)
+        if isinstance(vt, d.BasicType):
+            esz = _BASIC_SIZE[vt.typename]
+
+            def prim(v, p):
+                if is_seq:
+                    p += (-p % 4) + 4
+                n = len(v)
+                return p + (-p % esz) + n * esz if n else p
+            return prim
+        elem = _type_sizer(vt)
+
+        def seq(v, p):
+            if is_seq:
+                p += (-p % 4) + 4
+            for x in v:
+                p = elem(x, p)
+            return p
+        return seq
+    raise KeyError(type(t).__name__)
+
+
+def _class_sizer(cls) -> Callable[[Any, int], int]:
+    f = _SIZERS.get(cls)
+    if f is None:
+        names = list(cls.get_fields_and_field_types())
+        fields = [(n, _type_sizer(t)) for n, t in zip(names, cls.SLOT_TYPES)]
+        if not fields:      # empty message: CDR carries one dummy uint8
+            _SIZERS[cls] = f = lambda msg, p: p + 1
+            return f
+
+        def f(msg, p):
+            for n, sz in fields:
+                p = sz(getattr(msg, n), p)
+            return p
+        _SIZERS[cls] = f
+    return f
+
+
+def exact_cdr(msg: Any, data: bytes) -> bytes:
+    """``data`` (from ``serialize_message(msg)``) cut to the real CDR length of ``msg``."""
+    try:
+        n = 4 + _class_sizer(type(msg))(msg, 0)
+    except Exception:
+        return data
+    return data[:n] if n <= len(data) else data
+
+
+# --------------------------------------------------------------------------------------------
+# QoS
+# --------------------------------------------------------------------------------------------
+
+DEFAULT_QOS = {
+    'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile',
+    'deadline': dict(INFINITE_DURATION), 'lifespan': dict(INFINITE_DURATION),
+    'liveliness': 'automatic', 'liveliness_lease_duration': dict(INFINITE_DURATION),
+    'avoid_ros_namespace_conventions': False,
+}
+
+_POLICY_NAMES = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                   5: 'best_available'},
+}
+
+
+_SYSTEM_DEFAULT = {'history': 'keep_last', 'reliability': 'reliable', 'durability': 'volatile',
+                   'liveliness': 'automatic'}
+
+
+def _duration_dict(d: Any) -> Dict[str, int]:
+    if isinstance(d, dict):
+        return {'sec': int(d['sec']), 'nsec': int(d['nsec'])}
+    ns = int(getattr(d, 'nanoseconds', d))
+    if ns <= 0:           # unspecified -> what a live DDS endpoint reports (infinite)
+        return dict(INFINITE_DURATION)
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+def qos_profile(qos: Any = None, **overrides) -> Dict[str, Any]:
+    """A rosbag2 v9 QoS dict from ``None`` (defaults), a dict (merged over the defaults) or an
+    ``rclpy.qos.QoSProfile``; keyword overrides last (e.g. ``depth=1``)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULT_QOS.items()}
+    if qos is None:
+        pass
+    elif isinstance(qos, dict):
+        out.update(qos)
+    else:   # rclpy QoSProfile (duck typed)
+        for k in ('history', 'reliability', 'durability', 'liveliness'):
+            v = getattr(qos, k)
+            out[k] = _POLICY_NAMES[k].get(int(v), 'unknown')
+        out['depth'] = int(qos.depth)
+        for k in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+            out[k] = getattr(qos, k)
+        out['avoid_ros_namespace_conventions'] = bool(qos.avoid_ros_namespace_conventions)
+    out.update(overrides)
+    for k in ('history', 'reliability', 'durability', 'liveliness'):
+        if isinstance(out[k], int):
+            out[k] = _POLICY_NAMES[k].get(out[k], 'unknown')
+        out[k] = str(getattr(out[k], 'name', out[k])).lower()
+        if out[k] == 'system_default':      # what a live DDS endpoint reports for it
+            out[k] = _SYSTEM_DEFAULT[k]
+    for k in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+        out[k] = _duration_dict(out[k])
+    out['depth'] = int(out['depth'])
+    out['avoid_ros_namespace_conventions'] = bool(out['avoid_ros_namespace_conventions'])
+    return {k: out[k] for k in DEFAULT_QOS}
+
+
+def qos_yaml(profiles: List[Dict[str, Any]]) -> str:
+    """The YAML string rosbag2 stores in the MCAP channel metadata ``offered_qos_profiles``."""
+    if not profiles:
+        return ''
+    return _dump_yaml(list(profiles))
+
+
+def _parse_qos_yaml(text: str) -> List[Dict[str, Any]]:
+    if not text:
+        return []
+    try:
+        data = yaml.safe_load(text)
+        return [qos_profile(d) for d in data] if isinstance(data, list) else []
+    except Exception:
+        return []
+
+
+# --------------------------------------------------------------------------------------------
+# metadata.yaml
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class _Topic:
+    name: str
+    type: str
+    channel_id: int
+    qos: List[Dict[str, Any]]
+    type_hash: str
+    count: int = 0
+
+
+def _bag_info(files: List[Tuple[str, int, int, int]], topics: Iterable[_Topic],
+              custom_data: Optional[Dict[str, str]]) -> Dict[str, Any]:
+    """``rosbag2_bagfile_information`` body. ``files``: (relative path, count, start, end)."""
+    counts = [f[1] for f in files]
+    with_msgs = [f for f in files if f[1] > 0]
+    start = min((f[2] for f in with_msgs), default=0)
+    end = max((f[3] for f in with_msgs), default=0)
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': int(max(0, end - start))},
+        'starting_time': {'nanoseconds_since_epoch': int(start)},
+        'message_count': int(sum(counts)),
+        'topics_with_message_count': [
+            {'topic_metadata': {
+                'name': t.name,
+                'type': t.type,
+                'serialization_format': 'cdr',
+                'offered_qos_profiles': [dict(q) for q in t.qos],
+                'type_description_hash': t.type_hash,
+            }, 'message_count': int(t.count)}
+            for t in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [f[0] for f in files],
+        'files': [{'path': f[0],
+                   'starting_time': {'nanoseconds_since_epoch': int(f[2] if f[1] else 0)},
+                   'duration': {'nanoseconds': int(max(0, f[3] - f[2]) if f[1] else 0)},
+                   'message_count': int(f[1])} for f in files],
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': ROS_DISTRO,
+    }
+
+
+class _NoAliasDumper(yaml.SafeDumper):
+    def ignore_aliases(self, data):
+        return True
+
+
+def _dump_yaml(obj: Any) -> str:
+    return yaml.dump(obj, Dumper=_NoAliasDumper, sort_keys=False, default_flow_style=False,
+                     width=1 << 20)
+
+
+def _write_metadata_yaml(bag_dir: Path, info: Dict[str, Any]) -> None:
+    tmp = bag_dir / '.metadata.yaml.tmp'
+    with open(tmp, 'w', encoding='utf-8') as f:
+        f.write(_dump_yaml({'rosbag2_bagfile_information': info}))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, bag_dir / 'metadata.yaml')
+
+
+def load_metadata(path: PathLike) -> Dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` dict of a bag directory (or of the directory holding
+    the given ``.mcap`` file)."""
+    p = Path(path)
+    d = p if p.is_dir() else p.parent
+    with open(d / 'metadata.yaml', encoding='utf-8') as f:
+        return yaml.safe_load(f)['rosbag2_bagfile_information']
+
+
+# --------------------------------------------------------------------------------------------
+# the MCAP file (no policy: no timers, no metadata.yaml)
+# --------------------------------------------------------------------------------------------
+
+_COMPRESSIONS = ('zstd', 'lz4', 'none')
+
+# MCAP record layouts (https://mcap.dev/spec): opcode u8, record length u64, body.
+_REC = struct.Struct('<BQ')
+_MSG = struct.Struct('<BQHIQQ')        # message record head: op, len, channel, seq, log, pub
+_U16 = struct.Struct('<H')
+_U32 = struct.Struct('<I')
+_U64 = struct.Struct('<Q')
+
+
+def _s(text: str) -> bytes:
+    b = text.encode('utf-8')
+    return _U32.pack(len(b)) + b
+
+
+def _b32(data: bytes) -> bytes:
+    return _U32.pack(len(data)) + data
+
+
+def _str_map(d: Dict[str, str]) -> bytes:
+    body = b''.join(_s(k) + _s(v) for k, v in sorted(d.items()))
+    return _U32.pack(len(body)) + body
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return _REC.pack(opcode, len(body)) + body
+
+
+def _compressor(name: str) -> Callable[[bytes], bytes]:
+    if name == 'zstd':
+        import zstandard
+        c = zstandard.ZstdCompressor(level=3)
+        return c.compress
+    if name == 'lz4':
+        import lz4.frame
+        return lz4.frame.compress
+    return lambda data: data
+
+
+class _McapFile:
+    """Minimal chunked MCAP writer (no policy: no timers, no metadata.yaml).
+
+    Schema and Channel records go to the data section as top-level records the moment they are
+    registered (so they are on disk before any chunk that uses them); messages go into chunks,
+    each followed by its MessageIndex records. ``finish`` writes DataEnd, the summary (schemas,
+    channels, statistics, chunk indexes, metadata indexes), summary offsets, footer and magic.
+    """
+
+    def __init__(self, path: Path, compression: str, chunk_size: int, mode: str = 'xb'):
+        if compression not in _COMPRESSIONS:
+            raise ValueError(f'compression must be one of {_COMPRESSIONS}, not {compression!r}')
+        self.path = path
+        self.compression = '' if compression == 'none' else compression
+        self._compress = _compressor(compression)
+        self.chunk_size = int(chunk_size)
+        self.stream = open(path, mode)
+        self.pos = 0
+        self._out(MCAP_MAGIC + _record(Opcode.HEADER, _s(PROFILE) + _s(LIBRARY)))
+        self.stream.flush()
+        self.schemas: Dict[str, int] = {}           # type name -> schema id
+        self.schema_records: List[bytes] = []
+        self.channel_records: List[bytes] = []
+        self.topics: Dict[str, _Topic] = {}         # topic -> _Topic (insertion = channel order)
+        self.by_id: Dict[int, _Topic] = {}
+        self.chunk_indexes: List[bytes] = []
+        self.metadata_indexes: List[bytes] = []
+        self.count = 0
+        self.start = 0
+        self.end = 0
+        self.unflushed = 0
+        self.finished = False
+        self._reset_chunk()
+
+    # -- low level ------------------------------------------------------------------------------
+    def _out(self, data: bytes) -> None:
+        self.stream.write(data)
+        self.pos += len(data)
+
+    def _reset_chunk(self) -> None:
+        self.buf = bytearray()
+        self.index: Dict[int, List[int]] = {}       # channel id -> [log, offset, log, offset...]
+        self.c_start = 0
+        self.c_end = 0
+        self.c_count = 0
+
+    # -- registration ---------------------------------------------------------------------------
+    def add_schema(self, type_name: str, encoding: str, data: bytes) -> int:
+        sid = self.schemas.get(type_name)
+        if sid is None:
+            sid = len(self.schemas) + 1
+            rec = _record(Opcode.SCHEMA, _U16.pack(sid) + _s(type_name) + _s(encoding)
+                          + _b32(bytes(data)))
+            self.schemas[type_name] = sid
+            self.schema_records.append(rec)
+            self._out(rec)
+        return sid
+
+    def add_channel(self, topic: str, type_name: str, schema_id: int, qos: List[Dict[str, Any]],
+                    type_hash: str) -> _Topic:
+        cid = len(self.topics) + 1
+        meta = {'offered_qos_profiles': qos_yaml(qos), 'topic_type_hash': type_hash}
+        rec = _record(Opcode.CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _s(topic)
+                      + _s('cdr') + _str_map(meta))
+        self.channel_records.append(rec)
+        self._out(rec)
+        self.stream.flush()
+        t = _Topic(topic, type_name, cid, qos, type_hash)
+        self.topics[topic] = t
+        self.by_id[cid] = t
+        return t
+
+    # -- messages -------------------------------------------------------------------------------
+    def add_message(self, t: _Topic, data: bytes, log_time: int, publish_time: int,
+                    sequence: int) -> None:
+        buf = self.buf
+        idx = self.index.get(t.channel_id)
+        if idx is None:
+            idx = self.index[t.channel_id] = []
+        idx.append(log_time)
+        idx.append(len(buf))
+        buf += _MSG.pack(Opcode.MESSAGE, 22 + len(data), t.channel_id, sequence & 0xFFFFFFFF,
+                         log_time, publish_time)
+        buf += data
+        if self.c_count == 0:
+            self.c_start = self.c_end = log_time
+        else:
+            if log_time < self.c_start:
+                self.c_start = log_time
+            if log_time > self.c_end:
+                self.c_end = log_time
+        self.c_count += 1
+        if self.count == 0:
+            self.start = self.end = log_time
+        else:
+            if log_time < self.start:
+                self.start = log_time
+            if log_time > self.end:
+                self.end = log_time
+        self.count += 1
+        t.count += 1
+        self.unflushed += 1
+        if len(buf) >= self.chunk_size:
+            self._finish_chunk()
+            self.stream.flush()
+
+    def _finish_chunk(self) -> None:
+        if self.c_count == 0:
+            return
+        raw = bytes(self.buf)
+        comp = self._compress(raw)
+        body = (_U64.pack(self.c_start) + _U64.pack(self.c_end) + _U64.pack(len(raw))
+                + _U32.pack(zlib.crc32(raw)) + _s(self.compression) + _U64.pack(len(comp)))
+        chunk_start = self.pos
+        self._out(_REC.pack(Opcode.CHUNK, len(body) + len(comp)) + body)
+        self._out(comp)
+        chunk_len = self.pos - chunk_start
+        offsets = []
+        mi = []
+        mi_pos = self.pos
+        for cid in sorted(self.index):
+            entries = self.index[cid]
+            pairs = struct.pack(f'<{len(entries)}Q', *entries)
+            rec = _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
+            offsets.append((cid, mi_pos))
+            mi_pos += len(rec)
+            mi.append(rec)
+        self._out(b''.join(mi))
+        mi_len = self.pos - (chunk_start + chunk_len)
+        omap = b''.join(_U16.pack(c) + _U64.pack(o) for c, o in offsets)
+        self.chunk_indexes.append(_record(
+            Opcode.CHUNK_INDEX,
+            _U64.pack(self.c_start) + _U64.pack(self.c_end) + _U64.pack(chunk_start)
+            + _U64.pack(chunk_len) + _U32.pack(len(omap)) + omap + _U64.pack(mi_len)
+            + _s(self.compression) + _U64.pack(len(comp)) + _U64.pack(len(raw))))
+        self._reset_chunk()
+
+    def flush(self, fsync: bool = False) -> None:
+        """Close the open chunk (if it has messages) and flush the stream to the OS."""
+        self._finish_chunk()
+        self.stream.flush()
+        if fsync:
+            os.fsync(self.stream.fileno())
+        self.unflushed = 0
+
+    def add_metadata(self, name: str, data: Dict[str, str]) -> None:
+        self._finish_chunk()
+        rec = _record(Opcode.METADATA, _s(name) + _str_map(data))
+        off = self.pos
+        self._out(rec)
+        self.metadata_indexes.append(_record(
+            Opcode.METADATA_INDEX, _U64.pack(off) + _U64.pack(len(rec)) + _s(name)))
+
+    def finish(self, metadata_record: Optional[Dict[str, str]] = None, fsync: bool = True) -> None:
+        if self.finished:
+            return
+        self._finish_chunk()
+        if metadata_record is not None:
+            self.add_metadata('rosbag2', metadata_record)
+        self._out(_record(Opcode.DATA_END, _U32.pack(0)))
+        summary_start = self.pos
+        groups = []
+        counts = b''.join(_U16.pack(t.channel_id) + _U64.pack(t.count)
+                          for t in sorted(self.by_id.values(), key=lambda t: t.channel_id))
+        stats = _record(Opcode.STATISTICS, _U64.pack(self.count) + _U16.pack(len(self.schemas))
+                        + _U32.pack(len(self.topics)) + _U32.pack(0)
+                        + _U32.pack(len(self.metadata_indexes))
+                        + _U32.pack(len(self.chunk_indexes))
+                        + _U64.pack(self.start if self.count else 0)
+                        + _U64.pack(self.end if self.count else 0)
+                        + _U32.pack(len(counts)) + counts)
+        summary = bytearray()
+        for opcode, recs in ((Opcode.SCHEMA, self.schema_records),
+                             (Opcode.CHANNEL, self.channel_records),
+                             (Opcode.STATISTICS, [stats]),
+                             (Opcode.CHUNK_INDEX, self.chunk_indexes),
+                             (Opcode.METADATA_INDEX, self.metadata_indexes)):
+            if not recs:
+                continue
+            g0 = summary_start + len(summary)
+            for r in recs:
+                summary += r
+            groups.append((opcode, g0, summary_start + len(summary) - g0))
+        summary_offset_start = summary_start + len(summary)
+        for opcode, g0, glen in groups:
+            summary += _record(Opcode.SUMMARY_OFFSET, bytes([opcode]) + _U64.pack(g0)
+                               + _U64.pack(glen))
+        footer_head = _REC.pack(Opcode.FOOTER, 20) + _U64.pack(summary_start) \
+            + _U64.pack(summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(bytes(summary)))
+        self._out(bytes(summary) + footer_head + _U32.pack(crc) + MCAP_MAGIC)
+        self.stream.flush()
+        if fsync:
+            os.fsync(self.stream.fileno())
+        self.stream.close()
+        self.finished = True
+        self.unflushed = 0
+
+
+# --------------------------------------------------------------------------------------------
+# BagWriter
+# --------------------------------------------------------------------------------------------
+
+def _lib_version() -> str:
+    try:
+        return _pkg_version('fo_robot_sim')
+    except Exception:
+        return '0'
+
+
+class BagWriter:
+    """Write a rosbag2-compatible MCAP bag directory ``path_dir`` (= ``bags/<name>``).
+
+    Parameters
+    ----------
+    path_dir : bag directory; ``<name>`` is its last component. Created (with parents). Must not
+        hold a bag already unless ``overwrite=True`` (which removes ``metadata.yaml`` and
+        ``*.mcap`` there).
+    compression : ``'zstd'`` (default), ``'lz4'`` or ``'none'`` (MCAP chunk compression; the
+        rosbag2 ``compression_mode`` stays empty as with rosbag2's own chunk compression).
+    chunk_size : close a chunk once its uncompressed size exceeds this many bytes.
+    flush_interval_s : close the open chunk and flush the file at least this often (wall time),
+        so a SIGKILL loses at most about this much. ``None`` disables the time-based flush.
+    background_flush : also run the time-based flush from a daemon thread (covers idle periods).
+    fsync : ``os.fsync`` after every time-based flush (survives power loss, not only SIGKILL).
+    custom_data : ``custom_data`` of ``metadata.yaml`` (str -> str).
+    default_qos : QoS dict/``QoSProfile`` used for topics registered without one.
+    register_atexit : finalise at interpreter exit if still open.
+
+    ``write(topic, msg, log_time_ns)`` registers ``topic`` on first use with ``type(msg)``; use
+    :meth:`register` first to give a QoS or to have the topic in the ``metadata.yaml`` written
+    before the first message. Thread-safe; see :func:`install_signal_handlers` for Ctrl-C.
+    """
+
+    def __init__(self, path_dir: PathLike, *, compression: str = 'zstd',
+                 chunk_size: int = 256 * 1024, flush_interval_s: Optional[float] = 0.5,
+                 background_flush: bool = True, fsync: bool = False,
+                 custom_data: Optional[Dict[str, str]] = None, default_qos: Any = None,
+                 overwrite: bool = False, register_atexit: bool = True):
+        self.path = Path(path_dir).absolute()
+        self.name = self.path.name
+        if not self.name:
+            raise ValueError(f'bad bag directory {path_dir!r}')
+        self.path.mkdir(parents=True, exist_ok=True)
+        existing = [p for p in self.path.iterdir()
+                    if p.name == 'metadata.yaml' or p.suffix == '.mcap']
+        if existing:
+            if not overwrite:
+                raise FileExistsError(f'{self.path} already holds a bag ({existing[0].name}); '
+                                      'pass overwrite=True or choose another directory')
+            for p in existing:
+                p.unlink()
+        self.relative_file = f'{self.name}_0.mcap'
+        self.mcap_path = self.path / self.relative_file
+        self.compression = compression or 'none'
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self.default_qos = qos_profile(default_qos)
+        self.flush_interval_s = flush_interval_s
+        self.fsync = bool(fsync)
+        self._lock = threading.Lock()
+        self._owner: Optional[int] = None
+        self._file = _McapFile(self.mcap_path, self.compression, chunk_size)
+        self._seq: Dict[str, int] = {}
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self._closed_quietly = False      # closed by a signal/atexit: later writes are dropped
+        self._pending_close = False       # a signal arrived while this writer was busy
+        self.dropped_after_close = 0
+        self._stop = threading.Event()
+        self._flusher: Optional[threading.Thread] = None
+        self._write_metadata()
+        if flush_interval_s is not None and background_flush:
+            self._flusher = threading.Thread(target=_flusher_loop, args=(weakref.ref(self),
+                                             float(flush_interval_s), self._stop),
+                                             name=f'bag-flush-{self.name}', daemon=True)
+            self._flusher.start()
+        if register_atexit:
+            atexit.register(_atexit_close, weakref.ref(self))
+
+    # -- context manager ------------------------------------------------------------------
+    def __enter__(self) -> 'BagWriter':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def message_count(self) -> int:
+        return self._file.count
+
+    @property
+    def topics(self) -> Dict[str, str]:
+        """topic -> type name."""
+        return {t.name: t.type for t in self._file.topics.values()}
+
+    def topic_counts(self) -> Dict[str, int]:
+        return {t.name: t.count for t in self._file.topics.values()}
+
+    def info(self) -> Dict[str, Any]:
+        """The ``rosbag2_bagfile_information`` dict for what has been written so far."""
+        f = self._file
+        return _bag_info([(self.relative_file, f.count, f.start, f.end)], f.topics.values(),
+                         self.custom_data)
+
+    # -- locking helpers --------------------------------------------------------------------
+    def _acquire(self) -> None:
+        self._lock.acquire()
+        self._owner = threading.get_ident()
+
+    def _release(self) -> None:
+        self._owner = None
+        self._lock.release()
+        if self._pending_close and not self._closed:
+            _deferred_signal_close(self)
+
+    # -- registration -------------------------------------------------------------------------
+    def register(self, topic: str, msg_type: Any, *, qos: Any = None,
+                 msgdef: Optional[str] = None, type_hash: Optional[str] = None,
+                 schema_encoding: str = 'ros2msg') -> None:
+        """Register ``topic`` with ``msg_type`` (class, instance or ``'pkg/msg/Type'``).
+
+        ``qos``: one QoS (dict or ``QoSProfile``) or a list of them (the offered profiles);
+        ``msgdef``/``type_hash`` override the definition/hash looked up from the install.
+        Re-registering a topic with the same type is a no-op.
+        """
+        tname = type_name_of(msg_type)
+        if self._closed:
+            raise BagClosedError(f'bag {self.name} is closed')
+        self._acquire()
+        try:
+            self._register_locked(topic, tname, qos, msgdef, type_hash, schema_encoding)
+        finally:
+            self._release()
+
+    def _register_locked(self, topic, tname, qos, msgdef, type_hash, schema_encoding) -> _Topic:
+        t = self._file.topics.get(topic)
+        if t is not None:
+            if t.type != tname:
+                raise ValueError(f'topic {topic} is registered as {t.type}, not {tname}')
+            return t
+        if msgdef is None:
+            msgdef = message_definition(tname)
+        if type_hash is None:
+            type_hash = type_description_hash(tname)
+        if qos is None:
+            qos_list = [dict(self.default_qos)]
+        elif isinstance(qos, (list, tuple)):
+            qos_list = [qos_profile(q) for q in qos]
+        else:
+            qos_list = [qos_profile(qos)]
+        sid = self._file.add_schema(tname, schema_encoding, msgdef.encode('utf-8'))
+        t = self._file.add_channel(topic, tname, sid, qos_list, type_hash)
+        self._seq[topic] = 0
+        try:
+            self._write_metadata()
+        except OSError:
+            pass
+        return t
+
+    # -- writing --------------------------------------------------------------------------------
+    def write(self, topic: str, msg: Any, log_time_ns: int,
+              publish_time_ns: Optional[int] = None) -> None:
+        """Serialise an rclpy message (CDR) and write it with the given log time (ns)."""
+        from rclpy.serialization import serialize_message
+        self.write_serialized(topic, exact_cdr(msg, serialize_message(msg)), log_time_ns,
+                              publish_time_ns, type_name=type_name_of(msg))
+
+    def write_serialized(self, topic: str, data: bytes, log_time_ns: int,
+                         publish_time_ns: Optional[int] = None, *,
+                         type_name: Optional[str] = None) -> None:
+        """Write CDR bytes. ``type_name`` is needed only if ``topic`` is not registered yet."""
+        if self._closed:
+            if self._closed_quietly:
+                self.dropped_after_close += 1
+                return
+            raise BagClosedError(f'bag {self.name} is closed')
+        log_time = int(log_time_ns)
+        pub_time = log_time if publish_time_ns is None else int(publish_time_ns)
+        if log_time < 0 or pub_time < 0:
+            raise ValueError('times must be >= 0 ns')
+        self._acquire()
+        try:
+            if self._closed:          # closed while we waited for the lock
+                self.dropped_after_close += 1
+                return
+            t = self._file.topics.get(topic)
+            if t is None:
+                if type_name is None:
+                    raise ValueError(f'topic {topic} is not registered; give type_name')
+                t = self._register_locked(topic, type_name_of(type_name), None, None, None,
+                                          'ros2msg')
+            elif (type_name is not None and type_name != t.type
+                  and type_name_of(type_name) != t.type):
+                raise ValueError(f'topic {topic} is registered as {t.type}, not {type_name}')
+            seq = self._seq[topic] = self._seq[topic] + 1
+            self._file.add_message(t, bytes(data), log_time, pub_time, seq)
+            if self.flush_interval_s is not None:
+                now = time.monotonic()
+                if now - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked(now)
+        finally:
+            self._release()
+
+    def _flush_locked(self, now: Optional[float] = None) -> None:
+        self._file.flush(fsync=self.fsync)
+        self._last_flush = time.monotonic() if now is None else now
+
+    def flush(self) -> None:
+        """Close the open chunk and flush the file to the OS now."""
+        if self._closed:
+            return
+        self._acquire()
+        try:
+            if not self._closed:
+                self._flush_locked()
+        finally:
+            self._release()
+
+    def _timed_flush(self, interval: float) -> None:
+        """Called by the background thread."""
+        if self._closed or not self._lock.acquire(timeout=interval):
+            return
+        self._owner = threading.get_ident()
+        try:
+            if (not self._closed and self._file.unflushed
+                    and time.monotonic() - self._last_flush >= interval):
+                self._flush_locked()
+        finally:
+            self._release()
+
+    # -- closing ----------------------------------------------------------------------------------
+    def _write_metadata(self) -> None:
+        _write_metadata_yaml(self.path, self.info())
+
+    def _close_locked(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        info = self.info()
+        self._file.finish({'serialized_metadata': _dump_yaml(info)}, fsync=True)
+        _write_metadata_yaml(self.path, info)
+
+    def close(self) -> None:
+        """Finalise: last chunk, ``rosbag2`` metadata record, summary, footer, metadata.yaml.
+        Idempotent."""
+        if self._closed:
+            return
+        self._acquire()
+        try:
+            self._close_locked()
+        finally:
+            self._release()
+        fl = self._flusher
+        if fl is not None and fl is not threading.current_thread():
+            fl.join(timeout=2.0)
+
+    def _close_quietly(self) -> None:
+        self._closed_quietly = True
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            if not self._closed:
+                self.close()
+        except Exception:
+            pass
+
+
+def _flusher_loop(ref: 'weakref.ref[BagWriter]', interval: float, stop: threading.Event) -> None:
+    while not stop.wait(interval / 2.0):
+        w = ref()
+        if w is None:
+            return
+        try:
+            w._timed_flush(interval)
+        except Exception:   # never kill the process from the flusher
+            pass
+        del w
+
+
+def _atexit_close(ref: 'weakref.ref[BagWriter]') -> None:
+    w = ref()
+    if w is not None and not w.closed:
+        try:
+            w._close_quietly()
+        except Exception:
+            pass
+
+
+# --------------------------------------------------------------------------------------------
+# signal handling
+# --------------------------------------------------------------------------------------------
+
+class _SignalState:
+    def __init__(self):
+        self.writers: 'weakref.WeakSet[BagWriter]' = weakref.WeakSet()
+        self.previous: Dict[int, Any] = {}
+        self.pending: Optional[int] = None
+        self.lock = threading.Lock()
+
+
+_SIG = _SignalState()
+
+
+def install_signal_handlers(*writers: BagWriter,
+                            signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)
+                            ) -> Callable[[], None]:
+    """Finalise ``writers`` on SIGINT/SIGTERM, then hand the signal on.
+
+    After the bags are closed the previous handler is restored and gets the signal: SIGINT with
+    Python's default handler raises ``KeyboardInterrupt`` (in the main thread), SIGTERM with the
+    default action terminates the process with the usual status. If a signal arrives while a
+    writer is in the middle of a write (e.g. the handler interrupts the main thread inside
+    ``write``), closing is deferred to the end of that write. Call from the main thread, after
+    ``rclpy.init`` if rclpy is used (this replaces rclpy's SIGINT handler; KeyboardInterrupt then
+    ends ``rclpy.spin``). Returns a function that uninstalls the handlers.
+    Further writers can be added by calling this again.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        raise RuntimeError('install_signal_handlers must be called from the main thread')
+    for w in writers:
+        _SIG.writers.add(w)
+    for s in signals:
+        s = int(s)
+        cur = signal.getsignal(s)
+        if cur is _on_signal:
+            continue
+        _SIG.previous[s] = cur
+        signal.signal(s, _on_signal)
+    return uninstall_signal_handlers
+
+
+def uninstall_signal_handlers() -> None:
+    """Restore the handlers replaced by :func:`install_signal_handlers` (main thread only)."""
+    for s, prev in list(_SIG.previous.items()):
+        try:
+            if signal.getsignal(s) is _on_signal:
+                signal.signal(s, prev if prev is not None else signal.SIG_DFL)
+        except (ValueError, TypeError):   # not main thread / odd previous handler
+            pass
+    _SIG.previous.clear()
+
+
+def _on_signal(signum: int, frame: Any) -> None:
+    main = threading.main_thread().ident
+    deferred = False
+    for w in list(_SIG.writers):
+        if w.closed:
+            continue
+        if w._lock.acquire(blocking=False):
+            w._owner = threading.get_ident()
+            try:
+                w._closed_quietly = True
+                w._close_locked()
+            finally:
+                w._owner = None
+                w._lock.release()
+            continue
+        owner = w._owner
+        if owner is not None and owner != main:
+            # another thread is inside the writer: wait for it (it cannot wait for us)
+            if w._lock.acquire(timeout=5.0):
+                w._owner = threading.get_ident()
+                try:
+                    w._closed_quietly = True
+                    w._close_locked()
+                finally:
+                    w._owner = None
+                    w._lock.release()
+                continue
+        # the interrupted main thread holds the writer: close when it lets go
+        w._pending_close = True
+        deferred = True
+    if deferred:
+        _SIG.pending = signum
+        return
+    _hand_on_signal(signum)
+
+
+def _deferred_signal_close(w: BagWriter) -> None:
+    w._pending_close = False
+    try:
+        w._close_quietly()
+    finally:
+        with _SIG.lock:
+            remaining = [x for x in _SIG.writers if x._pending_close and not x.closed]
+            signum, _SIG.pending = (_SIG.pending, None) if not remaining else (None, _SIG.pending)
+        if signum is not None:
+            _hand_on_signal(signum)
+
+
+def _hand_on_signal(signum: int) -> None:
+    prev = _SIG.previous.get(signum, signal.SIG_DFL)
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        uninstall_signal_handlers()
+    if prev is signal.SIG_IGN:
+        return
+    if callable(prev) and prev not in (signal.SIG_DFL, signal.SIG_IGN):
+        if in_main:
+            prev(signum, None)           # e.g. default_int_handler -> KeyboardInterrupt
+        else:
+            signal.raise_signal(signum)  # our handler runs again in main, finds nothing open
+        return
+    # SIG_DFL, or a handler installed from C (getsignal() -> None)
+    if signum == signal.SIGINT:
+        if in_main:
+            raise KeyboardInterrupt
+        import _thread
+        _thread.interrupt_main()
+        return
+    if in_main:
+        signal.signal(signum, signal.SIG_DFL)
+        signal.raise_signal(signum)
+    else:
+        os.kill(os.getpid(), signum)
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+
+def _bag_files(path: PathLike) -> List[Path]:
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise FileNotFoundError(str(p))
+    md = p / 'metadata.yaml'
+    if md.is_file():
+        try:
+            rel = load_metadata(p).get('relative_file_paths') or []
+            files = [p / Path(r).name for r in rel]
+            files = [f for f in files if f.is_file()]
+            if files:
+                return files
+        except Exception:
+            pass
+    files = sorted(p.glob('*.mcap'))
+    if not files:
+        raise FileNotFoundError(f'no .mcap file in {p}')
+    return files
+
+
+def _is_complete(path: Path) -> bool:
+    """True if the file ends with a footer and the closing magic."""
+    size = path.stat().st_size
+    if size < 8 + 9 + 20 + 8:
+        return False
+    with open(path, 'rb') as f:
+        f.seek(size - 37)
+        tail = f.read(37)
+    return tail[-8:] == MCAP_MAGIC and tail[0] == Opcode.FOOTER and \
+        struct.unpack('<Q', tail[1:9])[0] == 20
+
+
+@dataclass
+class _ScanResult:
+    header: Optional[Header] = None
+    complete: bool = False          # reached the footer
+    valid_bytes: int = 0            # offset after the last complete record used
+    chunks: int = 0
+    error: str = ''
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression == 'zstd':
+        import zstandard
+        data = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                       max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == '':
+        data = chunk.data
+    else:
+        raise ValueError(f'unsupported chunk compression {chunk.compression!r}')
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError('chunk size mismatch')
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError('chunk crc mismatch')
+    return data
+
+
+def _parse_record(opcode: int, body: bytes):
+    s = ReadDataStream(io.BytesIO(body))
+    if opcode == Opcode.SCHEMA:
+        return Schema.read(s)
+    if opcode == Opcode.CHANNEL:
+        return Channel.read(s)
+    if opcode == Opcode.MESSAGE:
+        return Message.read(s, len(body))
+    if opcode == Opcode.CHUNK:
+        return Chunk.read(s)
+    if opcode == Opcode.HEADER:
+        return Header.read(s)
+    if opcode == Opcode.FOOTER:
+        return Footer.read(s)
+    return None
+
+
+def _iter_records(buf: bytes, start: int = 0) -> Iterator[Tuple[int, bytes, int]]:
+    """(opcode, body, end offset) for each complete record in ``buf`` from ``start``."""
+    pos, n = start, len(buf)
+    while pos + 9 <= n:
+        opcode = buf[pos]
+        (length,) = struct.unpack_from('<Q', buf, pos + 1)
+        end = pos + 9 + length
+        if end > n:
+            return
+        yield opcode, buf[pos + 9:end], end
+        pos = end
+
+
+def _scan(path: Path, result: _ScanResult) -> Iterator[List[Any]]:
+    """Yield lists of Schema/Channel/Message records (one list per chunk or top-level record)
+    up to the last complete, valid chunk. Fills ``result``."""
+    with open(path, 'rb') as f:
+        buf = f.read()
+    if buf[:8] != MCAP_MAGIC:
+        raise ValueError(f'{path}: not an MCAP file')
+    result.valid_bytes = 8
+    for opcode, body, end in _iter_records(buf, 8):
+        try:
+            rec = _parse_record(opcode, body)
+            if isinstance(rec, Header):
+                result.header = rec
+                result.valid_bytes = end
+                continue
+            if isinstance(rec, Footer):
+                result.complete = True
+                result.valid_bytes = end
+                return
+            if opcode == Opcode.DATA_END:
+                result.valid_bytes = end
+                continue
+            if isinstance(rec, Chunk):
+                data = _decompress(rec)
+                inner = []
+                pos = 0
+                for op2, body2, end2 in _iter_records(data):
+                    r = _parse_record(op2, body2)
+                    if isinstance(r, (Schema, Channel, Message)):
+                        inner.append(r)
+                    pos = end2
+                if pos != len(data):
+                    raise ValueError('chunk content truncated')
+                result.chunks += 1
+                result.valid_bytes = end
+                yield inner
+                continue
+            if isinstance(rec, (Schema, Channel, Message)):
+                result.valid_bytes = end
+                yield [rec]
+                continue
+            result.valid_bytes = end       # indexes, metadata, statistics, ...
+        except Exception as exc:          # a damaged record ends the usable data
+            result.error = f'{type(exc).__name__}: {exc}'
+            return
+
+
+def _decoder_for(kind: str):
+    """Return f(schema, channel, data) -> decoded message."""
+    if kind == 'raw':
+        return lambda schema, channel, data: data
+    if kind == 'rclpy':
+        from rclpy.serialization import deserialize_message
+        cache: Dict[str, Any] = {}
+
+        def dec(schema, channel, data):
+            cls = cache.get(schema.name)
+            if cls is None:
+                cls = cache[schema.name] = message_class(schema.name)
+            return deserialize_message(data, cls)
+        return dec
+    if kind == 'mcap_ros2':
+        from mcap_ros2.decoder import DecoderFactory
+        factory = DecoderFactory()
+
+        def dec(schema, channel, data):
+            fn = factory.decoder_for(channel.message_encoding, schema)
+            if fn is None:
+                raise ValueError(f'cannot decode {channel.topic} ({schema.name})')
+            return fn(data)
+        return dec
+    raise ValueError(f"decode must be 'mcap_ros2', 'rclpy' or 'raw', not {kind!r}")
+
+
+def read_bag_raw(path: PathLike, topics: Optional[Iterable[str]] = None
+                 ) -> Iterator[Tuple[Schema, Channel, Message]]:
+    """(schema, channel, message) records of a bag directory or ``.mcap`` file.
+
+    Complete files are read through their index in log-time order; a file without footer
+    (a killed writer) is scanned up to its last complete chunk, in file order.
+    """
+    want = set(topics) if topics is not None else None
+    for f in _bag_files(path):
+        if _is_complete(f):
+            from mcap.reader import make_reader
+            with open(f, 'rb') as fh:
+                reader = make_reader(fh)
+                for schema, channel, message in reader.iter_messages(
+                        topics=list(want) if want is not None else None, log_time_order=True):
+                    yield schema, channel, message
+            continue
+        schemas: Dict[int, Schema] = {}
+        channels: Dict[int, Channel] = {}
+        for group in _scan(f, _ScanResult()):
+            msgs = []
+            for r in group:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    channels[r.id] = r
+                else:
+                    msgs.append(r)
+            msgs.sort(key=lambda m: m.log_time)
+            for m in msgs:
+                ch = channels.get(m.channel_id)
+                if ch is None or (want is not None and ch.topic not in want):
+                    continue
+                yield schemas.get(ch.schema_id), ch, m
+
+
+def read_bag(path: PathLike, topics: Optional[Iterable[str]] = None, *,
+             decode: str = 'mcap_ros2') -> Iterator[Tuple[str, Any, int]]:
+    """Iterate ``(topic, msg, log_time_ns)`` of a bag directory or ``.mcap`` file.
+
+    ``decode``: ``'mcap_ros2'`` (mcap-ros2-support's dynamic decoder, default), ``'rclpy'``
+    (real rclpy message objects) or ``'raw'`` (CDR bytes). Works on killed (truncated) files up
+    to their last complete chunk.
+    """
+    dec = _decoder_for(decode)
+    for schema, channel, message in read_bag_raw(path, topics):
+        yield channel.topic, dec(schema, channel, message.data), message.log_time
+
+
+# --------------------------------------------------------------------------------------------
+# recovery
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class RecoverResult:
+    path: Path                      # the recovered .mcap file
+    was_complete: bool              # the file already had a footer (only metadata.yaml rewritten)
+    message_count: int
+    chunks: int
+    bytes_dropped: int              # tail bytes that were not usable
+    backup: Optional[Path] = None   # the original file, kept when rewritten
+    topic_counts: Dict[str, int] = field(default_factory=dict)
+    error: str = ''
+
+
+def recover(path: PathLike, *, backup: bool = True, compression: str = 'zstd',
+            chunk_size: int = 1024 * 1024) -> RecoverResult:
+    """Make a bag whose writer was killed valid again.
+
+    ``path``: bag directory or ``.mcap`` file. Reads the file as far as its last complete chunk,
+    writes a new, finalised MCAP (same schemas, channels incl. QoS metadata, messages with their
+    log/publish times and sequence numbers) in its place and rewrites ``metadata.yaml`` from what
+    was recovered (keeping ``custom_data`` of an existing one). With ``backup=True`` the original
+    is kept as ``<file>.truncated``. A file that is already complete is left alone and only its
+    ``metadata.yaml`` is regenerated. Single-file bags only (what :class:`BagWriter` writes).
+    """
+    files = _bag_files(path)
+    if len(files) != 1:
+        raise ValueError(f'recover handles single-file bags, {path} has {len(files)}')
+    src = files[0]
+    bag_dir = src.parent
+    custom = None
+    try:
+        custom = load_metadata(bag_dir).get('custom_data')
+    except Exception:
+        pass
+
+    res = _ScanResult()
+    size = src.stat().st_size
+    tmp = src.with_name(src.name + '.recovering')
+    complete = _is_complete(src)
+    out = None if complete else _McapFile(tmp, compression, chunk_size, mode='wb')
+    schemas: Dict[int, Schema] = {}
+    channels: Dict[int, Channel] = {}
+    topics: Dict[int, _Topic] = {}       # source channel id -> topic
+    count = 0
+    start = end = 0
+    try:
+        for group in _scan(src, res):
+            for r in group:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    if r.id in topics:      # repeated in the summary section
+                        continue
+                    channels[r.id] = r
+                    sc = schemas.get(r.schema_id)
+                    tname = sc.name if sc is not None else ''
+                    qos = _parse_qos_yaml(r.metadata.get('offered_qos_profiles', ''))
+                    thash = r.metadata.get('topic_type_hash', '')
+                    if out is not None:
+                        sid = out.add_schema(tname, sc.encoding if sc else 'ros2msg',
+                                             sc.data if sc else b'')
+                        topics[r.id] = out.add_channel(r.topic, tname, sid, qos, thash)
+                    else:
+                        topics[r.id] = _Topic(r.topic, tname, r.id, qos, thash)
+                else:
+                    t = topics.get(r.channel_id)
+                    if t is None:
+                        continue
+                    if out is not None:
+                        out.add_message(t, r.data, r.log_time, r.publish_time, r.sequence)
+                    else:
+                        t.count += 1
+                    start = r.log_time if count == 0 else min(start, r.log_time)
+                    end = r.log_time if count == 0 else max(end, r.log_time)
+                    count += 1
+        tlist = list(topics.values())
+        info = _bag_info([(src.name, count, start, end)], tlist, custom)
+        backup_path = None
+        if out is not None:
+            out.finish({'serialized_metadata': _dump_yaml(info)}, fsync=True)
+            if backup:
+                backup_path = src.with_name(src.name + '.truncated')
+                os.replace(src, backup_path)
+            os.replace(tmp, src)
+        _write_metadata_yaml(bag_dir, info)
+    except BaseException:
+        if out is not None and not out.finished:
+            try:
+                out.stream.close()
+            except Exception:
+                pass
+        if tmp.exists():
+            tmp.unlink()
+        raise
+    return RecoverResult(path=src, was_complete=complete, message_count=count, chunks=res.chunks,
+                         bytes_dropped=0 if complete else size - res.valid_bytes,
+                         backup=backup_path, topic_counts={t.name: t.count for t in tlist},
+                         error=res.error)
