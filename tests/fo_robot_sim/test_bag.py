@@ -327,6 +327,49 @@ def test_recover_on_complete_bag_rewrites_metadata_only(tmp_path):
     assert bag.load_metadata(d)['topics_with_message_count'][0]['message_count'] == 10
 
 
+def test_recover_file_cut_at_any_offset(tmp_path):
+    """A file cut anywhere keeps exactly the messages of the chunks that end before the cut."""
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    src = tmp_path / 'full'
+    with bag.BagWriter(src, chunk_size=2048, compression='lz4') as w:
+        for k in range(400):
+            w.write('/joint_states', _joint_state(k), k * NS)
+            w.write('/effort_controller/commands', Float64MultiArray(data=[k]), k * NS)
+    raw = (src / 'full_0.mcap').read_bytes()
+    with open(src / 'full_0.mcap', 'rb') as fh:
+        s = make_reader(fh).get_summary()
+    chunks = sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) > 10
+    counts = []
+    for c in chunks:   # messages per chunk from its message index records
+        n = 0
+        for cid, off in c.message_index_offsets.items():
+            (length,) = struct.unpack_from('<I', raw, off + 9 + 2)
+            n += length // 16
+        counts.append(n)
+    assert sum(counts) == 800
+    data_end = max(c.chunk_start_offset + c.chunk_length + c.message_index_length
+                   for c in chunks)
+    for cut in (40, chunks[0].chunk_start_offset + 10, chunks[3].chunk_start_offset + 700,
+                chunks[7].chunk_start_offset + chunks[7].chunk_length, data_end - 3, data_end):
+        d = tmp_path / f'cut{cut}'
+        d.mkdir()
+        (d / f'cut{cut}_0.mcap').write_bytes(raw[:cut])
+        expect = sum(n for c, n in zip(chunks, counts)
+                     if c.chunk_start_offset + c.chunk_length <= cut)
+        assert sum(1 for _ in bag.read_bag(d, decode='raw')) == expect
+        res = bag.recover(d, backup=False)
+        assert res.message_count == expect and not res.was_complete
+        assert bag.load_metadata(d)['message_count'] == expect
+        with AnyReader([d]) as reader:
+            assert sum(1 for _ in reader.messages()) == expect
+            if cut > chunks[0].chunk_start_offset:     # channel records precede chunk 1
+                assert {c.topic for c in reader.connections} == {
+                    '/joint_states', '/effort_controller/commands'}
+        assert sorted(p.name for p in d.iterdir()) == sorted(['metadata.yaml', f'cut{cut}_0.mcap'])
+
+
 def test_deferred_close_when_signal_interrupts_a_write(tmp_path):
     """A signal handled while the main thread is inside the writer closes it after the write."""
     d = tmp_path / 'deferred'
@@ -451,7 +494,7 @@ def test_sigkill_leaves_recoverable_bag(tmp_path):
 def test_signal_finalises_bag(tmp_path, sig):
     d = tmp_path / f'sig{int(sig)}'
     p = _spawn(d, 'signal')
-    time.sleep(1.0)
+    time.sleep(0.6)
     p.send_signal(sig)
     out, err = p.communicate(timeout=20)
     if sig == signal.SIGINT:

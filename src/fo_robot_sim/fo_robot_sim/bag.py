@@ -34,6 +34,7 @@ import importlib
 import importlib.util
 import io
 import json
+import mmap
 import os
 import re
 import signal
@@ -1107,25 +1108,13 @@ def _on_signal(signum: int, frame: Any) -> None:
         if w.closed:
             continue
         if w._lock.acquire(blocking=False):
-            w._owner = threading.get_ident()
-            try:
-                w._closed_quietly = True
-                w._close_locked()
-            finally:
-                w._owner = None
-                w._lock.release()
+            _close_held(w)
             continue
         owner = w._owner
         if owner is not None and owner != main:
             # another thread is inside the writer: wait for it (it cannot wait for us)
             if w._lock.acquire(timeout=5.0):
-                w._owner = threading.get_ident()
-                try:
-                    w._closed_quietly = True
-                    w._close_locked()
-                finally:
-                    w._owner = None
-                    w._lock.release()
+                _close_held(w)
                 continue
         # the interrupted main thread holds the writer: close when it lets go
         w._pending_close = True
@@ -1134,6 +1123,19 @@ def _on_signal(signum: int, frame: Any) -> None:
         _SIG.pending = signum
         return
     _hand_on_signal(signum)
+
+
+def _close_held(w: BagWriter) -> None:
+    """Close ``w`` whose lock the caller has just acquired; never raises."""
+    w._owner = threading.get_ident()
+    try:
+        w._closed_quietly = True
+        w._close_locked()
+    except Exception as exc:   # the signal must still be handed on
+        print(f'fo_robot_sim.bag: closing {w.path} on signal failed: {exc!r}', file=sys.stderr)
+    finally:
+        w._owner = None
+        w._lock.release()
 
 
 def _deferred_signal_close(w: BagWriter) -> None:
@@ -1275,9 +1277,17 @@ def _scan(path: Path, result: _ScanResult) -> Iterator[List[Any]]:
     """Yield lists of Schema/Channel/Message records (one list per chunk or top-level record)
     up to the last complete, valid chunk. Fills ``result``."""
     with open(path, 'rb') as f:
-        buf = f.read()
-    if buf[:8] != MCAP_MAGIC:
-        raise ValueError(f'{path}: not an MCAP file')
+        size = os.fstat(f.fileno()).st_size
+        if size < 8 or f.read(8) != MCAP_MAGIC:
+            raise ValueError(f'{path}: not an MCAP file')
+        buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    try:
+        yield from _scan_buffer(buf, result)
+    finally:
+        buf.close()
+
+
+def _scan_buffer(buf, result: _ScanResult) -> Iterator[List[Any]]:
     result.valid_bytes = 8
     for opcode, body, end in _iter_records(buf, 8):
         try:
