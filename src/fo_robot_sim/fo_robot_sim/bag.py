@@ -56,21 +56,22 @@ from mcap.opcode import Opcode
 
 try:  # pragma: no cover - version lookup only
     from importlib.metadata import version as _pkg_version
-    _MCAP_VERSION = _pkg_version('mcap')
+    _VERSION = _pkg_version('fo_robot_sim')
 except Exception:  # pragma: no cover
-    _MCAP_VERSION = '?'
+    _VERSION = '0'
 
 __all__ = [
     'BagWriter', 'BagClosedError', 'read_bag', 'read_bag_raw', 'recover', 'RecoverResult',
     'load_metadata', 'install_signal_handlers', 'message_definition', 'type_description_hash',
-    'type_name_of', 'exact_cdr', 'message_class', 'qos_profile', 'qos_yaml', 'DEFAULT_QOS', 'METADATA_VERSION',
+    'type_name_of', 'exact_cdr', 'message_class', 'qos_profile', 'qos_yaml', 'DEFAULT_QOS',
+    'METADATA_VERSION', 'uninstall_signal_handlers',
 ]
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 METADATA_VERSION = 9           # rosbag2 Jazzy
 ROS_DISTRO = 'jazzy'
 PROFILE = 'ros2'
-LIBRARY = f'fo-ros fo_robot_sim.bag; mcap-python/{_MCAP_VERSION}'
+LIBRARY = f'fo-ros fo_robot_sim.bag {_VERSION}'
 SEPARATOR = '=' * 80
 INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
 
@@ -126,7 +127,8 @@ def _share_dirs(pkg: str) -> List[Path]:
         out.append(Path(get_package_share_directory(pkg)))
     except Exception:
         pass
-    for prefix in (sys.prefix, sys.base_prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+    ament = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+    for prefix in (sys.prefix, sys.base_prefix, *ament):
         if prefix:
             out.append(Path(prefix) / 'share' / pkg)
     try:
@@ -754,13 +756,6 @@ class _McapFile:
 # --------------------------------------------------------------------------------------------
 # BagWriter
 # --------------------------------------------------------------------------------------------
-
-def _lib_version() -> str:
-    try:
-        return _pkg_version('fo_robot_sim')
-    except Exception:
-        return '0'
-
 
 class BagWriter:
     """Write a rosbag2-compatible MCAP bag directory ``path_dir`` (= ``bags/<name>``).
