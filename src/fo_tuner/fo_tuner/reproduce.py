@@ -1,0 +1,267 @@
+"""``fo-reproduce`` / ``ros2 run fo_tuner reproduce``: the paper end to end, with one command.
+
+Steps (``--steps``, default all, each can run alone on the files of the previous ones):
+
+``tune``
+    PID, FOPID, PTID and FOPTID tuned by GWO-PSO with the paper's protocol (``fo-tune``: 10 runs x
+    100 iterations x 30 candidates, J_ITAE on the tuning trajectory, friction off), results in
+    ``<out>/tuning/`` (``results.json``, CSV tables, checkpoints: a killed job resumes).
+``tests``
+    The paper's four tests with the best gains of each type: (a) the tuning trajectory, (b) the
+    different trajectory, (c) the Eq. 31 disturbance, (d) the Table 2 friction.  Each best-gain
+    episode runs through the ROS 2 node graph in lockstep (``--evaluator graph``, the default) and
+    is recorded as a bag under ``<bags>/<prefix>_<test>_<ctype>/``; every run's best gains are also
+    evaluated by the fast engine (the statistics of the claims need all runs).  The graph's metrics
+    are checked against the engine's (same step code, so they agree to rounding).  Output:
+    ``<out>/tests/tests.json`` and ``series_<test>_<ctype>.npz``.
+``report``
+    ``<out>/report/index.html`` and ``index.md`` with figures and tables (:mod:`fo_tuner.report`),
+    the time series read back from the bags when they exist (else from the NPZ files).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+STEPS = ('tune', 'tests', 'report')
+#: test name -> (trajectory, friction, disturbance)
+TEST_SPECS = {
+    'tuning': ('circle', False, False),
+    'trajectory': ('figure_eight', False, False),
+    'disturbance': ('circle', False, True),
+    'friction': ('circle', True, False),
+}
+TEST_ORDER = ('tuning', 'trajectory', 'disturbance', 'friction')
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog='fo-reproduce', description=__doc__.split('\n\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--runs', type=int, default=10, help='independent runs per controller type (10)')
+    p.add_argument('--iterations', type=int, default=100, help='optimiser iterations (100)')
+    p.add_argument('--population', type=int, default=30, help='population size (30)')
+    p.add_argument('--seed', type=int, default=0, help='root seed (0)')
+    p.add_argument('--out', default='out', help='output folder (out/)')
+    p.add_argument('--controllers', default='PID,FOPID,PTID,FOPTID')
+    p.add_argument('--optimizer', default='gwo-pso', choices=('gwo-pso', 'gwo', 'pso'))
+    p.add_argument('--duration', type=float, default=None,
+                   help='episode length in s (default: the trajectories\' own, 12 s)')
+    p.add_argument('--jobs', type=int, default=2, help='tuning processes (2)')
+    p.add_argument('--steps', default=','.join(STEPS), help='comma list of tune,tests,report')
+    p.add_argument('--evaluator', default='graph', choices=('graph', 'engine'),
+                   help='run the best-gain test episodes through the ROS 2 graph (default) or the engine')
+    p.add_argument('--bags', default='bags', help='folder for the test bags (bags/)')
+    p.add_argument('--bag-prefix', default='reproduce', help='bag name prefix')
+    p.add_argument('--quiet', action='store_true')
+    return p
+
+
+def _log(msg, quiet=False):
+    if not quiet:
+        sys.stderr.write('[fo-reproduce] %s\n' % msg)
+        sys.stderr.flush()
+
+
+# ------------------------------------------------------------------------------------------------
+def step_tune(args):
+    from . import cli
+
+    argv = ['--controllers', args.controllers, '--runs', str(args.runs), '--iterations', str(args.iterations),
+            '--population', str(args.population), '--seed', str(args.seed), '--optimizer', args.optimizer,
+            '--out', str(Path(args.out) / 'tuning'), '--jobs', str(args.jobs)]
+    if args.duration is not None:
+        argv += ['--duration', str(args.duration)]
+    if args.quiet:
+        argv.append('--quiet')
+    rc = cli.main(argv)
+    if rc != 0:
+        raise SystemExit(rc)
+
+
+def load_results(out):
+    path = Path(out) / 'tuning' / 'results.json'
+    if not path.is_file():
+        raise SystemExit('fo-reproduce: %s not found: run the tune step first (--steps tune)' % path)
+    with open(path) as f:
+        return json.load(f)
+
+
+def _spec(results, test):
+    from .episode import EpisodeSpec
+
+    s = results['settings']
+    traj, friction, dist = TEST_SPECS[test]
+    kw = {}
+    for k_spec, k_set in (('oustaloup_N', 'oustaloup_N'), ('wb', 'wb'), ('wh', 'wh'), ('duration', 'duration')):
+        if s.get(k_set) is not None:
+            kw[k_spec] = s[k_set]
+    return EpisodeSpec(trajectory=traj, friction=friction, disturbance=dist, **kw)
+
+
+def _metrics(res, i):
+    return {'itae': float(res.itae[i]), 'iae': float(res.iae[i]), 'ise': float(res.ise[i]),
+            'itse': float(res.itse[i]), 'mae': res.mae[i].tolist(), 'rms': res.rms_torque[i].tolist(),
+            'diverged': bool(res.diverged[i]), 'cost': float(res.cost('itae')[i])}
+
+
+def _rel(a, b):
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)))
+
+
+def step_tests(args):
+    from .episode import evaluate, episode_data
+
+    results = load_results(args.out)
+    tdir = Path(args.out) / 'tests'
+    tdir.mkdir(parents=True, exist_ok=True)
+    doc = {'evaluator': args.evaluator, 'tests': {}, 'per_run': {}, 'parity': {}, 'bags': {},
+           'specs': {}}
+    graph = None
+    if args.evaluator == 'graph':
+        from . import graph_eval as graph
+    for test in TEST_ORDER:
+        spec = _spec(results, test)
+        data = episode_data(spec)
+        doc['specs'][test] = spec.to_dict()
+        doc['tests'][test] = {}
+        doc['per_run'][test] = {}
+        for ctype, c in results['controllers'].items():
+            X = np.array([r['best_x'] for r in c['runs']], float)
+            res = evaluate(spec, ctype, X, data=data)
+            doc['per_run'][test][ctype] = [_metrics(res, i) for i in range(len(res))]
+            best = int([r['run'] for r in c['runs']].index(c['best_run']))
+            x = X[best]
+            engine_m = doc['per_run'][test][ctype][best]
+            series_path = tdir / ('series_%s_%s.npz' % (test, ctype))
+            if graph is not None:
+                name = '%s_%s_%s' % (args.bag_prefix, test, ctype)
+                _log('test %-11s %-6s through the ROS 2 graph (lockstep), bag %s/%s/' % (
+                    test, ctype, args.bags, name), args.quiet)
+                g = graph.evaluate_in_graph(ctype, x, trajectory=spec.trajectory, friction=spec.friction,
+                                            disturbance=spec.disturbance, duration=spec.duration,
+                                            record=name, bag_dir=args.bags,
+                                            oustaloup=(spec.oustaloup_N, spec.wb, spec.wh))
+                m = {k: g[k] for k in ('itae', 'iae', 'ise', 'itse')}
+                m['mae'] = list(g['mae'])
+                m['rms'] = list(g.get('rms', g.get('rms_torque')))
+                m['diverged'] = bool(g.get('diverged', False))
+                doc['parity'][test + '/' + ctype] = {
+                    'itae_rel': _rel(m['itae'], engine_m['itae']), 'mae_rel': _rel(m['mae'], engine_m['mae'])}
+                doc['bags'][test + '/' + ctype] = str(Path(args.bags) / name)
+                series = {'t': np.asarray(g['t']), 'q': np.asarray(g['q']), 'q_ref': np.asarray(g['q_ref']),
+                          'u': np.asarray(g['u'])}
+            else:
+                _log('test %-11s %-6s fast engine' % (test, ctype), args.quiet)
+                r1 = evaluate(spec, ctype, x[None], record=True, data=data)
+                m = _metrics(r1, 0)
+                series = {'t': r1.t, 'q': r1.q[0], 'q_ref': data.qref, 'u': r1.u[0]}
+            doc['tests'][test][ctype] = {'metrics': m}
+            np.savez_compressed(series_path, **series)
+    with open(tdir / 'tests.json', 'w') as f:
+        json.dump(doc, f, indent=1)
+    if doc['parity']:
+        worst = max(max(v.values()) for v in doc['parity'].values())
+        _log('graph vs engine: largest relative difference of J_ITAE / MAE %.2e' % worst, args.quiet)
+    return doc
+
+
+def _series_for(args, tests_doc, test, ctype):
+    """The time series of a test episode: from its bag when it exists, else from the NPZ file."""
+    bag = tests_doc.get('bags', {}).get(test + '/' + ctype)
+    if bag and Path(bag).exists():
+        try:
+            from . import graph_eval
+
+            return graph_eval.series_from_bag(bag)
+        except Exception as exc:  # a damaged bag must not lose the report: fall back, and say so
+            _log('could not read %s (%s); using the NPZ series' % (bag, exc), args.quiet)
+    z = np.load(Path(args.out) / 'tests' / ('series_%s_%s.npz' % (test, ctype)))
+    return {k: z[k] for k in z.files}
+
+
+def report_data(args):
+    """Assemble :func:`fo_tuner.report.build_report`'s input from the results and test files."""
+    from fo_robot_sim import Arm
+    from fo_robot_sim.kinematics import fk
+
+    results = load_results(args.out)
+    with open(Path(args.out) / 'tests' / 'tests.json') as f:
+        tests = json.load(f)
+    arm = Arm.rx60()
+    s = dict(results['settings'])
+    if tests.get('evaluator') == 'graph':
+        s['bags'] = args.bags
+    data = {'settings': s, 'types': {}, 'tests': {}, 'per_run': tests['per_run']}
+    for ctype, c in results['controllers'].items():
+        runs = []
+        for r in c['runs']:
+            runs.append({'cost': r['cost'], 'history': r['convergence'],
+                         'params': [[g[k] for k in c['param_names']] for g in r['gains']]})
+        data['types'][ctype] = {'param_names': c['param_names'], 'runs': runs,
+                                'best_run': [r['run'] for r in c['runs']].index(c['best_run'])}
+    for test, per in tests['tests'].items():
+        data['tests'][test] = {}
+        for ctype, v in per.items():
+            ser = _series_for(args, tests, test, ctype)
+            ser['x'] = fk(ser['q'], arm)
+            ser['x_ref'] = fk(ser['q_ref'], arm)
+            data['tests'][test][ctype] = {'metrics': v['metrics'], 'series': ser}
+    return data
+
+
+def step_report(args):
+    from . import report
+
+    data = report_data(args)
+    rdir = Path(args.out) / 'report'
+    out = report.build_report(data, str(rdir))
+    return out
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    steps = [s.strip() for s in args.steps.split(',') if s.strip()]
+    bad = [s for s in steps if s not in STEPS]
+    if bad:
+        raise SystemExit('fo-reproduce: unknown step(s) %s (choose from %s)' % (bad, ','.join(STEPS)))
+    t0 = time.perf_counter()
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    if 'tune' in steps:
+        _log('step 1/3: tuning (%s x %d runs x %d iterations x %d)' % (
+            args.controllers, args.runs, args.iterations, args.population), args.quiet)
+        step_tune(args)
+    if 'tests' in steps:
+        _log('step 2/3: robustness tests (%s)' % ', '.join(TEST_ORDER), args.quiet)
+        step_tests(args)
+    rep = None
+    if 'report' in steps:
+        _log('step 3/3: report', args.quiet)
+        rep = step_report(args)
+    wall = time.perf_counter() - t0
+    out = Path(args.out).resolve()
+    print('\nfo-reproduce finished in %.1f s' % wall)
+    print('  tuning results : %s' % (out / 'tuning' / 'results.json'))
+    print('  test results   : %s' % (out / 'tests' / 'tests.json'))
+    if rep is not None:
+        print('  report         : %s  (also index.md)' % (out / 'report' / 'index.html'))
+        for c in rep['claims']:
+            print('    %-5s %-13s %s' % (c['id'], 'CONFIRMED' if c['confirmed'] else 'not confirmed', c['claim']))
+    bags = Path(args.bags).resolve()
+    print('  bags           : %s/%s_*/  (MCAP + metadata.yaml)' % (bags, args.bag_prefix))
+    print('Open a bag in Foxglove: File > Open local file(s) > <bag>/<bag>_0.mcap, then Layout > Import '
+          'from file > %s' % (Path(__file__).resolve().parents[3] / 'foxglove' / 'fo_ros_layout.json'
+                              if (Path(__file__).resolve().parents[3] / 'foxglove').exists()
+                              else 'foxglove/fo_ros_layout.json (in the fo-ros repository)'))
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
