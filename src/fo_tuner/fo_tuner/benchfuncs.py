@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = [
     "sphere", "rosenbrock", "rastrigin", "ackley",
-    "Benchmark", "BENCHMARKS", "get", "shifted",
+    "Benchmark", "BENCHMARKS", "get", "shifted", "shifted_instance",
 ]
 
 
@@ -111,3 +111,17 @@ def shifted(fn: Callable[[np.ndarray], np.ndarray], offset) -> Callable[[np.ndar
 
     g.__name__ = f"shifted_{getattr(fn, '__name__', 'fn')}"
     return g
+
+
+def shifted_instance(bench: Benchmark | str, dim: int, frac: float = 0.4, seed: int = 12345):
+    """A reproducible shifted copy of ``bench`` in ``dim`` dimensions.
+
+    The offset is ``U(-frac, frac) * (high - low)`` per coordinate (``numpy.random.default_rng(seed)``),
+    so with the default ``frac = 0.4`` the optimum stays inside the domain (for Rosenbrock,
+    ``1 + 0.4 * 60 = 25 < 30``). Returns ``(fn, x_opt)``; the minimum is still ``bench.f_opt``."""
+    b = get(bench) if isinstance(bench, str) else bench
+    off = np.random.default_rng(seed).uniform(-frac, frac, dim) * (b.high - b.low)
+    x_opt = b.optimum(dim) + off
+    if np.any(x_opt < b.low) or np.any(x_opt > b.high):
+        raise ValueError("shift moves the optimum outside the domain; use a smaller frac")
+    return shifted(b.fn, off), x_opt

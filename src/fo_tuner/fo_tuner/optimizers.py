@@ -346,13 +346,16 @@ class Optimizer:
 
     def _clip(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip to the box; returns (clipped X, mask of clipped coordinates)."""
-        Xc = np.clip(X, self.lower, self.upper)
+        Xc = np.minimum(np.maximum(X, self.lower), self.upper)
         return Xc, Xc != X
 
     def _update_leaders(self, X: np.ndarray, f: np.ndarray) -> None:
         """alpha, beta, delta := the 3 best distinct finite positions among the incumbents and X."""
-        cx = np.concatenate([self.L, X])
-        cf = np.concatenate([self.Lf, f])
+        new = np.flatnonzero(f < self.Lf[N_LEADERS - 1])  # only these can enter (all inf -> none)
+        if new.size == 0:
+            return
+        cx = np.concatenate([self.L, X[new]])
+        cf = np.concatenate([self.Lf, f[new]])
         order = np.argsort(cf, kind="stable")  # incumbents first on ties
         keep: list[int] = []
         for i in order:
@@ -363,8 +366,6 @@ class Optimizer:
             keep.append(int(i))
             if len(keep) == N_LEADERS:
                 break
-        if not keep:
-            return
         L = np.empty_like(self.L)
         Lf = np.full(N_LEADERS, np.inf)
         L[: len(keep)] = cx[keep]
@@ -379,12 +380,19 @@ class Optimizer:
         leader: A_j = a (2 r1 - 1) (Eq. 24), C_j = 2 r2 (Eq. 25), D_j = |C_j X_j* - X| (Eq. 26),
         X_j = X_j* - A_j D_j (Eq. 27); X(k+1) = (X_1 + X_2 + X_3) / 3 (Eq. 28)."""
         r = self.rng.random((2, N_LEADERS) + X.shape)
-        A = a * (2.0 * r[0] - 1.0)
-        C = 2.0 * r[1]
         Ld = self.L[:, None, :]
-        D = np.abs(C * Ld - X)
-        Xj = Ld - A * D
-        return (Xj[0] + Xj[1] + Xj[2]) / 3.0
+        # X_j = L_j - a (2 r1 - 1) |2 r2 L_j - X|, in place on the random buffers
+        A = r[0]
+        A *= 2.0 * a
+        A -= a
+        D = r[1]
+        D *= 2.0
+        D *= Ld
+        D -= X
+        np.abs(D, out=D)
+        D *= A
+        np.subtract(Ld, D, out=D)
+        return (D[0] + D[1] + D[2]) / 3.0
 
     # ---------------------------------------------------------------- checkpoints
     def _config(self) -> dict:
@@ -490,6 +498,12 @@ class _VelocityMixin:
 
     _ARRAYS = Optimizer._ARRAYS + ("V", "P", "Pf")
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.V = np.empty((0, self.dim))   # velocities
+        self.P = np.empty((0, self.dim))   # personal best positions
+        self.Pf = np.empty(0)              # personal best costs
+
     def _vmax(self) -> np.ndarray:
         return self.constants["vmax_frac"] * self.span
 
@@ -519,7 +533,7 @@ class _VelocityMixin:
              + np.where(has_p, c["c1"] * r[0] * (self.P - X), 0.0)
              + c["c2"] * r[1] * (G - X))
         vmax = self._vmax()
-        return np.clip(V, -vmax, vmax)
+        return np.minimum(np.maximum(V, -vmax), vmax)
 
     def _pso_position(self, X: np.ndarray, V: np.ndarray) -> dict:
         """Eq. 21 and the absorbing walls: x += v, clip, zero the velocity of clipped coordinates."""
@@ -556,62 +570,75 @@ class GWOPSO(_VelocityMixin, Optimizer):
 
     Fig. 8, per iteration: GWO moves every wolf; the three best agents are alpha, beta, delta;
     PSO runs with the best values found by GWO; PSO's positions go back to GWO. Evaluating the GWO
-    positions and then the PSO positions would cost two populations per iteration. Here the
-    iteration ``k -> k + 1`` is::
+    positions and then the PSO positions would cost two populations per iteration; the budget
+    rule is one. So the iteration ``k -> k + 1`` is one combined move, evaluated once::
 
-        a = a(k), w = w(k)                                  # schedules, module doc
-        Y  = clip(GWO move of X(k) towards alpha, beta, delta)          # Eqs. 24-28
-        V  = clamp(w V + c1 r1 (P - Y) + c2 r2 (alpha - Y), vmax)      # Eq. 20 on GWO's positions
-        X(k+1) = clip(Y + V); V := 0 where clipped                      # Eq. 21, absorbing walls
+        a = a(k), w = w(k)                                    # schedules, module doc
+        Y = clip(GWO move of X(k) towards alpha, beta, delta)          # Eqs. 24-28
+        V = clamp(w V + c1 r1 (P - X(k)) + c2 r2 (alpha - X(k)), vmax) # Eq. 20
+        X(k+1) = clip(Y + V);  V := 0 where clipped                    # Eq. 21 from Y
         evaluate X(k+1) once; update P (personal bests) and alpha, beta, delta
 
-    i.e. the PSO step starts from the positions GWO produced (not evaluated), with the GWO leaders
-    as the best-known points: alpha is the social attractor (gbest), and every agent's personal
-    best P is the best position it has itself evaluated. The leaders used by the GWO move are
-    those of the latest evaluation (best three distinct positions seen so far), which is what
-    "obtain the three best search agents" can mean without a second evaluation. The evaluated,
-    PSO-moved positions are the wolves of the next GWO move ("return to GWO"), and their costs
-    update the leaders and the personal bests.
+    * "the three best": alpha, beta, delta are the three best distinct positions evaluated so far
+      (the GWO positions Y are not evaluated, so the leaders are those of the latest evaluation).
+    * "PSO using the best values found by GWO": PSO's best-known points are GWO's: gbest is alpha;
+      pbest P_i is the best position agent i has itself evaluated (agents are wolves and
+      particles at once, so a wolf's history is the particle's).
+    * The PSO velocity (Eq. 20) is formed at the agent's last *evaluated* position X(k), where the
+      memory terms (P - X, alpha - X) are measured against known costs, and the position update
+      (Eq. 21) starts from GWO's position Y: PSO runs on the positions GWO produced. The PSO
+      positions X(k+1) are the wolves of the next GWO move ("return to GWO").
 
+    ``pso_at = "gwo"`` forms the Eq. 20 differences at Y instead (``P - Y``, ``alpha - Y``), the
+    literal "PSO step from GWO's positions"; on the benchmark set of
+    ``benchmarks/bench_optimizers.py`` it was clearly worse (it pulls the wolves back into the
+    leaders' hull, losing diversity), so it is kept only for comparison.
     ``social = "leaders"`` replaces the single social term by one towards each leader,
-    ``(c2 / 3) sum_j r_j (X_j* - Y)`` (same expected pull, Singh & Singh 2017 style).
+    ``(c2 / 3) sum_j r_j (X_j* - X)`` (same expected pull, in the spirit of Singh & Singh 2017).
 
-    Constants (defaults chosen on the benchmark set, see ``benchmarks/bench_optimizers.py``):
+    Constants (PSO ones chosen on the benchmark set with seeds other than the tests', over
+    w in {0.3..0.9} -> {0, 0.2, 0.4, 0.5}, c1, c2 in {0.25, 0.5, 1}, vmax_frac in {0.05..1}):
       ``a_start = 2.0``, ``a_end = 0.0``: GWO's ``a`` as in :class:`GWO`;
       ``w_start = 0.5``, ``w_end = 0.2``: PSO inertia weight schedule inside the hybrid;
-      ``c1 = 0.5``, ``c2 = 0.5``: PSO learning factors inside the hybrid (Singh & Singh's 0.5);
+      ``c1 = 0.5``, ``c2 = 0.5``: PSO learning factors inside the hybrid (the value Singh &
+      Singh 2017 use; the plain-PSO phi = 2 on top of the GWO move overshoots and diverges to
+      the walls);
       ``vmax_frac = 0.1``: velocity clamp as a fraction of the box width;
-      ``social = "alpha"``.
+      ``pso_at = "evaluated"``, ``social = "alpha"``.
     """
 
     name = "gwo-pso"
     DEFAULTS = {"a_start": 2.0, "a_end": 0.0, "w_start": 0.5, "w_end": 0.2,
-                "c1": 0.5, "c2": 0.5, "vmax_frac": 0.1, "social": "alpha"}
+                "c1": 0.5, "c2": 0.5, "vmax_frac": 0.1, "pso_at": "evaluated", "social": "alpha"}
 
     def _check_constants(self, c: dict) -> dict:
         c = super()._check_constants(c)
         if c["social"] not in ("alpha", "leaders"):
             raise ValueError(f"social must be 'alpha' or 'leaders', got {c['social']!r}")
+        if c["pso_at"] not in ("evaluated", "gwo"):
+            raise ValueError(f"pso_at must be 'evaluated' or 'gwo', got {c['pso_at']!r}")
         return c
 
     def _propose(self, k: int) -> dict:
         a = self._sched("a_start", "a_end", k)
         w = self._sched("w_start", "w_end", k)
         Y, _ = self._clip(self._gwo_move(self.X, a))
+        Z = self.X if self.constants["pso_at"] == "evaluated" else Y
         if self.constants["social"] == "alpha":
-            V = self._pso_velocity(Y, w, self.L[0])
+            V = self._pso_velocity(Z, w, self.L[0])
         else:
-            V = self._pso_velocity_leaders(Y, w)
+            V = self._pso_velocity_leaders(Z, w)
         return self._pso_position(Y, V)
 
     def _pso_velocity_leaders(self, X: np.ndarray, w: float) -> np.ndarray:
         c = self.constants
         r = self.rng.random((1 + N_LEADERS,) + X.shape)
         has_p = np.isfinite(self.Pf)[:, None]
-        soc = sum(r[1 + j] * (self.L[j] - X) for j in range(N_LEADERS)) * (c["c2"] / N_LEADERS)
-        V = w * self.V + np.where(has_p, c["c1"] * r[0] * (self.P - X), 0.0) + soc
+        soc = (r[1] * (self.L[0] - X) + r[2] * (self.L[1] - X) + r[3] * (self.L[2] - X))
+        V = (w * self.V + np.where(has_p, c["c1"] * r[0] * (self.P - X), 0.0)
+             + (c["c2"] / N_LEADERS) * soc)
         vmax = self._vmax()
-        return np.clip(V, -vmax, vmax)
+        return np.minimum(np.maximum(V, -vmax), vmax)
 
 
 # ----------------------------------------------------------------------------- factory
