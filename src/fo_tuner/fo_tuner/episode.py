@@ -49,7 +49,7 @@ from . import metrics as _m
 __all__ = [
     "LANES", "EpisodeSpec", "EpisodeData", "EpisodeResult", "episode_data",
     "validate_params", "controller_arrays", "run_episode", "evaluate", "evaluate_arrays",
-    "make_objective", "default_speed_limits",
+    "make_objective", "default_speed_limits", "warmup",
 ]
 
 #: Candidates per SIMD chunk of the engine (8 doubles = one AVX-512 register).
@@ -219,29 +219,16 @@ def episode_data(spec: EpisodeSpec | None = None, trajectory=None) -> EpisodeDat
 # Controller arrays
 
 def validate_params(ctype, params) -> np.ndarray:
-    """Check a parameter batch and return it as float64 (B, 3*P). Raises ValueError when bad."""
-    from fo_controllers.laws import CONTROLLER_TYPES, candidate_bounds
+    """Check a parameter batch and return it as float64 (B, 3*P).
+
+    Raises ValueError (before anything runs) for an unknown type, a wrong shape, and any NaN,
+    infinite or out-of-bounds value (``fo_controllers.laws.normalize_params`` names candidate,
+    joint, parameter and range)."""
+    from fo_controllers.laws import CONTROLLER_TYPES, normalize_params
     if ctype not in CONTROLLER_TYPES:
         raise ValueError(f"unknown controller type {ctype!r}; choose one of {CONTROLLER_TYPES}")
-    lo, _ = candidate_bounds(ctype)
-    dim = int(np.asarray(lo).size)
-    try:
-        x = np.array(params, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{ctype} parameters must be numbers: {exc}") from None
-    if x.ndim == 1 or (x.ndim == 2 and x.shape == (3, dim // 3)):
-        x = x.reshape(1, -1)
-    elif x.ndim == 3:
-        x = x.reshape(x.shape[0], -1)
-    if x.ndim != 2 or x.shape[1] != dim:
-        raise ValueError(f"{ctype} expects {dim} parameters per candidate "
-                         f"(3 joints x {dim // 3}), got shape {np.shape(params)}")
-    bad = ~np.isfinite(x)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{ctype} parameters must be finite: candidate {i}, entry {j} "
-                         f"(joint {j // (dim // 3) + 1}) is {x[i, j]!r}")
-    return x
+    p = normalize_params(ctype, params)
+    return np.ascontiguousarray(p.reshape(p.shape[0], -1))
 
 
 def controller_arrays(spec: EpisodeSpec, ctype, params):
@@ -582,6 +569,14 @@ def evaluate(spec: EpisodeSpec | None, ctype, params, record=False, data: Episod
     coef, state = controller_arrays(spec, ctype, params)
     sums, nd, alive, rec = evaluate_arrays(data, coef, state, record)
     return _result(data, sums, nd, alive, rec)
+
+
+def warmup():
+    """Compile the engine, or load it from numba's on-disk cache (a 2-step episode)."""
+    spec = EpisodeSpec(duration=0.002)
+    x = np.zeros((1, 9))
+    x[0, 0::3] = 1.0
+    evaluate(spec, "PID", x)
 
 
 def make_objective(spec: EpisodeSpec | None, ctype, objective="itae"):

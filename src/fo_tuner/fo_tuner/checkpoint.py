@@ -1,0 +1,118 @@
+"""Checkpoint and run files of a tuning, written atomically so that SIGKILL never corrupts them.
+
+Layout of an output folder ``<out>``::
+
+    <out>/checkpoints/<ctype>_run<r>.json   after every iteration: the optimiser's state_dict()
+                                            plus the run's identity (see ``checkpoint_doc``)
+    <out>/runs/<ctype>_run<r>.json          when the run is complete: its final record
+    <out>/results.json, table1.csv, runs.csv, convergence.csv   (fo_tuner.results)
+
+Every file is written to a temporary file in the same folder, flushed, fsync'ed and moved into
+place with ``os.replace``, so a reader (or a resumed tuning) sees either the previous or the new
+content, never a partial one. Floats go through ``repr`` (exact round trip); non-finite floats
+are stored as ``{"__float__": "inf"}`` so the files are strict JSON.
+
+A run is identified by ``run_key`` (a hash of every setting that changes its result: optimiser,
+population, iterations, objective, seed, episode spec, controller type, run index); a resumed
+tuning only reuses files whose key matches and refuses (``CheckpointMismatch``) otherwise.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CHECKPOINT_FORMAT", "RUN_FORMAT", "CheckpointMismatch", "to_jsonable", "from_jsonable",
+    "dumps", "atomic_write_json", "atomic_write_text", "read_json", "checkpoint_path",
+    "run_path", "run_key",
+]
+
+CHECKPOINT_FORMAT = "fo_tuner.checkpoint/1"
+RUN_FORMAT = "fo_tuner.run/1"
+
+
+class CheckpointMismatch(RuntimeError):
+    """An output folder holds files of a tuning made with different settings."""
+
+
+def to_jsonable(obj: Any) -> Any:
+    """numpy arrays -> lists, numpy scalars -> Python, non-finite floats -> {"__float__": ...}."""
+    if isinstance(obj, dict):
+        if "__ndarray__" in obj:            # already encoded by fo_tuner.optimizers
+            return obj
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return {"__float__": repr(obj)}
+    return obj
+
+
+def from_jsonable(obj: Any) -> Any:
+    """Inverse of :func:`to_jsonable` for the float markers (arrays stay lists)."""
+    if isinstance(obj, dict):
+        if "__float__" in obj and len(obj) == 1:
+            return float(obj["__float__"])
+        if "__ndarray__" in obj:
+            return obj
+        return {k: from_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [from_jsonable(v) for v in obj]
+    return obj
+
+
+def dumps(obj: Any, indent=None) -> str:
+    return json.dumps(to_jsonable(obj), allow_nan=False, indent=indent)
+
+
+def atomic_write_text(path, text: str) -> None:
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-" + os.path.basename(path) + ".", dir=d)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_write_json(path, obj: Any, indent=None) -> None:
+    """Write ``obj`` as strict JSON atomically (temporary file + fsync + os.replace)."""
+    atomic_write_text(path, dumps(obj, indent=indent))
+
+
+def read_json(path) -> Any:
+    with open(path) as fh:
+        return from_jsonable(json.load(fh))
+
+
+def checkpoint_path(out, ctype: str, run: int) -> Path:
+    return Path(out) / "checkpoints" / f"{ctype}_run{int(run)}.json"
+
+
+def run_path(out, ctype: str, run: int) -> Path:
+    return Path(out) / "runs" / f"{ctype}_run{int(run)}.json"
+
+
+def run_key(run_settings: dict, ctype: str, run: int) -> str:
+    """Stable hash of what determines run ``run`` of ``ctype`` (see module docstring)."""
+    doc = {"settings": run_settings, "ctype": ctype, "run": int(run)}
+    return hashlib.sha256(json.dumps(to_jsonable(doc), sort_keys=True).encode()).hexdigest()[:20]

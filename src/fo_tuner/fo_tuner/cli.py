@@ -1,0 +1,515 @@
+"""``fo-tune`` (= ``ros2 run fo_tuner tune``): the paper's tuning protocol (Section 4).
+
+Defaults are the paper's protocol: all four controller types, 10 independent runs each, GWO-PSO
+with 100 iterations and a population of 30, bounds from ``candidate_bounds``, J_ITAE (Eq. 29) on
+the tuning trajectory ('circle'), friction and disturbance off. Every run costs
+``population * (iterations + 1)`` episodes (the initial population, then one per iteration).
+
+Seeds: run ``r`` of controller type ``c`` uses the integer seed drawn from
+``numpy.random.SeedSequence(entropy=--seed, spawn_key=(CONTROLLER_TYPES.index(c), r))``, so a
+run's result depends neither on scheduling, on ``--jobs`` nor on which other types or runs are
+tuned alongside it.
+
+Checkpoints: after every iteration ``<out>/checkpoints/<ctype>_run<r>.json`` (the optimiser's
+``state_dict``, atomic write); a complete run leaves ``<out>/runs/<ctype>_run<r>.json``. Starting
+again with the same ``--out`` (after a crash, SIGKILL included) keeps the complete runs, resumes
+the others from their last checkpoint and ends with exactly the numbers of an uninterrupted
+tuning. ``--fresh`` discards what the folder holds.
+
+Runs are spread over ``--jobs`` processes ('spawn'), each with ``cores // jobs`` numba threads.
+
+Outputs (``--out``, default ``results/``): ``results.json`` (settings, versions, gains, costs,
+metrics of each run's best, per-iteration convergence of every run, timing), ``table1.csv``
+(the paper's Table 1: best gains and MAE per joint), ``runs.csv`` (one row per run) and
+``convergence.csv`` (best cost after every iteration of every run). The tables are printed too.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import queue as _queue
+import shutil
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import checkpoint as ck
+from .metrics import OBJECTIVES
+
+__all__ = ["main", "build_parser", "settings_from_args", "run_settings", "derive_seed",
+           "tune_run", "tune", "spec_from_settings", "Progress", "OPTIMIZER_NAMES"]
+
+OPTIMIZER_NAMES = ("gwo-pso", "gwo", "pso")
+ALL_TYPES = ("PID", "FOPID", "PTID", "FOPTID")
+# keys of the settings that change a run's result (run_key); the rest (controllers, runs, jobs,
+# out, ...) only choose which runs are done and where
+RUN_KEYS = ("optimizer", "population", "iterations", "objective", "seed", "trajectory",
+            "duration", "friction", "disturbance", "dt", "substeps", "oustaloup_N", "wb", "wh",
+            "dq_limit_factor")
+
+
+# ----------------------------------------------------------------------------------------------
+# Settings
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover
+        return max(1, os.cpu_count() or 1)
+
+
+def _controllers(text):
+    from fo_controllers.laws import CONTROLLER_TYPES
+    names = [c.strip() for c in str(text).split(",") if c.strip()]
+    lookup = {c.upper(): c for c in CONTROLLER_TYPES}
+    out = []
+    for n in names:
+        if n.upper() not in lookup:
+            raise argparse.ArgumentTypeError(f"unknown controller {n!r}; choose from "
+                                             f"{','.join(CONTROLLER_TYPES)}")
+        c = lookup[n.upper()]
+        if c not in out:
+            out.append(c)
+    if not out:
+        raise argparse.ArgumentTypeError("no controller given")
+    return out
+
+
+def _band(text):
+    try:
+        parts = [float(v) for v in str(text).replace(":", ",").split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 2 or not (0 < parts[0] < parts[1]) or not all(np.isfinite(parts)):
+        raise argparse.ArgumentTypeError(f"--band wants 'wb,wh' with 0 < wb < wh, got {text!r}")
+    return parts
+
+
+def _positive_int(text):
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return v
+
+
+def _nonneg_int(text):
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return v
+
+
+def _positive_float(text):
+    v = float(text)
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fo-tune",
+        description="Tune PID/FOPID/PTID/FOPTID gains of the RX-60's first three joints by "
+                    "GWO-PSO minimising J_ITAE (the paper's protocol by default).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controllers", type=_controllers, default=list(ALL_TYPES),
+                   help="comma-separated controller types")
+    p.add_argument("--runs", type=_positive_int, default=10, help="independent runs per type")
+    p.add_argument("--iterations", type=_nonneg_int, default=100, help="optimiser iterations")
+    p.add_argument("--population", type=_positive_int, default=30, help="swarm size")
+    p.add_argument("--optimizer", choices=OPTIMIZER_NAMES, default="gwo-pso")
+    p.add_argument("--objective", choices=OBJECTIVES, default="itae")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (SeedSequence entropy)")
+    p.add_argument("--out", default="results", help="output folder (resumes what it holds)")
+    p.add_argument("--jobs", type=_positive_int, default=2, help="worker processes")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="numba threads per process (default: cores // jobs, at least 1)")
+    p.add_argument("--trajectory", default="circle", help="reference: circle | figure_eight")
+    p.add_argument("--duration", type=_positive_float, default=None,
+                   help="episode length in s (default: the trajectory's, 12 s)")
+    p.add_argument("--oustaloup-N", dest="oustaloup_N", type=_positive_int, default=5,
+                   help="Oustaloup order N (2N+1 zeros and poles)")
+    p.add_argument("--band", type=_band, default=[1e-2, 1e2], metavar="WB,WH",
+                   help="Oustaloup band in rad/s")
+    p.add_argument("--friction", action="store_true", help="Table 2 friction on while tuning")
+    p.add_argument("--disturbance", action="store_true", help="Eq. 31 disturbance on while tuning")
+    p.add_argument("--substeps", type=_positive_int, default=1, help="plant substeps per 1 ms")
+    p.add_argument("--fresh", action="store_true",
+                   help="discard checkpoints and runs already in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    return p
+
+
+def settings_from_args(args) -> dict:
+    from .episode import EpisodeSpec
+    spec = EpisodeSpec()
+    return {
+        "controllers": list(args.controllers),
+        "runs": int(args.runs),
+        "iterations": int(args.iterations),
+        "population": int(args.population),
+        "optimizer": str(args.optimizer),
+        "objective": str(args.objective),
+        "seed": int(args.seed),
+        "trajectory": str(args.trajectory),
+        "duration": None if args.duration is None else float(args.duration),
+        "friction": bool(args.friction),
+        "disturbance": bool(args.disturbance),
+        "dt": float(spec.dt),
+        "substeps": int(args.substeps),
+        "oustaloup_N": int(args.oustaloup_N),
+        "wb": float(args.band[0]),
+        "wh": float(args.band[1]),
+        "dq_limit_factor": float(spec.dq_limit_factor),
+        "jobs": int(args.jobs),
+        "threads": None if args.threads is None else int(args.threads),
+        "out": str(args.out),
+    }
+
+
+def run_settings(settings: dict) -> dict:
+    return {k: settings[k] for k in RUN_KEYS}
+
+
+def spec_from_settings(settings: dict):
+    from .episode import EpisodeSpec
+    return EpisodeSpec(trajectory=settings["trajectory"], friction=settings["friction"],
+                       disturbance=settings["disturbance"], dt=settings["dt"],
+                       substeps=settings["substeps"], duration=settings["duration"],
+                       oustaloup_N=settings["oustaloup_N"], wb=settings["wb"], wh=settings["wh"],
+                       dq_limit_factor=settings["dq_limit_factor"])
+
+
+def derive_seed(root_seed: int, ctype: str, run: int) -> int:
+    """The optimiser seed of run ``run`` of ``ctype``: deterministic in (root, type, run)."""
+    from fo_controllers.laws import CONTROLLER_TYPES
+    ss = np.random.SeedSequence(entropy=int(root_seed),
+                                spawn_key=(CONTROLLER_TYPES.index(ctype), int(run)))
+    return int(ss.generate_state(1, dtype=np.uint64)[0])
+
+
+# ----------------------------------------------------------------------------------------------
+# One run
+
+_OBJECTIVES = {}
+
+
+def _objective(settings, ctype):
+    from .episode import make_objective
+    key = (tuple(sorted(run_settings(settings).items())), ctype)
+    f = _OBJECTIVES.get(key)
+    if f is None:
+        f = make_objective(spec_from_settings(settings), ctype, settings["objective"])
+        _OBJECTIVES[key] = f
+    return f
+
+
+def _metrics_of(settings, ctype, x):
+    from .episode import evaluate
+    r = evaluate(spec_from_settings(settings), ctype, np.asarray(x, dtype=np.float64)[None])
+    s = r.summary(0)
+    s["cost"] = float(r.cost(settings["objective"])[0])
+    s["iae_joint"] = r.iae_joint[0].tolist()
+    s["ise_joint"] = r.ise_joint[0].tolist()
+    s["itse_joint"] = r.itse_joint[0].tolist()
+    return s
+
+
+def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
+    """Tune run ``run`` of ``ctype`` (resuming its checkpoint) and return its record.
+
+    ``progress(ctype, run, tells_done, tells_total, best_f)`` is called after every iteration."""
+    from fo_controllers.laws import candidate_bounds, param_names
+    from .optimizers import make_optimizer
+    rs = run_settings(settings)
+    key = ck.run_key(rs, ctype, run)
+    rp = ck.run_path(out, ctype, run)
+    if rp.exists():
+        rec = ck.read_json(rp)
+        if rec.get("run_key") != key:
+            raise ck.CheckpointMismatch(f"{rp} was made with other settings; use another --out "
+                                        f"or --fresh")
+        return rec
+    lo, hi = candidate_bounds(ctype)
+    seed = derive_seed(settings["seed"], ctype, run)
+    opt = make_optimizer(settings["optimizer"], lo, hi, population=settings["population"],
+                         iterations=settings["iterations"], seed=seed)
+    cp = ck.checkpoint_path(out, ctype, run)
+    wall = 0.0
+    if cp.exists():
+        doc = ck.read_json(cp)
+        if doc.get("run_key") != key:
+            raise ck.CheckpointMismatch(f"{cp} was made with other settings; use another --out "
+                                        f"or --fresh")
+        try:
+            opt.load_state_dict(doc["optimizer"])
+        except ValueError as exc:
+            raise ck.CheckpointMismatch(f"{cp}: {exc}") from None
+        wall = float(doc.get("wall_s", 0.0))
+    f = _objective(settings, ctype)
+    total = settings["iterations"] + 1
+    t0 = time.perf_counter()
+    while not opt.done:
+        X = opt.ask()
+        opt.tell(f(X))
+        ck.atomic_write_json(cp, {
+            "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run), "seed": seed,
+            "run_key": key, "settings": rs, "iteration": opt.iteration,
+            "evaluations": opt.evaluations, "wall_s": wall + time.perf_counter() - t0,
+            "optimizer": opt.state_dict(),
+        })
+        if progress is not None:
+            progress(ctype, run, len(opt.history), total, opt.best_f)
+    wall += time.perf_counter() - t0
+    best = opt.best_x
+    names = list(param_names(ctype))
+    P = len(names)
+    rec = {
+        "format": ck.RUN_FORMAT, "ctype": ctype, "run": int(run), "seed": seed, "run_key": key,
+        "settings": rs, "param_names": names,
+        "best_x": [float(v) for v in best],
+        "gains": [{n: float(best[j * P + i]) for i, n in enumerate(names)} for j in range(3)],
+        "cost": float(opt.best_f),
+        "metrics": _metrics_of(settings, ctype, best),
+        "convergence": [float(v) for v in opt.history],
+        "evaluations": int(opt.evaluations),
+        "iterations": int(opt.iteration),
+        "wall_s": wall,
+    }
+    ck.atomic_write_json(rp, rec)
+    return rec
+
+
+# ----------------------------------------------------------------------------------------------
+# Progress (plain text on stderr; one bar per run; works without a TTY)
+
+class Progress:
+    """Progress bars of the runs in flight, with each run's best cost so far.
+
+    On a TTY one status line (rewritten with ``\\r``) shows every active run; otherwise a line is
+    printed each time a run passes a quarter of its iterations. A finished run gets a permanent
+    line with its best cost and wall time."""
+
+    WIDTH = 20
+
+    def __init__(self, n_runs, stream=None, enabled=True):
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.n_runs = n_runs
+        self.done = 0
+        self.active = {}
+        self._marks = {}
+        self._last = 0.0
+        self._lock = threading.Lock()
+
+    def _bar(self, k, n):
+        fill = int(round(self.WIDTH * k / max(n, 1)))
+        return "[" + "#" * fill + "-" * (self.WIDTH - fill) + "]"
+
+    def _line(self, ctype, run, k, n, best):
+        return f"{ctype:>6} run {run:<2d} {self._bar(k, n)} {k:>4d}/{n:<4d} best {best:.6g}"
+
+    def _clear(self):
+        if self.tty:
+            self.stream.write("\r\x1b[2K")
+
+    def update(self, ctype, run, k, n, best):
+        if not self.enabled:
+            return
+        with self._lock:
+            self.active[(ctype, run)] = (k, n, best)
+            if self.tty:
+                now = time.monotonic()
+                if now - self._last < 0.1 and k < n:
+                    return
+                self._last = now
+                parts = [f"[{self.done}/{self.n_runs}]"]
+                for (c, r), (kk, nn, bb) in sorted(self.active.items()):
+                    fill = int(round(10 * kk / max(nn, 1)))
+                    parts.append(f"{c} r{r} [{'#' * fill}{'-' * (10 - fill)}] {kk}/{nn} {bb:.4g}")
+                width = shutil.get_terminal_size((120, 20)).columns - 1
+                self._clear()
+                self.stream.write(" | ".join(parts)[:width])
+                self.stream.flush()
+            else:
+                q = (4 * k) // max(n, 1)
+                if q > self._marks.get((ctype, run), 0) and k < n:
+                    self._marks[(ctype, run)] = q
+                    self.stream.write(self._line(ctype, run, k, n, best) + "\n")
+                    self.stream.flush()
+
+    def finish(self, rec, resumed=False):
+        if not self.enabled:
+            return
+        with self._lock:
+            self.done += 1
+            key = (rec["ctype"], rec["run"])
+            self.active.pop(key, None)
+            n = len(rec["convergence"])
+            how = "kept from an earlier tuning" if resumed else f"{rec['wall_s']:.1f} s"
+            self._clear()
+            self.stream.write(self._line(rec["ctype"], rec["run"], n, n, rec["cost"])
+                              + f"  done ({how}) [{self.done}/{self.n_runs}]\n")
+            self.stream.flush()
+
+    def close(self):
+        if self.enabled and self.tty:
+            self._clear()
+            self.stream.flush()
+
+
+# ----------------------------------------------------------------------------------------------
+# Worker processes
+
+_QUEUE = None
+
+
+def _die_with_parent():
+    """Make a worker exit when the tuning process dies (even by SIGKILL)."""
+    try:
+        import ctypes
+        import signal
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)          # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+    ppid = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != ppid:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _init_worker(threads, q):
+    global _QUEUE
+    _die_with_parent()
+    _QUEUE = q
+    import numba
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+
+def _worker_progress(ctype, run, k, n, best):
+    if _QUEUE is not None:
+        _QUEUE.put((ctype, run, k, n, best))
+
+
+def _worker_run(settings, ctype, run, out):
+    return tune_run(settings, ctype, run, out, _worker_progress)
+
+
+def _drain(q, progress):
+    while True:
+        try:
+            msg = q.get_nowait()
+        except (_queue.Empty, EOFError, OSError):
+            return
+        progress.update(*msg)
+
+
+def tune(settings: dict, progress: Progress | None = None) -> list:
+    """Run (or resume) every run of ``settings``; returns their records in (type, run) order."""
+    out = Path(settings["out"])
+    tasks = [(c, r) for c in settings["controllers"] for r in range(settings["runs"])]
+    progress = progress or Progress(len(tasks), enabled=False)
+    records = {}
+    pending = []
+    for c, r in tasks:
+        rp = ck.run_path(out, c, r)
+        if rp.exists():
+            rec = tune_run(settings, c, r, out)          # validates the key, loads the record
+            records[(c, r)] = rec
+            progress.finish(rec, resumed=True)
+        else:
+            pending.append((c, r))
+    cores = _cores()
+    jobs = max(1, min(settings["jobs"], len(pending))) if pending else 1
+    threads = settings.get("threads") or max(1, cores // jobs)
+    # longest runs first (FOPTID > FOPID > PTID > PID) so that the processes finish together
+    cost_rank = {"FOPTID": 0, "FOPID": 1, "PTID": 2, "PID": 3}
+    pending.sort(key=lambda t: (cost_rank.get(t[0], 9), t[1]))
+    if pending:
+        # compile (or load) the engine once here, so that the workers load it from the cache
+        # instead of all compiling it at the same time
+        from .episode import warmup
+        warmup()
+    if jobs == 1:
+        import numba
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+        for c, r in pending:
+            rec = tune_run(settings, c, r, out, progress.update)
+            records[(c, r)] = rec
+            progress.finish(rec)
+    else:
+        ctx = mp.get_context("spawn")
+        q = ctx.Queue()
+        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                                    initargs=(threads, q)) as pool:
+            futs = {pool.submit(_worker_run, settings, c, r, str(out)): (c, r) for c, r in pending}
+            not_done = set(futs)
+            try:
+                while not_done:
+                    done, not_done = cf.wait(not_done, timeout=0.2,
+                                             return_when=cf.FIRST_COMPLETED)
+                    _drain(q, progress)
+                    for fu in done:
+                        rec = fu.result()
+                        records[futs[fu]] = rec
+                        progress.finish(rec)
+            except BaseException:
+                for fu in not_done:
+                    fu.cancel()
+                raise
+        _drain(q, progress)
+    progress.close()
+    return [records[t] for t in tasks]
+
+
+# ----------------------------------------------------------------------------------------------
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    settings = settings_from_args(args)
+    out = Path(settings["out"])
+    if args.fresh:
+        for sub in ("checkpoints", "runs"):
+            shutil.rmtree(out / sub, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    from . import results as res
+    n_runs = len(settings["controllers"]) * settings["runs"]
+    progress = Progress(n_runs, enabled=not args.quiet)
+    if not args.quiet:
+        per = settings["population"] * (settings["iterations"] + 1)
+        sys.stderr.write(f"fo-tune: {','.join(settings['controllers'])} x {settings['runs']} runs, "
+                         f"{settings['optimizer']} {settings['iterations']} iterations x "
+                         f"{settings['population']} ({per} episodes/run), objective "
+                         f"{settings['objective']}, trajectory {settings['trajectory']}, "
+                         f"jobs {settings['jobs']}, out {out}/\n")
+        sys.stderr.flush()
+    t0 = time.perf_counter()
+    try:
+        records = tune(settings, progress)
+    except ck.CheckpointMismatch as exc:
+        sys.stderr.write(f"fo-tune: {exc}\n")
+        return 2
+    wall = time.perf_counter() - t0
+    results = res.collect(settings, records, wall)
+    res.write_outputs(out, results)
+    sys.stdout.write(res.format_tables(results))
+    sys.stdout.write(f"\nwrote {out / 'results.json'}, table1.csv, runs.csv, convergence.csv "
+                     f"({wall:.1f} s)\n")
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
