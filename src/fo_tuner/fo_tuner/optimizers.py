@@ -73,7 +73,9 @@ so ``json.dumps(..., allow_nan=False)`` works and floats round-trip exactly). Lo
 optimiser built with the same name, bounds, population, iterations and constants (the seed does not
 matter) continues bit-identically; ``Optimizer.from_state(state)`` builds that optimiser for you.
 ``save_state`` writes the JSON atomically (temporary file, fsync, ``os.replace``), so a run killed
-with SIGKILL at any moment leaves either the previous or the new checkpoint.
+with SIGKILL at any moment leaves either the previous or the new checkpoint. For an npz file store
+the text: ``np.savez(f, state=dumps_state(st))``; ``load_state_dict`` also accepts the state with
+its arrays already decoded to ``numpy`` arrays.
 """
 from __future__ import annotations
 
@@ -596,8 +598,16 @@ class GWOPSO(_VelocityMixin, Optimizer):
     ``social = "leaders"`` replaces the single social term by one towards each leader,
     ``(c2 / 3) sum_j r_j (X_j* - X)`` (same expected pull, in the spirit of Singh & Singh 2017).
 
-    Constants (PSO ones chosen on the benchmark set with seeds other than the tests', over
-    w in {0.3..0.9} -> {0, 0.2, 0.4, 0.5}, c1, c2 in {0.25, 0.5, 1}, vmax_frac in {0.05..1}):
+    Measured (``benchmarks/bench_optimizers.py``, 3,030 evaluations, medians over 10-11 seeds):
+    the lowest median of the three on all 8 standard cases (sphere, Rosenbrock, Rastrigin, Ackley
+    at d = 10, 30; ties with GWO within 5 % on Rosenbrock and Rastrigin-10); with the optimum
+    shifted off the centre (30-D) better than GWO on all 4 functions but worse than plain PSO on
+    the shifted sphere, Rosenbrock and Ackley (better only on Rastrigin).
+
+    Constants (PSO ones chosen on the benchmark set, plain and shifted, seeds 0..4, i.e. not the
+    tests' seeds: c1, c2 in {0.25, 0.5, 1}^2; w schedules 0.3->0, 0.5->0, 0.5->0.2, 0.5->0.5,
+    0.7->0.2, 0.7->0.4, 0.9->0.4; vmax_frac in {0.05, 0.1, 0.2, 1}; differences between the better
+    settings were within seed noise):
       ``a_start = 2.0``, ``a_end = 0.0``: GWO's ``a`` as in :class:`GWO`;
       ``w_start = 0.5``, ``w_end = 0.2``: PSO inertia weight schedule inside the hybrid;
       ``c1 = 0.5``, ``c2 = 0.5``: PSO learning factors inside the hybrid (the value Singh &
