@@ -1,0 +1,445 @@
+"""PID, FOPID, PTID and FOPTID control laws (paper Eqs. 16-19): layouts, packing, njit kernel.
+
+One unified law per joint (Eq. 19; the others are special cases)::
+
+    u = Kp e + Kt s^(-1/n) e + Ki s^(-lam) e + Kd s^mu e
+    PID    (Eq. 16): Kt = 0, lam = mu = 1
+    FOPID  (Eq. 17): Kt = 0
+    PTID   (Eq. 18): lam = mu = 1
+    FOPTID (Eq. 19): all free
+
+with ``e = q_ref - q``.  Each fractional order is split into an exact integer part and a
+fractional part in [0, 1) approximated by Oustaloup + Tustin (:mod:`fo_controllers.oustaloup`).
+
+Channels (per joint, per lane; the kernel gets ``e`` and ``de = dq_ref - dq``)
+---------------------------------------------------------------------------------
+Integrator states, rectangular (as :class:`~fo_controllers.operator.FractionalOperator`)::
+
+    I1[n] = I1[n-1] + e[n] dt          (= s^-1 e)
+    I2[n] = I2[n-1] + I1[n] dt         (= s^-2 e)
+
+* Integral, order ``-lam`` (lam in [0, 2]): ``-lam = m + f``; channel input
+  ``x_I = w_e e + w_1 I1 + w_2 I2`` with one-hot weights (m = 0, -1, -2), then ``s^f``.
+* Tilt, order ``-1/n`` (n in [1, 300]) ``= -1 + (1 - 1/n)``: input ``I1``, then ``s^(1 - 1/n)``
+  (n = 1: a plain integrator).
+* Derivative, order ``mu`` (mu in [0, 2]), taken on the *measured* velocity:
+  mu in [0, 1): input ``e``, then ``s^mu``;  mu in [1, 2): input ``de`` (the exact s^1 e, since
+  ``de = dq_ref - dq`` uses the measured joint velocity), then ``s^(mu - 1)``;  mu = 2: input the
+  backward difference ``(de[n] - de[n-1]) / dt``.  Because the derivative comes from the
+  reference velocity and the measured velocity rather than from differencing ``e``, a step in
+  the reference position produces no derivative kick (no 1/dt spike); the episode also starts on
+  the reference at rest, so ``de[-1] = 0`` is consistent.
+
+All per-lane choices are float weights in ``coef``; the kernel has no per-lane branches.  The
+number of Oustaloup sections per channel is uniform across lanes and set by the controller type
+(``PID``: none at all, ``PTID``: tilt only, ``FOPID``: integral and derivative, ``FOPTID``: all
+three); a lane whose order happens to be an integer uses exact identity sections (d = a = 0).
+
+Coefficient layout ``coef``: float64 ``(3, NC, B)``, lanes last, C-contiguous
+-------------------------------------------------------------------------------
+Header rows (the same value in every joint and lane)::
+
+    H_VERSION = 0   layout version (LAYOUT_VERSION)
+    H_NC      = 1   NC, rows of coef
+    H_NS      = 2   NS, rows of state
+    H_NI      = 3   nI, sections of the integral channel (0 or 2N+1)
+    H_NT      = 4   nT, sections of the tilt channel (0 or 2N+1)
+    H_ND      = 5   nD, sections of the derivative channel (0 or 2N+1)
+    H_CSEC    = 6   first coef row of the section coefficients (= C_SEC)
+    H_SSEC    = 7   first state row of the section states (= S_SEC)
+    H_DT      = 8   dt (s)
+    H_TYPE    = 9   index of the controller type in CONTROLLER_TYPES
+
+Per-lane rows::
+
+    C_KP = 10  Kp             C_IE = 14  w_e  (integral input weight on e)
+    C_GI = 11  Ki * G_I       C_I1 = 15  w_1  (on I1)
+    C_GT = 12  Kt * G_T       C_I2 = 16  w_2  (on I2)
+    C_GD = 13  Kd * G_D       C_DE = 17  v_e  (derivative input weight on e)
+                              C_DV = 18  v_1  (on de)
+                              C_DA = 19  v_2  (on the backward difference of de)
+
+(``G_x`` = Oustaloup/Tustin gain ``wh^f prod b0_k`` of that channel, 1 for f = 0.)  Then, from
+row ``C_SEC = 20``, two rows per section ``(d_k, a_k)``: the nI integral sections, then the nT
+tilt sections, then the nD derivative sections.  ``NC = 20 + 2 (nI + nT + nD)``.
+
+State layout ``state``: float64 ``(3, NS, B)``, lanes last, C-contiguous
+-------------------------------------------------------------------------
+::
+
+    S_I1 = 0   I1            S_YI = 3   integral channel signal (before its gain)
+    S_I2 = 1   I2            S_YT = 4   tilt channel signal
+    S_DP = 2   de[n-1]       S_YD = 5   derivative channel signal
+    S_SEC = 6.. one TDF-II state per section, same order as in coef.  NS = 6 + nI + nT + nD.
+
+Rows S_YI..S_YD are the kernel's scratch: after a step they hold that step's channel outputs;
+they carry no information into the next step.  Zero state = zero initial conditions.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba.core import compiler as _numba_compiler
+
+from .oustaloup import check_band, fractional_sections
+
+__all__ = [
+    'CONTROLLER_TYPES', 'param_names', 'bounds', 'candidate_bounds', 'n_params',
+    'normalize_params', 'pack_coef', 'state_shape', 'new_state', 'control_step', 'ControlLaw',
+    'LAYOUT_VERSION', 'GAIN_MAX',
+]
+
+CONTROLLER_TYPES = ('PID', 'FOPID', 'PTID', 'FOPTID')
+
+_PARAM_NAMES = {
+    'PID': ('Kp', 'Ki', 'Kd'),
+    'FOPID': ('Kp', 'Ki', 'Kd', 'lam', 'mu'),
+    'PTID': ('Kp', 'Ki', 'Kd', 'Kt', 'n'),
+    'FOPTID': ('Kp', 'Ki', 'Kd', 'Kt', 'lam', 'mu', 'n'),
+}
+GAIN_MAX = 350.0
+_BOUNDS = {'Kp': (0.0, GAIN_MAX), 'Ki': (0.0, GAIN_MAX), 'Kd': (0.0, GAIN_MAX),
+           'Kt': (0.0, GAIN_MAX), 'lam': (0.0, 2.0), 'mu': (0.0, 2.0), 'n': (1.0, 300.0)}
+N_JOINTS = 3
+
+LAYOUT_VERSION = 1
+# header rows
+H_VERSION, H_NC, H_NS, H_NI, H_NT, H_ND, H_CSEC, H_SSEC, H_DT, H_TYPE = range(10)
+# per-lane rows
+C_KP, C_GI, C_GT, C_GD = 10, 11, 12, 13
+C_IE, C_I1, C_I2 = 14, 15, 16
+C_DE, C_DV, C_DA = 17, 18, 19
+C_SEC = 20
+# state rows
+S_I1, S_I2, S_DP, S_YT, S_YD = range(5)
+S_SEC = 5
+
+
+# ----------------------------------------------------------------------------- parameters
+def _check_ctype(ctype):
+    if ctype not in _PARAM_NAMES:
+        raise ValueError(f'unknown controller type {ctype!r}; expected one of {CONTROLLER_TYPES}')
+    return ctype
+
+
+def param_names(ctype):
+    """Names of the per-joint parameter vector, in order (e.g. FOPTID: Kp Ki Kd Kt lam mu n)."""
+    return _PARAM_NAMES[_check_ctype(ctype)]
+
+
+def n_params(ctype):
+    """Length P of the per-joint parameter vector."""
+    return len(param_names(ctype))
+
+
+def bounds(ctype):
+    """Per-joint ``(lower, upper)`` float arrays of shape (P,): gains [0, 350], lam, mu [0, 2],
+    n [1, 300] (the tilt order -1/n stays in [-1, -1/300]; n = 0 is excluded)."""
+    names = param_names(ctype)
+    lo = np.array([_BOUNDS[k][0] for k in names])
+    hi = np.array([_BOUNDS[k][1] for k in names])
+    return lo, hi
+
+
+def candidate_bounds(ctype):
+    """Bounds of a tuner candidate (three joints' vectors concatenated, joint 1 first): (3P,)."""
+    lo, hi = bounds(ctype)
+    return np.tile(lo, N_JOINTS), np.tile(hi, N_JOINTS)
+
+
+def normalize_params(ctype, params):
+    """Validate ``params`` and return a float64 array ``(B, 3, P)``.
+
+    Accepted shapes: ``(B, 3, P)``, ``(B, 3*P)`` (tuner candidates), ``(3, P)`` or ``(3*P,)``
+    (one candidate).  Raises ``ValueError`` for a wrong shape or joint count, and for any NaN,
+    infinite or out-of-bounds value, naming candidate, joint (1-based), parameter, value and the
+    allowed range.
+    """
+    names = param_names(ctype)
+    P = len(names)
+    try:
+        p = np.array(params, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f'{ctype} parameters must be a real array, got {params!r}') from None
+    shape = p.shape
+    if p.ndim == 1:
+        if shape[0] != N_JOINTS * P:
+            raise ValueError(f'{ctype}: a single candidate needs {N_JOINTS}*{P} = {N_JOINTS * P} '
+                             f'values ({", ".join(names)} per joint), got shape {shape}')
+        p = p.reshape(1, N_JOINTS, P)
+    elif p.ndim == 2:
+        if shape == (N_JOINTS, P):
+            p = p.reshape(1, N_JOINTS, P)
+        elif shape[1] == N_JOINTS * P:
+            p = p.reshape(shape[0], N_JOINTS, P)
+        else:
+            raise ValueError(f'{ctype}: parameters of shape {shape} are neither ({N_JOINTS}, {P}) '
+                             f'nor (B, {N_JOINTS * P}); per joint: {", ".join(names)}')
+    elif p.ndim == 3:
+        if shape[1] != N_JOINTS:
+            raise ValueError(f'{ctype}: expected {N_JOINTS} joints, got shape {shape} '
+                             f'(want (B, {N_JOINTS}, {P}))')
+        if shape[2] != P:
+            raise ValueError(f'{ctype}: expected {P} parameters per joint ({", ".join(names)}), '
+                             f'got shape {shape}')
+    else:
+        raise ValueError(f'{ctype}: parameters must have shape (B, 3, {P}), (B, {3 * P}), '
+                         f'(3, {P}) or ({3 * P},), got {shape}')
+    if p.shape[0] < 1:
+        raise ValueError(f'{ctype}: no candidates (B = 0)')
+    lo, hi = bounds(ctype)
+    bad = ~np.isfinite(p) | (p < lo) | (p > hi)
+    if bad.any():
+        b, j, i = (int(v) for v in np.argwhere(bad)[0])
+        v = p[b, j, i]
+        what = 'not finite' if not math.isfinite(v) else 'outside the allowed range'
+        extra = ' (n >= 1: tilt order -1/n in [-1, -1/300])' if names[i] == 'n' else ''
+        cand = f'candidate {b}, ' if p.shape[0] > 1 else ''
+        raise ValueError(f'{ctype}: {cand}joint {j + 1}, parameter {names[i]!r} = {v!r} is {what}; '
+                         f'allowed [{lo[i]:g}, {hi[i]:g}]{extra}')
+    return np.ascontiguousarray(p)
+
+
+def _split(alpha):
+    """Vectorised ``alpha = m + f``, ``m = floor(alpha)``, ``f`` in [0, 1)."""
+    m = np.floor(alpha)
+    f = alpha - m
+    up = f >= 1.0
+    m = np.where(up, m + 1.0, m)
+    f = np.where(up, 0.0, f)
+    return m, f
+
+
+def _channel_counts(ctype, M):
+    frac = ctype in ('FOPID', 'FOPTID')
+    tilt = ctype in ('PTID', 'FOPTID')
+    return (M if frac else 0), (M if tilt else 0), (M if frac else 0)
+
+
+def state_shape(coef):
+    """``(3, NS, B)`` of the state that goes with ``coef``."""
+    return (coef.shape[0], int(coef[0, H_NS, 0]), coef.shape[2])
+
+
+def new_state(coef):
+    """Zero state (zero initial conditions) for ``coef``."""
+    return np.zeros(state_shape(coef))
+
+
+def pack_coef(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2, out=None):
+    """Validate ``params`` and pack the kernel coefficients ``coef`` (3, NC, B) (module doc).
+
+    ``out``: optional existing array of the right shape to write into (returned).
+    """
+    ctype = _check_ctype(ctype)
+    N, wb, wh, dt = check_band(N, wb, wh, dt)
+    p = normalize_params(ctype, params)                 # (B, 3, P)
+    B = p.shape[0]
+    names = param_names(ctype)
+    col = {k: np.ascontiguousarray(p[:, :, i].T) for i, k in enumerate(names)}   # (3, B)
+    one = np.ones((N_JOINTS, B))
+    zero = np.zeros((N_JOINTS, B))
+    Kp, Ki, Kd = col['Kp'], col['Ki'], col['Kd']
+    Kt = col.get('Kt', zero)
+    lam = col.get('lam', one)
+    mu = col.get('mu', one)
+    n = col.get('n', one)
+
+    M = 2 * N + 1
+    nI, nT, nD = _channel_counts(ctype, M)
+    NC = C_SEC + 2 * (nI + nT + nD)
+    NS = S_SEC + nI + nT + nD
+    if out is None:
+        coef = np.zeros((N_JOINTS, NC, B))
+    else:
+        if out.shape != (N_JOINTS, NC, B) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f'out must be a C-contiguous float64 array of shape {(N_JOINTS, NC, B)}')
+        coef = out
+        coef[...] = 0.0
+
+    mI, fI = _split(-lam)          # integral: s^(-lam) = s^mI s^fI, mI in {0, -1, -2}
+    mD, fD = _split(mu)            # derivative: s^mu = s^mD s^fD, mD in {0, 1, 2}
+    fT = 1.0 - 1.0 / n             # tilt: s^(-1/n) = s^-1 s^(1 - 1/n)
+    fT = np.where(fT >= 1.0, 0.0, fT)
+    gI, dI, aI = fractional_sections(fI, dt, N, wb, wh)
+    gT, dT, aT = fractional_sections(fT, dt, N, wb, wh)
+    gD, dD, aD = fractional_sections(fD, dt, N, wb, wh)
+
+    coef[:, H_VERSION, :] = LAYOUT_VERSION
+    coef[:, H_NC, :] = NC
+    coef[:, H_NS, :] = NS
+    coef[:, H_NI, :] = nI
+    coef[:, H_NT, :] = nT
+    coef[:, H_ND, :] = nD
+    coef[:, H_CSEC, :] = C_SEC
+    coef[:, H_SSEC, :] = S_SEC
+    coef[:, H_DT, :] = dt
+    coef[:, H_TYPE, :] = CONTROLLER_TYPES.index(ctype)
+
+    coef[:, C_KP, :] = Kp
+    coef[:, C_GI, :] = Ki * gI if nI else Ki
+    coef[:, C_GT, :] = Kt * gT if nT else Kt
+    coef[:, C_GD, :] = Kd * gD if nD else Kd
+    coef[:, C_IE, :] = (mI == 0.0)
+    coef[:, C_I1, :] = (mI == -1.0)
+    coef[:, C_I2, :] = (mI == -2.0)
+    coef[:, C_DE, :] = (mD == 0.0)
+    coef[:, C_DV, :] = (mD == 1.0)
+    coef[:, C_DA, :] = (mD == 2.0)
+    r = C_SEC
+    for cnt, d, a in ((nI, dI, aI), (nT, dT, aT), (nD, dD, aD)):
+        for k in range(cnt):
+            coef[:, r, :] = d[k]
+            coef[:, r + 1, :] = a[k]
+            r += 2
+    return coef
+
+
+# ----------------------------------------------------------------------------- kernel
+class _NoAliasCompiler(_numba_compiler.Compiler):
+    """Numba's default pipeline with ``noalias`` on the kernel's array arguments.
+
+    Without it LLVM must assume that ``coef``, ``state`` and ``u`` may overlap, guards every lane
+    loop with run-time overlap checks and, for short loops (B < 16), falls back to scalar code;
+    with it the lane loops are vectorised from B = 4 on (about 3x faster at B = 8).  Contract
+    for callers: within one call, ``u`` must not overlap ``e``, ``de``, ``coef`` or ``state``,
+    and ``state`` must not overlap ``coef`` (``e`` and ``de`` are only read and may share
+    memory).  Arithmetic is unchanged (no fastmath): results are bit for bit those of the
+    default pipeline.
+    """
+
+    def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
+        flags.noalias = True
+        super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
+
+
+_PIPELINE = _NoAliasCompiler if hasattr(_numba_compiler.Flags, 'noalias') else _numba_compiler.Compiler
+_U1 = np.uint64(1)
+
+
+@numba.njit(cache=True, error_model='numpy', pipeline_class=_PIPELINE)
+def control_step(e, de, coef, state, u):
+    """One controller step for all joints and lanes: ``u`` (3, B) from ``e``, ``de`` (3, B).
+
+    ``e = q_ref - q``, ``de = dq_ref - dq``; ``coef`` (3, NC, B) from :func:`pack_coef`, ``state``
+    (3, NS, B) updated in place; ``u`` is written (and used as the integral channel's scratch
+    row, so it must not overlap the inputs).  Lanes-last, lane loop innermost, no per-lane
+    branches, no allocation, no array views (no reference counting); section counts, offsets
+    and dt come from the coef header.  Row indices computed at run time are unsigned so that
+    numba emits no negative-index wrap-around and LLVM can hoist the address arithmetic.
+    """
+    B = e.shape[1]
+    nI = int(coef[0, H_NI, 0])
+    nT = int(coef[0, H_NT, 0])
+    nD = int(coef[0, H_ND, 0])
+    csec = numba.uint64(coef[0, H_CSEC, 0])
+    ssec = numba.uint64(coef[0, H_SSEC, 0])
+    dt = coef[0, H_DT, 0]
+    for j in range(e.shape[0]):
+        for b in range(B):
+            x = e[j, b]
+            a1 = state[j, S_I1, b] + x * dt              # I1 = s^-1 e (rectangular)
+            a2 = state[j, S_I2, b] + a1 * dt             # I2 = s^-2 e
+            state[j, S_I1, b] = a1
+            state[j, S_I2, b] = a2
+            state[j, S_YT, b] = a1                       # tilt input: s^(-1/n) = s^-1 s^(1-1/n)
+            # integral input, s^(-lam) = s^m s^f with m = 0, -1, -2: one-hot weights on e, I1, I2
+            u[j, b] = coef[j, C_IE, b] * x + coef[j, C_I1, b] * a1 + coef[j, C_I2, b] * a2
+        for b in range(B):
+            v = de[j, b]
+            acc = (v - state[j, S_DP, b]) / dt           # backward difference of de (mu = 2)
+            state[j, S_DP, b] = v
+            # derivative input, s^mu = s^m s^f with m = 0, 1, 2: one-hot weights on e, de, dde
+            state[j, S_YD, b] = coef[j, C_DE, b] * e[j, b] + coef[j, C_DV, b] * v + coef[j, C_DA, b] * acc
+        # Oustaloup/Tustin cascades (normalised TDF-II): y_k = x + s_k; s_k = d_k x - a_k y_k.
+        cr = csec
+        sr = ssec
+        for k in range(nI):                              # integral s^fI, signal in u[j]
+            ca = cr + _U1
+            for b in range(B):
+                x = u[j, b]
+                yk = x + state[j, sr, b]
+                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
+                u[j, b] = yk
+            cr = ca + _U1
+            sr = sr + _U1
+        for k in range(nT):                              # tilt s^fT, signal in state row S_YT
+            ca = cr + _U1
+            for b in range(B):
+                x = state[j, S_YT, b]
+                yk = x + state[j, sr, b]
+                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
+                state[j, S_YT, b] = yk
+            cr = ca + _U1
+            sr = sr + _U1
+        for k in range(nD):                              # derivative s^fD, signal in S_YD
+            ca = cr + _U1
+            for b in range(B):
+                x = state[j, S_YD, b]
+                yk = x + state[j, sr, b]
+                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
+                state[j, S_YD, b] = yk
+            cr = ca + _U1
+            sr = sr + _U1
+        for b in range(B):
+            # Eq. 19: Kp e + Ki s^-lam e + Kt s^(-1/n) e + Kd s^mu e (Eqs. 16-18 special cases)
+            u[j, b] = (coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * u[j, b]
+                       + coef[j, C_GT, b] * state[j, S_YT, b] + coef[j, C_GD, b] * state[j, S_YD, b])
+
+
+# ----------------------------------------------------------------------------- wrapper
+class ControlLaw:
+    """A batch of ``B`` three-joint controllers of one type (batch-leading Python API).
+
+    ``params``: ``(B, 3, P)``, ``(B, 3*P)``, ``(3, P)`` or ``(3*P,)`` (see :func:`param_names`).
+    ``coef`` (3, NC, B) and ``state`` (3, NS, B) are the kernel arrays (module doc); ``step``
+    runs :func:`control_step` on them.
+    """
+
+    def __init__(self, ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2):
+        self.ctype = _check_ctype(ctype)
+        self.N, self.wb, self.wh, self.dt = check_band(N, wb, wh, dt)
+        self.params = normalize_params(ctype, params)
+        self.coef = pack_coef(ctype, self.params, self.dt, self.N, self.wb, self.wh)
+        self.B = self.coef.shape[2]
+        self.state = new_state(self.coef)
+        self._e = np.zeros((N_JOINTS, self.B))
+        self._de = np.zeros((N_JOINTS, self.B))
+        self._u = np.zeros((N_JOINTS, self.B))
+
+    @property
+    def param_names(self):
+        return param_names(self.ctype)
+
+    def reset(self):
+        """Zero the state (zero initial conditions)."""
+        self.state[...] = 0.0
+
+    def set_params(self, params):
+        """New parameters for the same B: ``coef`` is recomputed in place; the state (shape and
+        values) is kept, call :meth:`reset` for a fresh episode."""
+        p = normalize_params(self.ctype, params)
+        if p.shape[0] != self.B:
+            raise ValueError(f'set_params: {p.shape[0]} candidates given, this law has B = {self.B}')
+        pack_coef(self.ctype, p, self.dt, self.N, self.wb, self.wh, out=self.coef)
+        self.params = p
+
+    def step(self, e, de):
+        """``u`` (B, 3) for ``e``, ``de`` (B, 3) (or (3,) when B = 1, returning (3,))."""
+        e = np.asarray(e, dtype=np.float64)
+        de = np.asarray(de, dtype=np.float64)
+        single = e.ndim == 1 and self.B == 1
+        want = (N_JOINTS,) if single else (self.B, N_JOINTS)
+        if e.shape != want or de.shape != want:
+            raise ValueError(f'step: e and de must have shape {(self.B, N_JOINTS)}, got '
+                             f'{e.shape} and {de.shape}')
+        self._e[...] = e.reshape(self.B, N_JOINTS).T
+        self._de[...] = de.reshape(self.B, N_JOINTS).T
+        control_step(self._e, self._de, self.coef, self.state, self._u)
+        u = self._u.T.copy()
+        return u[0] if single else u
+
+    def __repr__(self):
+        return f'ControlLaw({self.ctype!r}, B={self.B}, dt={self.dt}, N={self.N})'
