@@ -193,7 +193,7 @@ def normalize_params(ctype, params):
     bad = ~np.isfinite(p) | (p < lo) | (p > hi)
     if bad.any():
         b, j, i = (int(v) for v in np.argwhere(bad)[0])
-        v = p[b, j, i]
+        v = float(p[b, j, i])
         what = 'not finite' if not math.isfinite(v) else 'outside the allowed range'
         extra = ' (n >= 1: tilt order -1/n in [-1, -1/300])' if names[i] == 'n' else ''
         cand = f'candidate {b}, ' if p.shape[0] > 1 else ''

@@ -18,12 +18,45 @@ These are the same conventions (and the same arithmetic) the control laws of
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from .oustaloup import (cascade_response, cascade_step, check_band, fractional_sections,
-                        oustaloup_zpk, split_order)
+from .oustaloup import (cascade_response, check_band, fractional_sections, oustaloup_zpk,
+                        split_order)
 
 __all__ = ['FractionalOperator']
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _operator_run(x, ist, sst, d, a, gain, m, dt, out):
+    """Run ``x`` (T, L) through the operator, lanes last; ``ist`` (|m|, L) integer-part states,
+    ``sst`` (M, L) cascade states, both updated in place; ``out`` (T, L).  The branches on ``m``
+    and ``M`` are the same for every lane.  Same arithmetic as
+    :func:`fo_controllers.oustaloup.cascade_step` and the control kernel (no FMA, no fastmath).
+    """
+    T = x.shape[0]
+    L = x.shape[1]
+    M = d.shape[0]
+    for n in range(T):
+        for lane in range(L):
+            y = x[n, lane]
+            if m > 0:
+                for i in range(m):                  # backward difference
+                    prev = ist[i, lane]
+                    ist[i, lane] = y
+                    y = (y - prev) / dt
+            elif m < 0:
+                for i in range(-m):                 # rectangular integrator
+                    acc = ist[i, lane] + y * dt
+                    ist[i, lane] = acc
+                    y = acc
+            if M > 0:
+                for k in range(M):                  # normalised TDF-II sections
+                    xk = y
+                    y = xk + sst[k, lane]
+                    sst[k, lane] = d[k] * xk - a[k] * y
+                y = gain * y
+            out[n, lane] = y
 
 
 class FractionalOperator:
@@ -47,8 +80,8 @@ class FractionalOperator:
             self.gain, self.d, self.a = 1.0, np.zeros(0), np.zeros(0)
         self.n_sections = int(self.d.shape[0])
         self._shape = None
-        self._int = None   # (|m|, *shape): integrator sums or previous inputs of the differences
-        self._sec = None   # (n_sections, *shape): cascade states
+        self._int = None   # (|m|, L): integrator sums or previous inputs of the differences
+        self._sec = None   # (n_sections, L): cascade states (L = number of lanes)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -71,43 +104,40 @@ class FractionalOperator:
 
     def _alloc(self, shape):
         self._shape = shape
-        self._int = np.zeros((abs(self.m),) + shape)
-        self._sec = np.zeros((self.n_sections,) + shape)
+        L = int(np.prod(shape, dtype=np.int64))
+        self._int = np.zeros((abs(self.m), L))
+        self._sec = np.zeros((self.n_sections, L))
+
+    def _check(self, shape):
+        if self._shape is None:
+            self._alloc(shape)
+        elif shape != self._shape:
+            raise ValueError(f'FractionalOperator: input shape {shape} differs from the state '
+                             f'shape {self._shape}; call reset() to change it')
 
     def step(self, x):
         """One sample: returns ``y[n]`` for input ``x[n]`` (scalar or array ``(B, ...)``)."""
         scalar = np.ndim(x) == 0
         xa = np.asarray(x, dtype=np.float64)
-        if self._shape is None:
-            self._alloc(xa.shape)
-        elif xa.shape != self._shape:
-            raise ValueError(f'FractionalOperator.step: input shape {xa.shape} differs from the '
-                             f'state shape {self._shape}; call reset() to change it')
-        y = xa.copy()
-        dt = self.dt
-        if self.m > 0:                       # backward differences, exact s^m
-            for i in range(self.m):
-                prev = self._int[i].copy()
-                self._int[i] = y
-                y = (y - prev) / dt
-        elif self.m < 0:                     # rectangular integrators, exact s^m
-            for i in range(-self.m):
-                self._int[i] = self._int[i] + y * dt
-                y = self._int[i].copy()
-        if self.n_sections:
-            y = cascade_step(y, self._sec, self.d, self.a)
-            y = self.gain * y
+        self._check(xa.shape)
+        x2 = np.ascontiguousarray(xa.reshape(1, -1))
+        out = np.empty_like(x2)
+        _operator_run(x2, self._int, self._sec, self.d, self.a, self.gain, self.m, self.dt, out)
         if scalar:
-            return float(y)
-        return y
+            return float(out[0, 0])
+        return out.reshape(xa.shape)
 
     def run(self, x):
-        """Filter a whole sequence ``x`` of shape ``(T, ...)`` from the current state; ``(T, ...)``."""
-        x = np.asarray(x, dtype=np.float64)
-        out = np.empty_like(x)
-        for n in range(x.shape[0]):
-            out[n] = self.step(x[n])
-        return out
+        """Filter a sequence ``x`` of shape ``(T, ...)`` from the current state; returns
+        ``(T, ...)``, identical to calling :meth:`step` T times (one compiled loop)."""
+        xa = np.asarray(x, dtype=np.float64)
+        if xa.ndim == 0:
+            raise ValueError('run: x must have a leading time axis')
+        self._check(xa.shape[1:])
+        x2 = np.ascontiguousarray(xa.reshape(xa.shape[0], -1))
+        out = np.empty_like(x2)
+        _operator_run(x2, self._int, self._sec, self.d, self.a, self.gain, self.m, self.dt, out)
+        return out.reshape(xa.shape)
 
     # ------------------------------------------------------------------ analysis
     def frequency_response(self, w):
