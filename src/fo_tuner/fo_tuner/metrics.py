@@ -19,7 +19,8 @@ Diverged candidates
 -------------------
 A lane diverges when its control torque or its state is not finite, or a joint speed exceeds the
 bound (10x the joint's nominal speed limit by default). Its metrics stop accumulating there (the
-values returned are those of the completed part, MAE and RMS over the completed samples) and its
+values returned are those of the completed part, MAE and RMS over the completed samples; they
+are never NaN, but may be +inf when a huge yet finite torque overflowed its square) and its
 **cost** is the finite penalty
 
     PENALTY = PENALTY_BASE * (1 + fraction of the episode not completed),  PENALTY_BASE = 1e6
