@@ -1,0 +1,129 @@
+"""``fo-episode``: one closed-loop episode with a given (or a default) gain set; prints its metrics.
+
+    fo-episode                                   # FOPTID, circle, friction and disturbance off
+    fo-episode --controller PID --trajectory figure_eight --friction --disturbance
+    fo-episode --controller PTID --gains-json gains.json
+    fo-episode --controller FOPTID --gains-json results/results.json   # the tuned best
+
+``--gains-json`` accepts: a flat list of the 3*P candidate values (joint 1 first); a list of
+three per-joint lists or of three ``{name: value}`` dicts; ``{"gains": ...}`` / ``{"x": [...]}``;
+or a ``results.json`` written by ``fo-tune`` (its best candidate of ``--controller``).
+
+The default gains (``DEFAULT_GAINS``) are rounded results of a short GWO-PSO tuning (30
+iterations x 30) on the circle with friction off: stable, "tuned-looking" starting points, not
+the protocol's result.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+__all__ = ["main", "DEFAULT_GAINS", "load_gains", "format_metrics"]
+
+#: per type, per joint (joint 1 first), in ``param_names`` order
+DEFAULT_GAINS = {
+    "PID": [[350, 5, 350], [350, 190, 350], [350, 350, 22]],
+    "FOPID": [[348, 59, 347, 0.065, 0.62], [350, 350, 350, 0.90, 0.13],
+              [350, 350, 47, 1.03, 0.20]],
+    "PTID": [[350, 18, 350, 350, 114], [350, 342, 350, 350, 94], [350, 350, 64, 350, 115]],
+    "FOPTID": [[346, 345, 349, 278, 0.16, 0.45, 193], [349, 350, 350, 350, 1.04, 0.125, 208],
+               [337, 350, 262, 223, 1.10, 0.32, 177]],
+}
+
+
+def load_gains(path, ctype):
+    """Candidate vector (3*P,) for ``ctype`` from a JSON file (see module docstring)."""
+    from fo_controllers.laws import param_names
+    names = list(param_names(ctype))
+    with open(path) as fh:
+        doc = json.load(fh)
+    if isinstance(doc, dict) and "controllers" in doc:          # fo-tune results.json
+        try:
+            doc = doc["controllers"][ctype]["best"]["x"]
+        except KeyError:
+            raise ValueError(f"{path}: no tuned {ctype} in this results file") from None
+    elif isinstance(doc, dict):
+        for key in ("gains", "x", "params", ctype):
+            if key in doc:
+                doc = doc[key]
+                break
+        else:
+            raise ValueError(f"{path}: expected a list, or a dict with 'gains' or 'x'")
+    if isinstance(doc, list) and len(doc) == 3 and all(isinstance(j, dict) for j in doc):
+        missing = [n for n in names if any(n not in j for j in doc)]
+        if missing:
+            raise ValueError(f"{path}: joints lack {missing} ({ctype} needs {names})")
+        doc = [[j[n] for n in names] for j in doc]
+    x = np.asarray(doc, dtype=np.float64).reshape(-1)
+    if x.size != 3 * len(names):
+        raise ValueError(f"{path}: {ctype} needs 3 x {len(names)} values ({', '.join(names)} per "
+                         f"joint), got {x.size}")
+    return x
+
+
+def format_metrics(ctype, x, spec, res) -> str:
+    from fo_controllers.laws import param_names
+    names = list(param_names(ctype))
+    P = len(names)
+    lines = [f"episode: {ctype} on '{spec.trajectory}' ({res.n_steps * spec.dt:g} s at "
+             f"{spec.dt * 1e3:g} ms, substeps {spec.substeps}), friction "
+             f"{'on' if spec.friction else 'off'}, disturbance "
+             f"{'on' if spec.disturbance else 'off'}", ""]
+    lines.append(f"{'joint':>5}" + "".join(f"{n:>10}" for n in names)
+                 + f"{'MAE [rad]':>12}{'MAE [deg]':>11}{'RMS u [N m]':>13}{'ITAE':>12}")
+    for j in range(3):
+        lines.append(f"{j + 1:>5}" + "".join(f"{x[j * P + i]:10.4f}" for i in range(P))
+                     + f"{res.mae[0, j]:12.6f}{math.degrees(res.mae[0, j]):11.5f}"
+                     + f"{res.rms_torque[0, j]:13.4f}{res.itae_joint[0, j]:12.6g}")
+    lines.append("")
+    lines.append(f"J_ITAE (Eq. 29) {res.itae[0]:.6g}   IAE {res.iae[0]:.6g}   ISE {res.ise[0]:.6g}"
+                 f"   ITSE {res.itse[0]:.6g}")
+    if res.diverged[0]:
+        lines.append(f"DIVERGED after {int(res.steps_completed[0])} of {res.n_steps} steps: "
+                     f"cost = penalty {res.penalty[0]:.6g}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    from fo_controllers.laws import CONTROLLER_TYPES
+    from .episode import EpisodeSpec, run_episode
+    p = argparse.ArgumentParser(prog="fo-episode", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controller", default="FOPTID",
+                   type=lambda s: {c.upper(): c for c in CONTROLLER_TYPES}.get(s.upper(), s),
+                   choices=CONTROLLER_TYPES)
+    p.add_argument("--trajectory", default="circle", help="circle | figure_eight")
+    p.add_argument("--friction", action="store_true", help="Table 2 friction on")
+    p.add_argument("--disturbance", action="store_true", help="Eq. 31 disturbance on")
+    p.add_argument("--gains-json", default=None, help="gains file (see module doc)")
+    p.add_argument("--duration", type=float, default=None, help="s (default: trajectory's)")
+    p.add_argument("--substeps", type=int, default=1)
+    p.add_argument("--oustaloup-N", dest="oustaloup_N", type=int, default=5)
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON instead")
+    args = p.parse_args(argv)
+    ctype = args.controller
+    try:
+        x = (load_gains(args.gains_json, ctype) if args.gains_json
+             else np.asarray(DEFAULT_GAINS[ctype], dtype=np.float64).reshape(-1))
+        spec = EpisodeSpec(trajectory=args.trajectory, friction=args.friction,
+                           disturbance=args.disturbance, duration=args.duration,
+                           substeps=args.substeps, oustaloup_N=args.oustaloup_N)
+        res = run_episode(spec, ctype, x)
+    except (ValueError, OSError) as exc:
+        sys.stderr.write(f"fo-episode: {exc}\n")
+        return 2
+    if args.json:
+        doc = {"controller": ctype, "gains": x.tolist(), "spec": spec.to_dict(), **res.summary(0),
+               "cost": float(res.cost("itae")[0])}
+        sys.stdout.write(json.dumps(doc, indent=1) + "\n")
+    else:
+        sys.stdout.write(format_metrics(ctype, x, spec, res))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
