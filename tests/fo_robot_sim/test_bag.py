@@ -409,6 +409,8 @@ CHILD = textwrap.dedent('''
     d, mode = sys.argv[1], sys.argv[2]
     w = bag.BagWriter(d, flush_interval_s=0.2)
     if mode != 'kill':
+        import signal   # a test runner started in the background may hand down SIGINT ignored
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         bag.install_signal_handlers(w)
     js = JointState(name=['joint_1', 'joint_2', 'joint_3'])
     print('READY', flush=True)

@@ -1066,7 +1066,8 @@ def install_signal_handlers(*writers: BagWriter,
     Python's default handler raises ``KeyboardInterrupt`` (in the main thread), SIGTERM with the
     default action terminates the process with the usual status. If a signal arrives while a
     writer is in the middle of a write (e.g. the handler interrupts the main thread inside
-    ``write``), closing is deferred to the end of that write. Call from the main thread, after
+    ``write``), closing is deferred to the end of that write. Signals that are ignored when this
+    is called (e.g. SIGINT of a background job started with ``&``) stay ignored. Call from the main thread, after
     ``rclpy.init`` if rclpy is used (this replaces rclpy's SIGINT handler; KeyboardInterrupt then
     ends ``rclpy.spin``). Returns a function that uninstalls the handlers.
     Further writers can be added by calling this again.
@@ -1078,7 +1079,7 @@ def install_signal_handlers(*writers: BagWriter,
     for s in signals:
         s = int(s)
         cur = signal.getsignal(s)
-        if cur is _on_signal:
+        if cur is _on_signal or cur == signal.SIG_IGN:   # respect an ignored signal (nohup, &)
             continue
         _SIG.previous[s] = cur
         signal.signal(s, _on_signal)
