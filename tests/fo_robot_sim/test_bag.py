@@ -550,3 +550,14 @@ def test_foxglove_layout():
             assert p in paths
     raw = [cfg for pid, cfg in lay['configById'].items() if pid.startswith('RawMessages!')]
     assert raw and raw[0]['topicPath'] == '/fo_tuner/progress'
+
+
+def test_ignored_signal_stays_ignored(tmp_path):
+    prev = signal.signal(signal.SIGUSR1, signal.SIG_IGN)
+    try:
+        with bag.BagWriter(tmp_path / 'ign', register_atexit=False) as w:
+            bag.install_signal_handlers(w, signals=(signal.SIGUSR1,))
+            assert signal.getsignal(signal.SIGUSR1) == signal.SIG_IGN
+            bag.uninstall_signal_handlers()
+    finally:
+        signal.signal(signal.SIGUSR1, prev)
