@@ -197,6 +197,8 @@ def derive_seed(root_seed: int, ctype: str, run: int) -> int:
 # One run
 
 _OBJECTIVES = {}
+#: test hook: seconds to sleep after each checkpoint (environment FO_TUNE_ITERATION_DELAY)
+_DELAY = float(os.environ.get("FO_TUNE_ITERATION_DELAY", "0") or 0)
 
 
 def _objective(settings, ctype):
@@ -265,6 +267,8 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
         })
         if progress is not None:
             progress(ctype, run, len(opt.history), total, opt.best_f)
+        if _DELAY > 0:                      # test hook: widen the window for a kill -9
+            time.sleep(_DELAY)
     wall += time.perf_counter() - t0
     best = opt.best_x
     names = list(param_names(ctype))
@@ -437,11 +441,12 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
     # longest runs first (FOPTID > FOPID > PTID > PID) so that the processes finish together
     cost_rank = {"FOPTID": 0, "FOPID": 1, "PTID": 2, "PID": 3}
     pending.sort(key=lambda t: (cost_rank.get(t[0], 9), t[1]))
-    if pending:
-        # compile (or load) the engine once here, so that the workers load it from the cache
+    if pending and jobs > 1:
+        # compile the engine once here when needed, so that the workers load it from the cache
         # instead of all compiling it at the same time
-        from .episode import warmup
-        warmup()
+        from .episode import engine_cached, warmup
+        if not engine_cached():
+            warmup()
     if jobs == 1:
         import numba
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))

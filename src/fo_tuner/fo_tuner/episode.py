@@ -49,7 +49,7 @@ from . import metrics as _m
 __all__ = [
     "LANES", "EpisodeSpec", "EpisodeData", "EpisodeResult", "episode_data",
     "validate_params", "controller_arrays", "run_episode", "evaluate", "evaluate_arrays",
-    "make_objective", "default_speed_limits", "warmup",
+    "make_objective", "default_speed_limits", "warmup", "engine_cached",
 ]
 
 #: Candidates per SIMD chunk of the engine (8 doubles = one AVX-512 register).
@@ -169,11 +169,25 @@ def _load_trajectory(name, dt, duration):
     return traj
 
 
-def _build_data(spec: EpisodeSpec, traj=None) -> EpisodeData:
+@functools.lru_cache(maxsize=4)
+def _plant(friction: bool):
+    """(P, speed limits) of the RX-60 plant (the fit takes a while: once per process)."""
     from fo_robot_sim.model import Arm
     from fo_robot_sim.plant import plant_params
+    arm = Arm.rx60()
+    P = np.ascontiguousarray(np.asarray(_call_flexible(plant_params, arm, friction=bool(friction)),
+                                        dtype=np.float64))
+    return P, default_speed_limits(arm)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_trajectory(name, dt, duration):
+    return _load_trajectory(name, dt, duration)
+
+
+def _build_data(spec: EpisodeSpec, traj=None) -> EpisodeData:
     if traj is None:
-        traj = _load_trajectory(spec.trajectory, spec.dt, spec.duration)
+        traj = _cached_trajectory(spec.trajectory, spec.dt, spec.duration)
     t = np.ascontiguousarray(np.asarray(traj.t, dtype=np.float64))
     qref = np.ascontiguousarray(np.asarray(traj.q, dtype=np.float64))
     dqref = np.ascontiguousarray(np.asarray(traj.dq, dtype=np.float64))
@@ -195,10 +209,8 @@ def _build_data(spec: EpisodeSpec, traj=None) -> EpisodeData:
         dist = np.ascontiguousarray(_disturbance_series(t))
     else:
         dist = np.zeros_like(qref)
-    arm = Arm.rx60()
-    P = np.ascontiguousarray(np.asarray(_call_flexible(plant_params, arm, friction=bool(spec.friction)),
-                                        dtype=np.float64))
-    lim = default_speed_limits(arm) * float(spec.dq_limit_factor)
+    P, speed = _plant(bool(spec.friction))
+    lim = speed * float(spec.dq_limit_factor)
     return EpisodeData(spec, t, qref, dqref, dist, P, np.ascontiguousarray(lim))
 
 
@@ -569,6 +581,14 @@ def evaluate(spec: EpisodeSpec | None, ctype, params, record=False, data: Episod
     coef, state = controller_arrays(spec, ctype, params)
     sums, nd, alive, rec = evaluate_arrays(data, coef, state, record)
     return _result(data, sums, nd, alive, rec)
+
+
+def engine_cached() -> bool:
+    """True when numba's on-disk cache holds a current compilation of the engine."""
+    try:
+        return len(_engine_fn()._cache._cache_file._load_index()) > 0
+    except Exception:
+        return False
 
 
 def warmup():

@@ -1,0 +1,190 @@
+"""fo-tune end to end: files, seeds, jobs=1 vs jobs=2, SIGKILL and resume (small budgets)."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fo_controllers.laws import candidate_bounds
+from fo_tuner import cli
+
+SMALL = ["--runs", "2", "--iterations", "3", "--population", "8", "--controllers", "PID,FOPTID",
+         "--duration", "1"]
+FILES = ("results.json", "table1.csv", "runs.csv", "convergence.csv")
+
+
+def _load(out):
+    return json.loads((Path(out) / "results.json").read_text())
+
+
+def _deterministic(doc):
+    """results.json without what legitimately differs between invocations."""
+    s = {k: v for k, v in doc["settings"].items() if k not in ("out", "jobs", "threads")}
+    v = {k: x for k, x in doc["versions"].items() if k != "git"}   # others commit meanwhile
+    return {"settings": s, "controllers": doc["controllers"], "versions": v}
+
+
+def _cli(args, env=None, **kw):
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "fo_tuner.cli", *args], env=e, **kw)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted small tuning, in-process, jobs=1."""
+    out = tmp_path_factory.mktemp("ref") / "res"
+    rc = cli.main([*SMALL, "--out", str(out), "--jobs", "1", "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_end_to_end_writes_every_file(reference, capsys):
+    out = reference
+    for f in FILES:
+        assert (out / f).is_file(), f
+    for c in ("PID", "FOPTID"):
+        for r in range(2):
+            assert (out / "checkpoints" / f"{c}_run{r}.json").is_file()
+            assert (out / "runs" / f"{c}_run{r}.json").is_file()
+    doc = _load(out)
+    assert doc["format"] == "fo_tuner.results/1"
+    assert doc["settings"]["optimizer"] == "gwo-pso" and doc["settings"]["objective"] == "itae"
+    assert doc["settings"]["trajectory"] == "circle" and doc["settings"]["friction"] is False
+    assert {"python", "numpy", "numba", "scipy"} <= set(doc["versions"])
+    assert list(doc["controllers"]) == ["PID", "FOPTID"]
+    for c, entry in doc["controllers"].items():
+        lo, hi = candidate_bounds(c)
+        assert len(entry["runs"]) == 2
+        costs = [r["cost"] for r in entry["runs"]]
+        assert entry["best"]["cost"] == min(costs)
+        st = entry["J_itae"]
+        assert st["n"] == 2 and st["min"] == min(costs) and st["max"] == max(costs)
+        assert st["mean"] == pytest.approx(np.mean(costs)) and st["std"] >= 0
+        for r in entry["runs"]:
+            conv = r["convergence"]
+            assert len(conv) == 4 and all(a >= b for a, b in zip(conv, conv[1:]))
+            assert conv[-1] == r["cost"] == r["metrics"]["itae"]      # objective = ITAE
+            x = np.array(r["best_x"])
+            assert x.shape == lo.shape and np.all(x >= lo) and np.all(x <= hi)
+            assert r["evaluations"] == 8 * 4
+            assert len(r["metrics"]["mae"]) == 3 and len(r["metrics"]["rms_torque"]) == 3
+            assert len(r["gains"]) == 3 and set(r["gains"][0]) == set(entry["param_names"])
+    with open(out / "table1.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 and {r["controller"] for r in rows} == {"PID", "FOPTID"}
+    assert all(r["Kt"] == "" for r in rows if r["controller"] == "PID")
+    with open(out / "runs.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == 4
+    with open(out / "convergence.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == 16
+    # a rerun on the complete folder keeps everything and prints the tables (progress on stderr)
+    before = (out / "results.json").read_text()
+    assert cli.main([*SMALL, "--out", str(out), "--jobs", "1"]) == 0
+    cap = capsys.readouterr()
+    assert "Table 1" in cap.out and "FOPTID" in cap.out and "J_ITAE" in cap.out
+    assert "kept from an earlier tuning" in cap.err
+    assert _deterministic(_load(out)) == _deterministic(json.loads(before))
+
+
+def test_progress_bar_without_tty(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert cli.main(["--runs", "1", "--iterations", "4", "--population", "8", "--controllers",
+                     "PID", "--duration", "0.5", "--out", str(out), "--jobs", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "PID run 0" in err and "[#####" in err and "best" in err and "\r" not in err
+
+
+def test_seeds_are_deterministic_and_independent_of_the_selection(reference, tmp_path):
+    ref = _load(reference)["controllers"]
+    # the same run alone (other types and runs not tuned) gives the same numbers
+    out = tmp_path / "one"
+    assert cli.main(["--runs", "1", "--iterations", "3", "--population", "8", "--controllers",
+                     "PID", "--duration", "1", "--out", str(out), "--jobs", "1", "--quiet"]) == 0
+    assert _load(out)["controllers"]["PID"]["runs"][0] == ref["PID"]["runs"][0]
+    # another root seed gives other numbers
+    out2 = tmp_path / "seed1"
+    assert cli.main([*SMALL, "--seed", "1", "--out", str(out2), "--jobs", "1", "--quiet"]) == 0
+    other = _load(out2)["controllers"]
+    assert other["PID"]["runs"][0]["best_x"] != ref["PID"]["runs"][0]["best_x"]
+    seeds = {cli.derive_seed(0, c, r) for c in ("PID", "FOPID", "PTID", "FOPTID") for r in range(10)}
+    assert len(seeds) == 40 and cli.derive_seed(0, "PID", 3) == cli.derive_seed(0, "PID", 3)
+
+
+def test_jobs_2_equals_jobs_1(reference, tmp_path):
+    out = tmp_path / "j2"
+    p = _cli([*SMALL, "--out", str(out), "--jobs", "2", "--quiet"], capture_output=True,
+             text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert _deterministic(_load(out)) == _deterministic(_load(reference))
+    for f in FILES[1:]:
+        assert (out / f).read_text() == (reference / f).read_text(), f
+
+
+def test_sigkill_and_resume_is_exact(reference, tmp_path):
+    out = tmp_path / "killed"
+    args = [*SMALL, "--out", str(out), "--jobs", "1", "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "fo_tuner.cli", *args],
+                            env=dict(os.environ, FO_TUNE_ITERATION_DELAY="0.05"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    killed_at = None
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            runs = {p.name for p in (out / "runs").glob("*.json")} if (out / "runs").exists() else set()
+            cps = [p for p in (out / "checkpoints").glob("*.json")] \
+                if (out / "checkpoints").exists() else []
+            partial = [p for p in cps if p.name not in runs]
+            if runs and partial:
+                killed_at = (sorted(runs), sorted(p.name for p in partial))
+                os.killpg(proc.pid, signal.SIGKILL)      # kill -9 mid-run
+                break
+            time.sleep(0.005)
+    finally:
+        if proc.poll() is None and killed_at is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert killed_at is not None, proc.stderr.read().decode() if proc.stderr else ""
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "results.json").exists()
+    part = json.loads((out / "checkpoints" / killed_at[1][0]).read_text())
+    assert part["iteration"] < 3                          # it really was interrupted mid-run
+    kept = {n: (out / "runs" / n).read_text() for n in killed_at[0]}
+    p = _cli(args, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    for n, text in kept.items():                          # complete runs were not redone
+        assert (out / "runs" / n).read_text() == text
+    assert _deterministic(_load(out)) == _deterministic(_load(reference))
+    for f in FILES[1:]:
+        assert (out / f).read_text() == (reference / f).read_text(), f
+
+
+def test_mismatched_folder_is_refused(reference, tmp_path, capsys):
+    import shutil
+    out = tmp_path / "copy"
+    shutil.copytree(reference, out)
+    assert cli.main([*SMALL[:4], "--population", "9", *SMALL[6:], "--out", str(out),
+                     "--jobs", "1", "--quiet"]) == 2
+    assert "other settings" in capsys.readouterr().err
+
+
+def test_parser_defaults_are_the_paper_protocol():
+    s = cli.settings_from_args(cli.build_parser().parse_args([]))
+    assert s["controllers"] == ["PID", "FOPID", "PTID", "FOPTID"]
+    assert (s["runs"], s["iterations"], s["population"]) == (10, 100, 30)
+    assert (s["optimizer"], s["objective"], s["trajectory"]) == ("gwo-pso", "itae", "circle")
+    assert s["friction"] is False and s["disturbance"] is False and s["jobs"] == 2
+    assert s["out"] == "results" and s["oustaloup_N"] == 5 and (s["wb"], s["wh"]) == (1e-2, 1e2)
+    s2 = cli.settings_from_args(cli.build_parser().parse_args(
+        ["--controllers", "foptid,PID", "--band", "1e-3,1e3", "--oustaloup-N", "3",
+         "--optimizer", "pso", "--objective", "ise", "--trajectory", "figure_eight"]))
+    assert s2["controllers"] == ["FOPTID", "PID"] and (s2["wb"], s2["wh"]) == (1e-3, 1e3)
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["--controllers", "LQR"])
