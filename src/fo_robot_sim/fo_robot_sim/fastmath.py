@@ -1,0 +1,91 @@
+"""Branch-free elementary functions for vectorised njit lane loops.
+
+numba lowers ``math.sin``/``math.cos`` to libm calls, which LLVM cannot vectorise; a lane loop
+that calls them runs one lane at a time.  The functions here use only arithmetic, ``np.floor``
+(``llvm.floor`` -> ``vrndscalepd``) and exact 0/1 arithmetic selects, so a loop
+``for b in range(B)`` that calls them is compiled to packed AVX2/AVX-512 code.  They are
+``inline='always'`` njit functions; call them from other njit code.  No ``fastmath``: every
+operation is IEEE-rounded, so a lane gives the same bits whether it is computed in a SIMD
+register or alone (B = 1 and B = 8 agree bit for bit).
+
+``sincos(x) -> (sin x, cos x)``
+    Cody-Waite reduction ``r = x - k pi/2`` with ``k = floor(x 2/pi + 1/2)`` and pi/2 split into
+    33 + 33 + 53 bits (fdlibm's ``pio2_1``, ``pio2_2``, ``pio2_2t``): ``k pio2_1`` and ``k pio2_2``
+    are exact for ``|k| < 2**20``, i.e. ``|x| < 1.6e6``.  Then fdlibm's minimax kernels on
+    ``|r| <= pi/4`` (sin: degree 13, cos: degree 14, both below 2**-58 relative), and the
+    quadrant ``k mod 4`` applied with exact selects ``o*c + (1-o)*s`` (``o`` in {0, 1}) and signs
+    ``+-1``.  Measured against numpy (tests/fo_robot_sim/test_fastmath.py): max abs error
+    about 2.2e-16 over |x| < 1e3, about 4e-16 up to |x| < 1e5 (absolute error grows like
+    |x| * 2**-80 from the reduction; relative error near the zeros of sin/cos is about 1e-16 /
+    |sin x|, as for any absolute-accurate reduction at this precision).  NaN/inf give NaN.
+
+``sign(x)``
+    ``np.sign`` of a float (1, -1, 0; NaN for NaN), compiled to compares and blends.
+"""
+import numpy as np
+import numba
+
+__all__ = ['sincos', 'sin', 'cos', 'sign', 'SINCOS_MAX_ARG']
+
+# |x| below which the three-part reduction is exact-product (k < 2**20)
+SINCOS_MAX_ARG = 1.6e6
+
+_INVPIO2 = 6.36619772367581382433e-01    # 2/pi
+_PIO2_1 = 1.57079632673412561417e+00     # first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11     # next 33 bits
+_PIO2_2T = 2.02226624879595063154e-21    # pi/2 - (pio2_1 + pio2_2)
+
+# fdlibm __kernel_sin: sin(r) = r + r^3 (S1 + z S2 + ... + z^5 S6), z = r^2, |r| <= pi/4
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+# fdlibm __kernel_cos: cos(r) = 1 - z/2 + z^2 (C1 + z C2 + ... + z^5 C6)
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+
+
+@numba.njit(inline='always', error_model='numpy')
+def sincos(x):
+    """(sin x, cos x), branch-free and vectorisable; see the module docstring for accuracy."""
+    k = np.floor(x * _INVPIO2 + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    # fdlibm's compensated 1 - z/2: w + ((1 - w) - hz) recovers the rounding of 1 - hz
+    c = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6))))))
+    # quadrant k mod 4 (k integral-valued float; floor works for negative k as well)
+    h = np.floor(0.5 * k)
+    odd = k - 2.0 * h                          # bit 0 of k: 0 or 1
+    neg_s = h - 2.0 * np.floor(0.5 * h)        # bit 1 of k
+    h1 = np.floor(0.5 * (k + 1.0))
+    neg_c = h1 - 2.0 * np.floor(0.5 * h1)      # bit 1 of k + 1
+    ev = 1.0 - odd
+    # exact selects: one product is x*1, the other x*0 (finite inputs), their sum is exact
+    sn = (1.0 - 2.0 * neg_s) * (odd * c + ev * s)
+    cs = (1.0 - 2.0 * neg_c) * (odd * s + ev * c)
+    return sn, cs
+
+
+@numba.njit(inline='always', error_model='numpy')
+def sin(x):
+    return sincos(x)[0]
+
+
+@numba.njit(inline='always', error_model='numpy')
+def cos(x):
+    return sincos(x)[1]
+
+
+@numba.njit(inline='always', error_model='numpy')
+def sign(x):
+    """np.sign for a float: 1.0, -1.0, 0.0 (NaN for NaN); LLVM lowers it to selects."""
+    return np.sign(x)
