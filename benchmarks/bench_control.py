@@ -3,7 +3,7 @@
 The kernel is driven from an njit loop (as the tuner's swarm engine does), so the numbers are the
 kernel's own cost without Python call overhead.  Usage::
 
-    python benchmarks/bench_control.py [--steps 2000] [--B 8 32] [--repeat 40]
+    python benchmarks/bench_control.py [--steps 300] [--B 8 32] [--repeat 200]
 
 Many short repeats, best taken: on a shared machine a long run mostly measures the other
 processes (time slices of a few ms).
@@ -56,9 +56,9 @@ def bench(ctype, B, steps, repeat, seed=0):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--steps', type=int, default=2000)
+    ap.add_argument('--steps', type=int, default=300)
     ap.add_argument('--B', type=int, nargs='+', default=[8, 32])
-    ap.add_argument('--repeat', type=int, default=40)
+    ap.add_argument('--repeat', type=int, default=200)
     a = ap.parse_args(argv)
     print(f'control_step, best of {a.repeat} x {a.steps} steps, numba {numba.__version__}')
     print(f'{"type":8s}' + ''.join(f'{"B=" + str(B):>12s}' for B in a.B) + '   (ns per candidate-step)')

@@ -179,12 +179,12 @@ def test_layouts_and_header():
         law = ControlLaw(ct, random_params(ct, 6))
         nI, nT, nD = expect[ct]
         nsec = nI + nT + nD
-        assert law.coef.shape == (3, 20 + 2 * nsec, 6) and law.state.shape == (3, 5 + nsec, 6)
+        assert law.coef.shape == (3, 20 + 2 * nsec, 6) and law.state.shape == (3, 6 + nsec, 6)
         for a in (law.coef, law.state):
             assert a.dtype == np.float64 and a.flags.c_contiguous
         h = law.coef[:, :10, :]
         assert np.all(h == h[0:1, :, 0:1])                         # uniform header
-        assert tuple(h[0, 1:8, 0]) == (20 + 2 * nsec, 5 + nsec, nI, nT, nD, 20, 5)
+        assert tuple(h[0, 1:8, 0]) == (20 + 2 * nsec, 6 + nsec, nI, nT, nD, 20, 6)
         assert h[0, 8, 0] == DT and h[0, 9, 0] == CONTROLLER_TYPES.index(ct)
         assert law.state.shape == new_state(law.coef).shape
     # both parameter spellings give the same coefficients

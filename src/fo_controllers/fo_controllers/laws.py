@@ -67,13 +67,26 @@ State layout ``state``: float64 ``(3, NS, B)``, lanes last, C-contiguous
 -------------------------------------------------------------------------
 ::
 
-    S_I1 = 0   I1            S_YI = 3   integral channel signal (before its gain)
-    S_I2 = 1   I2            S_YT = 4   tilt channel signal
-    S_DP = 2   de[n-1]       S_YD = 5   derivative channel signal
+    S_I1 = 0   I1            S_YT  = 3   tilt channel input (I1) of the last step
+    S_I2 = 1   I2            S_YD  = 4   derivative channel input of the last step
+    S_DP = 2   de[n-1]       S_ACC = 5   partial sum Kp e + Ki(..) + Kt(..) of the last step
     S_SEC = 6.. one TDF-II state per section, same order as in coef.  NS = 6 + nI + nT + nD.
 
-Rows S_YI..S_YD are the kernel's scratch: after a step they hold that step's channel outputs;
-they carry no information into the next step.  Zero state = zero initial conditions.
+Rows S_YT, S_YD, S_ACC are the kernel's scratch: they carry no information into the next step.
+Zero state = zero initial conditions.  ``LAYOUT_VERSION`` (header row 0) is bumped whenever this
+layout changes.
+
+Kernel notes
+------------
+* The cascades run on ``u``: the integral channel's signal goes through its sections in
+  ``u[j]``, then ``u[j]`` is folded into ``S_ACC`` and reloaded with the next channel's input.
+  ``u`` therefore must not overlap ``e``, ``de``, ``coef`` or ``state``.
+* The kernel is compiled with ``noalias`` array arguments (:class:`_NoAliasCompiler`): otherwise
+  LLVM has to guard each lane loop with run-time overlap checks and runs B = 8 (the tuner's
+  chunk size) in scalar code, about 2x slower.  No fastmath: results are bit for bit the same for
+  any B, and equal to the plain numpy arithmetic of :mod:`fo_controllers.oustaloup`.
+* Numba's on-disk cache of a *caller* (an engine that calls ``control_step``) does not notice
+  edits to this file; such callers must key their cache on this file too.
 """
 from __future__ import annotations
 
@@ -104,7 +117,7 @@ _BOUNDS = {'Kp': (0.0, GAIN_MAX), 'Ki': (0.0, GAIN_MAX), 'Kd': (0.0, GAIN_MAX),
            'Kt': (0.0, GAIN_MAX), 'lam': (0.0, 2.0), 'mu': (0.0, 2.0), 'n': (1.0, 300.0)}
 N_JOINTS = 3
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 # header rows
 H_VERSION, H_NC, H_NS, H_NI, H_NT, H_ND, H_CSEC, H_SSEC, H_DT, H_TYPE = range(10)
 # per-lane rows
@@ -113,8 +126,8 @@ C_IE, C_I1, C_I2 = 14, 15, 16
 C_DE, C_DV, C_DA = 17, 18, 19
 C_SEC = 20
 # state rows
-S_I1, S_I2, S_DP, S_YT, S_YD = range(5)
-S_SEC = 5
+S_I1, S_I2, S_DP, S_YT, S_YD, S_ACC = range(6)
+S_SEC = 6
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -324,20 +337,24 @@ def control_step(e, de, coef, state, u):
     """One controller step for all joints and lanes: ``u`` (3, B) from ``e``, ``de`` (3, B).
 
     ``e = q_ref - q``, ``de = dq_ref - dq``; ``coef`` (3, NC, B) from :func:`pack_coef`, ``state``
-    (3, NS, B) updated in place; ``u`` is written (and used as the integral channel's scratch
-    row, so it must not overlap the inputs).  Lanes-last, lane loop innermost, no per-lane
-    branches, no allocation, no array views (no reference counting); section counts, offsets
-    and dt come from the coef header.  Row indices computed at run time are unsigned so that
-    numba emits no negative-index wrap-around and LLVM can hoist the address arithmetic.
+    (3, NS, B) updated in place; ``u`` is written and also carries the channel signal through
+    the cascades, so it must not overlap the inputs (see :class:`_NoAliasCompiler`).
+
+    Lanes last, lane loop innermost, no per-lane branches (only branches uniform over lanes:
+    section counts and the channel index), no allocation, no array views (no reference
+    counting).  Section counts, offsets and dt come from the coef header.  Each section loop
+    advances the same section of all three joints (three independent dependency chains per
+    iteration).  Row indices computed at run time are unsigned, so numba emits no
+    negative-index wrap-around and LLVM can hoist the address arithmetic and overlap checks.
     """
     B = e.shape[1]
     nI = int(coef[0, H_NI, 0])
     nT = int(coef[0, H_NT, 0])
     nD = int(coef[0, H_ND, 0])
-    csec = numba.uint64(coef[0, H_CSEC, 0])
-    ssec = numba.uint64(coef[0, H_SSEC, 0])
+    cr = numba.uint64(coef[0, H_CSEC, 0])
+    sr = numba.uint64(coef[0, H_SSEC, 0])
     dt = coef[0, H_DT, 0]
-    for j in range(e.shape[0]):
+    for j in range(3):
         for b in range(B):
             x = e[j, b]
             a1 = state[j, S_I1, b] + x * dt              # I1 = s^-1 e (rectangular)
@@ -347,46 +364,47 @@ def control_step(e, de, coef, state, u):
             state[j, S_YT, b] = a1                       # tilt input: s^(-1/n) = s^-1 s^(1-1/n)
             # integral input, s^(-lam) = s^m s^f with m = 0, -1, -2: one-hot weights on e, I1, I2
             u[j, b] = coef[j, C_IE, b] * x + coef[j, C_I1, b] * a1 + coef[j, C_I2, b] * a2
-        for b in range(B):
             v = de[j, b]
             acc = (v - state[j, S_DP, b]) / dt           # backward difference of de (mu = 2)
             state[j, S_DP, b] = v
             # derivative input, s^mu = s^m s^f with m = 0, 1, 2: one-hot weights on e, de, dde
-            state[j, S_YD, b] = coef[j, C_DE, b] * e[j, b] + coef[j, C_DV, b] * v + coef[j, C_DA, b] * acc
-        # Oustaloup/Tustin cascades (normalised TDF-II): y_k = x + s_k; s_k = d_k x - a_k y_k.
-        cr = csec
-        sr = ssec
-        for k in range(nI):                              # integral s^fI, signal in u[j]
+            state[j, S_YD, b] = (coef[j, C_DE, b] * x + coef[j, C_DV, b] * v
+                                 + coef[j, C_DA, b] * acc)
+    # channel 0: integral s^fI, 1: tilt s^fT, 2: derivative s^fD; the signal runs in u
+    for ch in range(3):
+        cnt = nI if ch == 0 else (nT if ch == 1 else nD)
+        for k in range(cnt):
+            # normalised TDF-II section: y = x + s; s = d x - a y
             ca = cr + _U1
             for b in range(B):
-                x = u[j, b]
-                yk = x + state[j, sr, b]
-                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
-                u[j, b] = yk
+                x0 = u[0, b]
+                x1 = u[1, b]
+                x2 = u[2, b]
+                y0 = x0 + state[0, sr, b]
+                y1 = x1 + state[1, sr, b]
+                y2 = x2 + state[2, sr, b]
+                state[0, sr, b] = coef[0, cr, b] * x0 - coef[0, ca, b] * y0
+                state[1, sr, b] = coef[1, cr, b] * x1 - coef[1, ca, b] * y1
+                state[2, sr, b] = coef[2, cr, b] * x2 - coef[2, ca, b] * y2
+                u[0, b] = y0
+                u[1, b] = y1
+                u[2, b] = y2
             cr = ca + _U1
             sr = sr + _U1
-        for k in range(nT):                              # tilt s^fT, signal in state row S_YT
-            ca = cr + _U1
-            for b in range(B):
-                x = state[j, S_YT, b]
-                yk = x + state[j, sr, b]
-                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
-                state[j, S_YT, b] = yk
-            cr = ca + _U1
-            sr = sr + _U1
-        for k in range(nD):                              # derivative s^fD, signal in S_YD
-            ca = cr + _U1
-            for b in range(B):
-                x = state[j, S_YD, b]
-                yk = x + state[j, sr, b]
-                state[j, sr, b] = coef[j, cr, b] * x - coef[j, ca, b] * yk
-                state[j, S_YD, b] = yk
-            cr = ca + _U1
-            sr = sr + _U1
-        for b in range(B):
-            # Eq. 19: Kp e + Ki s^-lam e + Kt s^(-1/n) e + Kd s^mu e (Eqs. 16-18 special cases)
-            u[j, b] = (coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * u[j, b]
-                       + coef[j, C_GT, b] * state[j, S_YT, b] + coef[j, C_GD, b] * state[j, S_YD, b])
+        # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
+        # (Eqs. 16-18 are special cases); then load the next channel's input into u
+        for j in range(3):
+            if ch == 0:
+                for b in range(B):
+                    state[j, S_ACC, b] = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * u[j, b]
+                    u[j, b] = state[j, S_YT, b]
+            elif ch == 1:
+                for b in range(B):
+                    state[j, S_ACC, b] = state[j, S_ACC, b] + coef[j, C_GT, b] * u[j, b]
+                    u[j, b] = state[j, S_YD, b]
+            else:
+                for b in range(B):
+                    u[j, b] = state[j, S_ACC, b] + coef[j, C_GD, b] * u[j, b]
 
 
 # ----------------------------------------------------------------------------- wrapper
