@@ -150,14 +150,17 @@ def evaluate_claims(data) -> List[Dict]:
         pidb = [c for c in PID_BASED if c in types]
         if not tid or not pidb:
             continue
-        a = _per_run(data, test, tid, 'itae')
-        b = _per_run(data, test, pidb, 'itae')
+        # 'cost' is J_ITAE with the divergence penalty (a diverged run's partial ITAE would flatter it)
+        key = 'cost' if 'cost' in data['per_run'][test][tid[0]][0] else 'itae'
+        a = _per_run(data, test, tid, key)
+        b = _per_run(data, test, pidb, key)
         u, p = ranksum_less(a, b)
         claims.append({
             'id': cid,
             'claim': 'TID-based controllers (PTID, FOPTID) track better than PID-based ones '
                      '(PID, FOPID) under %s.' % label,
-            'evidence': 'J_ITAE under the test, median TID-based %s vs PID-based %s over %d + %d runs; '
+            'evidence': 'J_ITAE under the test (divergence penalised), median TID-based %s vs PID-based %s '
+                        'over %d + %d runs; '
                         'one-sided rank-sum p=%.3g' % (_fmt(np.median(a)), _fmt(np.median(b)),
                                                         a.size, b.size, p),
             'confirmed': bool(p < ALPHA),

@@ -162,7 +162,11 @@ def step_tests(args):
                 _log('test %-11s %-6s fast engine' % (test, ctype), args.quiet)
                 r1 = evaluate(spec, ctype, x[None], record=True, data=data)
                 m = _metrics(r1, 0)
-                series = {'t': r1.t, 'q': r1.q[0], 'q_ref': data.qref, 'u': r1.u[0]}
+                series = {'t': r1.t, 'q': r1.q[0].copy(), 'q_ref': data.qref, 'u': r1.u[0].copy()}
+                if r1.diverged[0]:  # a diverged episode has no samples after it stopped
+                    k = int(r1.steps_completed[0])
+                    series['q'][k:] = np.nan
+                    series['u'][k:] = np.nan
             doc['tests'][test][ctype] = {'metrics': m}
             np.savez_compressed(series_path, **series)
     with open(tdir / 'tests.json', 'w') as f:

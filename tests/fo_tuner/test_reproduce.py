@@ -1,0 +1,113 @@
+"""The main job end to end at a small budget: every step runs, every table and figure is produced,
+the tables' numbers are the results files' numbers, and a re-run with the same seed gives the same
+numbers.  The robustness tests run through the ROS 2 node graph (real DDS, separate processes) and
+leave one finalised bag per test and controller type."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TYPES = ('PID', 'FOPID', 'PTID', 'FOPTID')
+TESTS = ('tuning', 'trajectory', 'disturbance', 'friction')
+SMALL = ['--runs', '2', '--iterations', '2', '--population', '6', '--duration', '3', '--seed', '7',
+         '--jobs', '1']
+
+
+def _run(args, env_extra=None, timeout=900):
+    env = dict(os.environ)
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.update(env_extra or {})
+    r = subprocess.run([sys.executable, '-m', 'fo_tuner.reproduce'] + args, capture_output=True,
+                       text=True, timeout=timeout, env=env, cwd=str(ROOT))
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
+    return r
+
+
+@pytest.fixture(scope='module')
+def job(tmp_path_factory):
+    out = tmp_path_factory.mktemp('repro')
+    r = _run(SMALL + ['--out', str(out), '--bags', str(out / 'bags')], {'ROS_DOMAIN_ID': '61'})
+    return out, r
+
+
+def test_every_output_exists(job):
+    out, r = job
+    assert (out / 'tuning' / 'results.json').is_file()
+    assert (out / 'tests' / 'tests.json').is_file()
+    rep = out / 'report'
+    assert (rep / 'index.html').is_file() and (rep / 'index.md').is_file()
+    figs = ['convergence', 'itae_bars', 'torques', 'mae_rms', 'task_space_tuning', 'task_space_trajectory'] + [
+        'tracking_' + t for t in TESTS]
+    html = (rep / 'index.html').read_text()
+    for f in figs:
+        p = rep / 'figures' / (f + '.png')
+        assert p.is_file() and p.stat().st_size > 5000, f
+        assert 'figures/%s.png' % f in html
+    for t in ('table1', 'itae', 'table3', 'tests', 'claims'):
+        assert (rep / 'tables' / (t + '.csv')).is_file(), t
+    assert 'report' in r.stdout and 'Foxglove' in r.stdout
+
+
+def test_tables_match_results_files(job):
+    out, _ = job
+    results = json.load(open(out / 'tuning' / 'results.json'))
+    tests = json.load(open(out / 'tests' / 'tests.json'))
+    rep = out / 'report' / 'tables'
+    rows = list(csv.DictReader(open(rep / 'table1.csv')))
+    assert len(rows) == 3 * len(TYPES)
+    for row in rows:
+        c = results['controllers'][row['controller']]
+        j = int(row['joint']) - 1
+        g = c['best']['gains'][j]
+        for k, v in g.items():
+            assert float(row[k]) == pytest.approx(v, rel=1e-12, abs=1e-12)
+        assert float(row['MAE (rad)']) == pytest.approx(tests['tests']['tuning'][row['controller']]['metrics']['mae'][j],
+                                                        rel=1e-12)
+    itae = {r['controller']: r for r in csv.DictReader(open(rep / 'itae.csv'))}
+    for ctype, c in results['controllers'].items():
+        assert float(itae[ctype]['best J_ITAE']) == pytest.approx(c['best']['cost'], rel=1e-12)
+        assert int(itae[ctype]['runs']) == len(c['runs'])
+    t3 = list(csv.DictReader(open(rep / 'table3.csv')))
+    assert len(t3) == 9
+    for row in t3:
+        for ctype in TYPES:
+            assert float(row[ctype]) == pytest.approx(
+                tests['tests'][row['test']][ctype]['metrics']['rms'][int(row['joint']) - 1], rel=1e-12)
+
+
+def test_graph_matches_engine_and_bags_exist(job):
+    out, _ = job
+    tests = json.load(open(out / 'tests' / 'tests.json'))
+    assert tests['evaluator'] == 'graph'
+    assert len(tests['parity']) == len(TYPES) * len(TESTS)
+    for key, p in tests['parity'].items():
+        assert p['itae_rel'] < 1e-9 and p['mae_rel'] < 1e-9, (key, p)
+    for key, bag in tests['bags'].items():
+        assert (Path(bag) / 'metadata.yaml').is_file(), key
+        assert list(Path(bag).glob('*.mcap')), key
+
+
+def test_steps_alone_and_same_seed_same_numbers(job, tmp_path):
+    out, _ = job
+    # report only, from the results and bags of the first job, into a copy of its folder
+    import shutil
+    shutil.copytree(out / 'tuning', tmp_path / 'tuning')
+    shutil.copytree(out / 'tests', tmp_path / 'tests')
+    _run(['--steps', 'report', '--out', str(tmp_path), '--bags', str(out / 'bags')])
+    a = (out / 'report' / 'tables' / 'table1.csv').read_text()
+    b = (tmp_path / 'report' / 'tables' / 'table1.csv').read_text()
+    assert a == b
+    # tune again from scratch with the same seed: the same numbers
+    again = tmp_path / 'again'
+    _run(SMALL + ['--steps', 'tune', '--out', str(again)])
+    r1 = json.load(open(out / 'tuning' / 'results.json'))
+    r2 = json.load(open(again / 'tuning' / 'results.json'))
+    for ctype in TYPES:
+        assert r1['controllers'][ctype]['best']['x'] == r2['controllers'][ctype]['best']['x']
+        assert r1['controllers'][ctype]['best']['cost'] == r2['controllers'][ctype]['best']['cost']
