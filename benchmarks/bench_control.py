@@ -3,7 +3,10 @@
 The kernel is driven from an njit loop (as the tuner's swarm engine does), so the numbers are the
 kernel's own cost without Python call overhead.  Usage::
 
-    python benchmarks/bench_control.py [--steps 300] [--B 8 32] [--repeat 200]
+    python benchmarks/bench_control.py [--steps 300] [--B 8 32] [--repeat 200] [--with-plant]
+
+``--with-plant`` adds a column for one closed-loop step as in the episode (errors from a fixed
+reference, control_step, plant_step of ``fo_robot_sim.plant`` with substeps = 1).
 
 Many short repeats, best taken: on a shared machine a long run mostly measures the other
 processes (time slices of a few ms).
@@ -34,6 +37,50 @@ def _drive(e, de, coef, state, u, steps):
     return acc
 
 
+@numba.njit(error_model='numpy')
+def _drive_loop(qr, dqr, q, dq, e, de, coef, state, u, P, dt, steps):
+    for _ in range(steps):
+        for j in range(3):
+            for b in range(q.shape[1]):
+                e[j, b] = qr[j] - q[j, b]
+                de[j, b] = dqr[j] - dq[j, b]
+        control_step(e, de, coef, state, u)
+        _plant_step(q, dq, u, P, dt, 1)
+    return q[0, 0]
+
+
+_plant_step = None
+
+
+def bench_loop(ctype, B, steps, repeat, seed=0):
+    """ns per candidate of one closed-loop step (control_step + plant_step), small gains."""
+    rng = np.random.default_rng(seed)
+    lo, hi = candidate_bounds(ctype)
+    params = lo + (hi - lo) * rng.random((B, lo.size)) * 0.1     # keep the loop tame
+    coef = pack_coef(ctype, params)
+    state = new_state(coef)
+    P = _plant_P
+    q0 = np.array([0.1, -0.3, 0.5])
+    qr = q0 + 1e-3
+    dqr = np.zeros(3)
+    q = np.ascontiguousarray(np.repeat(q0[:, None], B, axis=1))
+    dq = np.zeros((3, B))
+    e, de, u = np.zeros((3, B)), np.zeros((3, B)), np.zeros((3, B))
+    _drive_loop(qr, dqr, q, dq, e, de, coef, state, u, P, 1e-3, 2)
+    best = np.inf
+    for _ in range(repeat):
+        state[...] = 0.0
+        q[...] = q0[:, None]
+        dq[...] = 0.0
+        t0 = time.perf_counter_ns()
+        _drive_loop(qr, dqr, q, dq, e, de, coef, state, u, P, 1e-3, steps)
+        best = min(best, time.perf_counter_ns() - t0)
+    return best / (steps * B)
+
+
+_plant_P = None
+
+
 def bench(ctype, B, steps, repeat, seed=0):
     rng = np.random.default_rng(seed)
     lo, hi = candidate_bounds(ctype)
@@ -59,12 +106,24 @@ def main(argv=None):
     ap.add_argument('--steps', type=int, default=300)
     ap.add_argument('--B', type=int, nargs='+', default=[8, 32])
     ap.add_argument('--repeat', type=int, default=200)
+    ap.add_argument('--with-plant', action='store_true',
+                    help='also time control_step + plant_step (needs fo_robot_sim.plant)')
     a = ap.parse_args(argv)
+    cols = [f'B={B}' for B in a.B]
+    if a.with_plant:
+        global _plant_step, _plant_P
+        from fo_robot_sim.model import Arm
+        from fo_robot_sim import plant as pl
+        _plant_step = pl.plant_step
+        _plant_P = pl.plant_params(Arm.rx60())
+        cols += [f'+plant B={B}' for B in a.B]
     print(f'control_step, best of {a.repeat} x {a.steps} steps, numba {numba.__version__}')
-    print(f'{"type":8s}' + ''.join(f'{"B=" + str(B):>12s}' for B in a.B) + '   (ns per candidate-step)')
+    print(f'{"type":8s}' + ''.join(f'{c:>14s}' for c in cols) + '   (ns per candidate-step)')
     for ct in CONTROLLER_TYPES:
         row = [bench(ct, B, a.steps, a.repeat) for B in a.B]
-        print(f'{ct:8s}' + ''.join(f'{r:12.2f}' for r in row))
+        if a.with_plant:
+            row += [bench_loop(ct, B, a.steps, a.repeat) for B in a.B]
+        print(f'{ct:8s}' + ''.join(f'{r:14.2f}' for r in row))
 
 
 if __name__ == '__main__':

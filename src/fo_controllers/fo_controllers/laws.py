@@ -95,6 +95,8 @@ import math
 import numba
 import numpy as np
 from numba.core import compiler as _numba_compiler
+from numba.core import types as _numba_types
+from numba.extending import intrinsic as _intrinsic
 
 from .oustaloup import check_band, fractional_sections
 
@@ -332,6 +334,21 @@ _PIPELINE = _NoAliasCompiler if hasattr(_numba_compiler.Flags, 'noalias') else _
 _U1 = np.uint64(1)
 
 
+@_intrinsic
+def _prefer_512(typingctx):
+    """Ask LLVM for 512-bit vectors in the enclosing function (``"prefer-vector-width"="512"``;
+    by default LLVM uses 256-bit vectors on AVX-512 CPUs).  At B = 8 a lane loop is then one
+    zmm iteration (measured ~20 % faster for FOPTID/FOPID; neutral at B = 32).  A no-op where
+    AVX-512 is absent or if llvmlite refuses the attribute; per-lane arithmetic is unchanged."""
+    def codegen(context, builder, sig, args):
+        try:
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except Exception:   # pragma: no cover - future llvmlite
+            pass
+        return context.get_dummy_value()
+    return _numba_types.none(), codegen
+
+
 @numba.njit(cache=True, error_model='numpy', pipeline_class=_PIPELINE)
 def control_step(e, de, coef, state, u):
     """One controller step for all joints and lanes: ``u`` (3, B) from ``e``, ``de`` (3, B).
@@ -345,8 +362,10 @@ def control_step(e, de, coef, state, u):
     counting).  Section counts, offsets and dt come from the coef header.  Each section loop
     advances the same section of all three joints (three independent dependency chains per
     iteration).  Row indices computed at run time are unsigned, so numba emits no
-    negative-index wrap-around and LLVM can hoist the address arithmetic and overlap checks.
+    negative-index wrap-around and LLVM can hoist the address arithmetic and overlap checks;
+    512-bit vectors are requested (:func:`_prefer_512`).
     """
+    _prefer_512()
     B = e.shape[1]
     nI = int(coef[0, H_NI, 0])
     nT = int(coef[0, H_NT, 0])

@@ -37,6 +37,21 @@ II with one state per section (see :func:`cascade_step`)::
     y   = x + s_k
     s_k = d_k x - a_k y          (then x <- y for the next section)
 
+Accuracy (N = 5, band 1e-2..1e2 rad/s, against |(jw)^alpha| = w^alpha and phase alpha*90 deg;
+measured in ``tests/fo_controllers/test_oustaloup.py``; the discrete cascade at dt = 1 ms is the
+same to 0.01 dB / 0.03 deg plus the integer part's w dt/2 phase lag per order)::
+
+    alpha    [0.1, 10] rad/s       [0.01, 100] rad/s
+    +0.3     0.012 dB  1.7 deg     0.87 dB  13.5 deg
+    -0.3     0.029 dB  4.0 deg     2.06 dB  31.5 deg
+    +-0.5    0.020 dB  2.8 deg     1.46 dB  22.5 deg
+    +0.9     0.038 dB  5.2 deg     2.69 dB  40.5 deg
+    +1.5     0.020 dB  2.8 deg     1.46 dB  22.5 deg
+    -1.7     0.012 dB  1.7 deg     0.87 dB  13.5 deg
+
+(the error depends on the fractional part f only; at the band edges the approximation flattens
+and the phase error approaches f*45 deg or (1-f)*45 deg.)
+
 A section with ``d = a = 0`` is an exact identity (``y = x`` bit for bit, state stays 0); it is
 what an integer order (f = 0) uses where a section count must be uniform across lanes.
 """
