@@ -318,7 +318,8 @@ class _NoAliasCompiler(_numba_compiler.Compiler):
 
     Without it LLVM must assume that ``coef``, ``state`` and ``u`` may overlap, guards every lane
     loop with run-time overlap checks and, for short loops (B < 16), falls back to scalar code;
-    with it the lane loops are vectorised from B = 4 on (about 3x faster at B = 8).  Contract
+    with it the lane loops are vectorised at the tuner's B = 8 (FOPTID measured 146 -> 69 ns per
+    candidate-step in an A/B run, 2 shared vCPUs).  Contract
     for callers: within one call, ``u`` must not overlap ``e``, ``de``, ``coef`` or ``state``,
     and ``state`` must not overlap ``coef`` (``e`` and ``de`` are only read and may share
     memory).  Arithmetic is unchanged (no fastmath): results are bit for bit those of the
@@ -326,6 +327,7 @@ class _NoAliasCompiler(_numba_compiler.Compiler):
     """
 
     def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
+        flags = flags.copy()
         flags.noalias = True
         super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
 
