@@ -1,0 +1,496 @@
+"""Bring-up of the fo-ros node graph with one command (``ros2 run fo_robot_sim bringup``,
+``fo-bringup``), and the bag recorder.
+
+Starts ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` as separate
+processes (``python -m <module> --ros-args ...``), waits until they have discovered each other,
+starts the simulator, and stops everything cleanly when the episode is over (``--duration`` of
+sim time reached, or the simulator reports divergence) or on Ctrl-C / SIGTERM: children get
+SIGINT, then SIGTERM after ``--grace`` s, then SIGKILL; each child also has
+``PR_SET_PDEATHSIG = SIGTERM``, so none is orphaned even if this process is killed.
+
+``--record NAME`` records every topic of the graph (found by discovery, re-checked every 0.5 s,
+``/parameter_events``, ``/fo_tuner/progress`` and ``/rosout`` included) into ``bags/NAME/``
+through :class:`fo_robot_sim.bag.BagWriter` (MCAP + rosbag2 ``metadata.yaml``). Messages are
+stored as received (raw CDR, no re-serialisation). Log time = sim time: the message's own
+``header.stamp`` (or ``Clock.clock``) when it has one, else the last ``/clock`` received. The bag
+is finalised on every exit path (normal end, Ctrl-C, SIGTERM); the recorder drains what is still
+queued before closing.
+
+Examples::
+
+    fo-bringup --mode lockstep --duration 5 --controller FOPID --record demo
+    fo-bringup --mode paced --real-time-factor 1 --trajectory figure_eight --disturbance
+    fo-bringup --params ros_ws/config/fo_controller.yaml --friction
+
+Library use: :class:`Graph` (start / wait_ready / stop of the four processes), :class:`Recorder`
+(a recorder attached to any rclpy node), :func:`find_params_file`.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional
+
+__all__ = ['Graph', 'Recorder', 'main', 'find_params_file', 'NODE_MODULES']
+
+NODE_MODULES = {
+    'fo_sim': 'fo_robot_sim.nodes.simulator',
+    'fo_reference': 'fo_robot_sim.nodes.reference',
+    'fo_disturbance': 'fo_robot_sim.nodes.disturbance',
+    'fo_controller': 'fo_controllers.nodes.controller',
+}
+
+
+def find_params_file() -> Optional[str]:
+    """The default controller parameter file: ``ros_ws/config/fo_controller.yaml`` of the
+    source tree (or the installed share directory), if it exists."""
+    here = Path(__file__).resolve()
+    for up in here.parents:
+        cand = up / 'ros_ws' / 'config' / 'fo_controller.yaml'
+        if cand.is_file():
+            return str(cand)
+    for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if p:
+            cand = Path(p) / 'share' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
+            if cand.is_file():
+                return str(cand)
+    return None
+
+
+def _pdeathsig():  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)         # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def _p(name, value) -> List[str]:
+    if isinstance(value, bool):
+        v = 'true' if value else 'false'
+    elif isinstance(value, float):
+        v = repr(value)
+    elif isinstance(value, (list, tuple)):
+        v = '[' + ', '.join(repr(float(x)) if isinstance(x, float) else str(x) for x in value) + ']'
+    elif isinstance(value, str):
+        v = "'" + value.replace("'", "''") + "'"      # a YAML string, whatever it looks like
+    else:
+        v = str(value)
+    return ['-p', f'{name}:={v}']
+
+
+class Graph:
+    """The four node processes. ``node_params``: {node name: {param: value}}; ``params_file``:
+    a ROS 2 parameter YAML for the controller; ``log_dir``: child stdout/stderr go to
+    ``<log_dir>/<node>.log`` (None: inherited)."""
+
+    def __init__(self, node_params: Dict[str, Dict] | None = None, params_file: Optional[str] = None,
+                 log_dir: Optional[str] = None, env: Optional[Dict[str, str]] = None,
+                 nodes: Iterable[str] = tuple(NODE_MODULES)):
+        self.node_params = {k: dict(v) for k, v in (node_params or {}).items()}
+        self.params_file = params_file
+        self.log_dir = log_dir
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault('PYTHONUNBUFFERED', '1')
+        self.nodes = list(nodes)
+        self.procs: Dict[str, subprocess.Popen] = {}
+        self._logs = []
+
+    def command(self, name) -> List[str]:
+        cmd = [sys.executable, '-m', NODE_MODULES[name], '--ros-args']
+        if name == 'fo_controller' and self.params_file:
+            cmd += ['--params-file', str(self.params_file)]
+        for k, v in self.node_params.get(name, {}).items():
+            cmd += _p(k, v)
+        return cmd
+
+    def start(self) -> 'Graph':
+        for name in self.nodes:
+            out = None
+            if self.log_dir:
+                Path(self.log_dir).mkdir(parents=True, exist_ok=True)
+                out = open(Path(self.log_dir) / f'{name}.log', 'ab')
+                self._logs.append(out)
+            self.procs[name] = subprocess.Popen(
+                self.command(name), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None,
+                stdin=subprocess.DEVNULL, preexec_fn=_pdeathsig)
+        return self
+
+    def alive(self) -> Dict[str, bool]:
+        return {n: p.poll() is None for n, p in self.procs.items()}
+
+    def failed(self) -> List[str]:
+        return [f'{n} (exit {p.returncode})' for n, p in self.procs.items() if p.poll() is not None]
+
+    def stop(self, grace: float = 5.0) -> Dict[str, int]:
+        """SIGINT, then SIGTERM after ``grace`` s, then SIGKILL; returns the exit codes."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    p.send_signal(signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, 2.0), (None, 2.0)):
+            end = time.monotonic() + wait
+            while time.monotonic() < end and any(p.poll() is None for p in self.procs.values()):
+                time.sleep(0.02)
+            if sig is None:
+                break
+            for p in self.procs.values():
+                if p.poll() is None:
+                    try:
+                        p.send_signal(sig)
+                    except ProcessLookupError:
+                        pass
+        codes = {n: p.wait(timeout=2.0) if p.poll() is None else p.returncode
+                 for n, p in self.procs.items()}
+        for f in self._logs:
+            try:
+                f.close()
+            except Exception:
+                pass
+        self._logs = []
+        return codes
+
+    def log_tail(self, n=2000) -> str:
+        if not self.log_dir:
+            return ''
+        out = []
+        for name in self.nodes:
+            f = Path(self.log_dir) / f'{name}.log'
+            if f.exists():
+                out.append(f'--- {name} ---\n' + f.read_bytes()[-n:].decode('utf-8', 'replace'))
+        return '\n'.join(out)
+
+
+# ------------------------------------------------------------------------------------------
+class Recorder:
+    """Records topics seen by ``node`` into a :class:`~fo_robot_sim.bag.BagWriter`.
+
+    ``topics``: exact names to record (None: everything discovered); ``exclude``: names to skip.
+    Call :meth:`discover` now and then (the bring-up does it every 0.5 s from a timer). Raw
+    subscriptions; log time = sim time (module doc). ``depth`` = history of each subscription.
+    """
+
+    def __init__(self, node, bag_dir, topics: Optional[Iterable[str]] = None,
+                 exclude: Iterable[str] = (), depth: int = 20000, custom_data=None):
+        from fo_robot_sim.bag import BagWriter
+        self.node = node
+        self.writer = BagWriter(bag_dir, custom_data=custom_data)
+        self.topics = None if topics is None else set(topics)
+        self.exclude = set(exclude)
+        self.depth = int(depth)
+        self.subs = {}
+        self.clock_ns = 0
+        self.count = 0
+        self.last_rx = time.monotonic()
+        self.closed = False
+
+    def discover(self) -> int:
+        """Subscribe to new topics; returns how many were added."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from fo_robot_sim.bag import message_class, qos_profile
+        added = 0
+        if self.closed:
+            return 0
+        for name, types in self.node.get_topic_names_and_types():
+            if name in self.subs or name in self.exclude or not types:
+                continue
+            if self.topics is not None and name not in self.topics:
+                continue
+            try:
+                cls = message_class(types[0])
+            except Exception:
+                continue
+            infos = [i for i in self.node.get_publishers_info_by_topic(name)]
+            if not infos:
+                continue
+            best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                             reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                                          else ReliabilityPolicy.RELIABLE),
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                         else DurabilityPolicy.VOLATILE))
+            stamp_kind = _stamp_kind(cls)
+            try:
+                self.writer.register(name, types[0], qos=[qos_profile(i.qos_profile) for i in infos])
+            except Exception:
+                self.writer.register(name, types[0])
+            cb = self._make_cb(name, stamp_kind)
+            self.subs[name] = self.node.create_subscription(cls, name, cb, qos, raw=True)
+            added += 1
+        return added
+
+    def _make_cb(self, topic, kind):
+        write = self.writer.write_serialized
+        unpack = struct.unpack_from
+
+        def cb(data):
+            if self.closed:
+                return
+            self.count += 1
+            self.last_rx = time.monotonic()
+            t = self.clock_ns
+            if kind and len(data) >= 12:
+                fmt = '<iI' if data[1] == 1 else '>iI'
+                sec, nsec = unpack(fmt, data, 4)
+                ts = sec * 1_000_000_000 + nsec
+                if kind == 'clock':
+                    self.clock_ns = ts
+                t = ts if ts >= 0 else t
+            write(topic, data, t)
+        return cb
+
+    def idle_for(self) -> float:
+        return time.monotonic() - self.last_rx
+
+    def close(self) -> Optional[str]:
+        if self.closed:
+            return None
+        self.closed = True
+        for s in self.subs.values():
+            try:
+                self.node.destroy_subscription(s)
+            except Exception:
+                pass
+        self.subs = {}
+        self.writer.close()
+        return str(self.writer.path)
+
+
+def _stamp_kind(cls) -> Optional[str]:
+    try:
+        fields = cls.get_fields_and_field_types()
+    except Exception:
+        return None
+    if not fields:
+        return None
+    first, ftype = next(iter(fields.items()))
+    if ftype == 'std_msgs/Header' and first == 'header':
+        return 'header'
+    if ftype == 'builtin_interfaces/Time' and cls.__name__ == 'Clock':
+        return 'clock'
+    return None
+
+
+# ------------------------------------------------------------------------------------------
+def wait_graph_ready(ex, node, timeout=60.0, disturbance=True, graph: Optional[Graph] = None,
+                     extra_subs=()) -> bool:
+    """Spin ``ex`` until the four nodes' endpoints see each other (and the simulator's services
+    answer), or ``timeout``; False on a failed child."""
+    from std_srvs.srv import SetBool
+    cli = node.create_client(SetBool, '/fo_sim/run')
+    end = time.monotonic() + timeout
+
+    def ready():
+        if graph is not None and graph.failed():
+            return True
+        if not cli.service_is_ready():
+            return False
+        ok = (node.count_subscribers('/joint_states') >= 1 + len([s for s in extra_subs if s == '/joint_states'])
+              and node.count_publishers('/fo_controller/command_stamped') >= 1
+              and node.count_publishers('/fo_reference/joint_reference') >= 1
+              and node.count_subscribers('/fo_reference/joint_reference') >= 1
+              and node.count_subscribers('/fo_controller/command_stamped') >= 1
+              and node.count_subscribers('/fo_sim/tick') >= (2 if disturbance else 1))
+        if disturbance:
+            ok = ok and node.count_publishers('/fo_disturbance/torque') >= 1
+        return ok
+
+    from .nodes.common import stop_requested
+    while not ready():
+        if stop_requested() or time.monotonic() > end:
+            break
+        ex.spin_once(0.05)
+    good = ready() and not (graph is not None and graph.failed())
+    node.destroy_client(cli)
+    return good
+
+
+def call_service(ex, node, srv_type, name, request=None, timeout=10.0):
+    """Synchronous service call through ``ex``; returns the response or raises TimeoutError."""
+    cli = node.create_client(srv_type, name)
+    try:
+        if not ex.spin_until(cli.service_is_ready, timeout):
+            raise TimeoutError(f'service {name} not available')
+        fut = cli.call_async(request if request is not None else srv_type.Request())
+        if not ex.spin_until(fut.done, timeout):
+            raise TimeoutError(f'service {name} did not answer')
+        return fut.result()
+    finally:
+        node.destroy_client(cli)
+
+
+# ------------------------------------------------------------------------------------------
+def build_parser():
+    ap = argparse.ArgumentParser(prog='fo-bringup', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--mode', choices=('lockstep', 'paced'), default='lockstep')
+    ap.add_argument('--real-time-factor', '--rtf', type=float, default=1.0, dest='rtf',
+                    help='paced mode: sim seconds per wall second (default 1.0)')
+    ap.add_argument('--duration', type=float, default=None,
+                    help='seconds of sim time (default: the trajectory length, 12 s)')
+    ap.add_argument('--record', metavar='NAME', default=None, help='record a bag to BAG_DIR/NAME/')
+    ap.add_argument('--bag-dir', default='bags', help='parent folder of the bags (default bags/)')
+    ap.add_argument('--controller', default=None, metavar='TYPE',
+                    help='PID | FOPID | PTID | FOPTID (overrides the params file)')
+    ap.add_argument('--params', default=None, metavar='FILE',
+                    help='controller parameter YAML (default ros_ws/config/fo_controller.yaml)')
+    ap.add_argument('--trajectory', default='circle')
+    ap.add_argument('--friction', action='store_true')
+    ap.add_argument('--disturbance', action='store_true', help='enable the Eq. 31 disturbance')
+    ap.add_argument('--no-disturbance-node', action='store_true',
+                    help='do not start /fo_disturbance at all (no disturbance; one process fewer)')
+    ap.add_argument('--grace', type=float, default=5.0, help='s to wait after SIGINT per child')
+    ap.add_argument('--log-dir', default=None, help='child output to LOG_DIR/<node>.log')
+    ap.add_argument('--keep-alive', action='store_true',
+                    help='keep the graph up after the episode until Ctrl-C')
+    ap.add_argument('--timeout', type=float, default=120.0, help='start-up timeout (s)')
+    ap.add_argument('--quiet', action='store_true')
+    return ap
+
+
+def node_params_for(args) -> Dict[str, Dict]:
+    from fo_robot_sim.trajectory import DEFAULT_DURATION
+    duration = float(args.duration if args.duration is not None else DEFAULT_DURATION)
+    p = {
+        'fo_sim': {'mode': args.mode, 'real_time_factor': float(args.rtf), 'duration': duration,
+                   'trajectory': args.trajectory, 'friction': bool(args.friction),
+                   'autostart': False,
+                   'disturbance_sync': 'never' if args.no_disturbance_node else 'always'},
+        'fo_reference': {'trajectory': args.trajectory, 'duration': duration},
+        'fo_disturbance': {'enabled': bool(args.disturbance)},
+        'fo_controller': {'lockstep': args.mode == 'lockstep'},
+    }
+    if args.controller:
+        p['fo_controller']['controller_type'] = args.controller
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    import json
+
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool
+
+    from .nodes import common
+    from .nodes.common import FastExecutor, QOS_LATCHED, TOPIC_SIM_STATUS, stop_requested
+
+    def say(*a):
+        if not args.quiet:
+            print('[fo-bringup]', *a, flush=True)
+
+    params_file = args.params or find_params_file()
+    if args.params and not Path(args.params).is_file():
+        print(f'fo-bringup: no such params file {args.params}', file=sys.stderr)
+        return 2
+    if args.controller:
+        from fo_controllers.laws import CONTROLLER_TYPES
+        if args.controller not in CONTROLLER_TYPES:
+            print(f'fo-bringup: unknown controller {args.controller!r}; one of {CONTROLLER_TYPES}',
+                  file=sys.stderr)
+            return 2
+    nodes = [n for n in NODE_MODULES if not (n == 'fo_disturbance' and args.no_disturbance_node)]
+    if args.no_disturbance_node and args.disturbance:
+        print('fo-bringup: --disturbance needs the disturbance node', file=sys.stderr)
+        return 2
+
+    common.init_rclpy()
+    common._install_signals()
+    node = Node('fo_bringup')
+    ex = FastExecutor([node])
+    graph = Graph(node_params_for(args), params_file, log_dir=args.log_dir, nodes=nodes)
+    rec = None
+    rc = 0
+    status = {}
+
+    def on_status(msg):
+        try:
+            status.update(json.loads(msg.data))
+        except ValueError:
+            pass
+
+    node.create_subscription(String, TOPIC_SIM_STATUS, on_status, QOS_LATCHED)
+    try:
+        say(f'starting {", ".join(nodes)} ({args.mode}, params {params_file})')
+        graph.start()
+        if args.record:
+            rec = Recorder(node, Path(args.bag_dir) / args.record,
+                           custom_data={'fo_ros.mode': args.mode, 'fo_ros.trajectory': args.trajectory,
+                                        'fo_ros.time': 'sim time (ns)'})
+            node.create_timer(0.5, rec.discover)
+        if not wait_graph_ready(ex, node, args.timeout, disturbance='fo_disturbance' in nodes,
+                                graph=graph):
+            if stop_requested():
+                say('interrupted during start-up')
+            else:
+                print('fo-bringup: graph did not come up: ' + (', '.join(graph.failed()) or 'timeout'),
+                      file=sys.stderr)
+                rc = 1
+            return rc
+        if rec is not None:
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end and not stop_requested():
+                rec.discover()
+                if {'/joint_states', '/clock', '/fo_controller/command_stamped'} <= set(rec.subs):
+                    break
+                ex.spin_once(0.05)
+            ex.spin_until(lambda: all(s.get_publisher_count() > 0 for s in rec.subs.values()), 2.0)
+        resp = call_service(ex, node, SetBool, '/fo_sim/run', SetBool.Request(data=True))
+        say(f'running: {resp.message}')
+        t0 = time.monotonic()
+        while not stop_requested():
+            ex.spin_once(0.05)
+            st = status.get('state')
+            if st in ('done', 'diverged') and not args.keep_alive:
+                break
+            if graph.failed():
+                print('fo-bringup: node exited: ' + ', '.join(graph.failed()), file=sys.stderr)
+                rc = 1
+                break
+        wall = time.monotonic() - t0
+        if status:
+            steps = status.get('step', 0)
+            say(f"sim {status.get('state')} at step {steps} (t = {steps * 1e-3:.3f} s) after "
+                f"{wall:.2f} s wall: {steps * 1e-3 / max(wall, 1e-9):.2f}x real time"
+                + (f" -- {status.get('reason')}" if status.get('reason') else ''))
+        if status.get('timing') and not args.quiet:
+            say('sim timing: ' + ', '.join(f'{k} {v:.0f}' for k, v in status['timing'].items()))
+        if status.get('state') == 'diverged':
+            rc = 3
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if rec is not None:     # drain what is queued (the graph is idle or stopping)
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end and rec.idle_for() < 0.3:
+                ex.spin_once(0.05)
+        codes = graph.stop(args.grace)
+        bad = {n: c for n, c in codes.items() if c not in (0, -2, 130)}
+        if bad:
+            say(f'child exit codes {codes}')
+        if rec is not None:
+            path = rec.close()
+            say(f'bag finalised: {path} ({rec.writer.message_count} messages)')
+        ex.shutdown()
+        try:
+            node.destroy_node()
+        except Exception:
+            pass
+        rclpy.try_shutdown()
+        say('stopped')
+    return rc
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

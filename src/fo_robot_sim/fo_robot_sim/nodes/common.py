@@ -1,0 +1,626 @@
+"""Shared plumbing of the fo-ros nodes: a fast wait-set executor, QoS, stamps, process main.
+
+Executor
+--------
+:class:`FastExecutor` is a minimal single-threaded executor. rclpy's ``SingleThreadedExecutor``
+rebuilds its wait set and walks generators and tasks for every callback (about 300-600 us per
+callback in Python), which caps a cross-process lockstep loop near 1-1.7 k round trips per
+second. ``rclpy.experimental.EventsExecutor`` is faster but its ``spin()`` hangs here (rclpy 7.1.6
+from PyPI wheels: nothing is dispatched; ``spin_once`` works). So the nodes use this one:
+
+* one ``rclpy`` ``WaitSet`` sized once per change of the node's entity lists (checked by a cheap
+  length signature), holding every subscription, service, client and timer of the nodes plus a
+  wake-up guard condition;
+* after each wait, ready entities are drained in a fixed order: subscriptions (hot path first,
+  in creation order, each taken until empty), then services, clients, timers;
+* callbacks are plain functions (no coroutines); service callbacks may not block on clients of
+  the same executor (none of ours do);
+* QoS event waitables are not served (they only log incompatibilities).
+
+Shutdown: :func:`run_node` installs Python SIGINT/SIGTERM handlers (rclpy's own handlers are not
+installed, ``SignalHandlerOptions.NO``); waits are bounded (``IDLE_WAIT_S``) so the handler runs
+within that time even when nothing arrives; the node is destroyed and rclpy shut down cleanly.
+
+Stamps
+------
+Sim time is an integer step index ``k`` (``t_k = k dt``); messages carry ``k * dt_ns``
+nanoseconds exactly (``dt_ns = round(dt * 1e9)``), so stamps never accumulate float error and
+receivers recover ``k`` exactly with :func:`stamp_to_ns` ``// dt_ns``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from typing import Callable, Iterable, List, Optional
+
+import numpy as np
+
+import rclpy
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+
+__all__ = [
+    'FastExecutor', 'run_node', 'stop_requested', 'request_stop', 'QOS_STREAM', 'QOS_CLOCK',
+    'QOS_LATCHED', 'QOS_EVENTS', 'stamp_to_ns', 'ns_to_stamp', 'set_stamp', 'dt_to_ns',
+    'TOPIC_JOINT_STATES', 'TOPIC_CLOCK', 'TOPIC_COMMANDS', 'TOPIC_COMMAND_STAMPED',
+    'TOPIC_REFERENCE', 'TOPIC_DISTURBANCE', 'TOPIC_TRACKING_ERROR', 'TOPIC_SIM_STATUS',
+    'TOPIC_TUNER_PROGRESS', 'TOPIC_PARAM_CHANGES', 'TOPIC_SIM_TICK', 'TOPIC_COMMAND_LOG', 'JOINT_NAMES', 'IDLE_WAIT_S', 'as_f64',
+    'json_dumps',
+]
+
+# ------------------------------------------------------------------------------------------
+# Topics (docs/ARCHITECTURE.md, "Graph")
+TOPIC_JOINT_STATES = '/joint_states'
+TOPIC_CLOCK = '/clock'
+TOPIC_COMMANDS = '/effort_controller/commands'          # std_msgs/Float64MultiArray
+TOPIC_COMMAND_STAMPED = '/fo_controller/command_stamped'  # sensor_msgs/JointState, effort = u
+TOPIC_REFERENCE = '/fo_reference/joint_reference'       # JointState: q, dq, effort = ddq
+TOPIC_DISTURBANCE = '/fo_disturbance/torque'            # JointState: effort = Eq. 31 torque
+TOPIC_TRACKING_ERROR = '/fo_controller/tracking_error'  # std_msgs/Float64MultiArray (e)
+TOPIC_PARAM_CHANGES = '/fo_controller/parameter_changes'  # std_msgs/String JSON
+TOPIC_SIM_STATUS = '/fo_sim/status'                     # std_msgs/String JSON
+TOPIC_SIM_TICK = '/fo_sim/tick'                         # rosgraph_msgs/Clock, every tick_every steps
+TOPIC_COMMAND_LOG = '/fo_controller/command_log'        # Float64MultiArray, rows [k, e, de, u]
+TOPIC_TUNER_PROGRESS = '/fo_tuner/progress'             # std_msgs/String JSON
+
+JOINT_NAMES = ('joint_1', 'joint_2', 'joint_3')
+
+#: Longest a node blocks in one wait when idle (bounds the reaction time to signals).
+IDLE_WAIT_S = 0.05
+
+# ------------------------------------------------------------------------------------------
+# QoS
+#: Per-step streams: reliable; a deep keep-last history so that a slower reader (recorder,
+#: tuner) may lag up to this many samples behind the lockstep loop without losing any.
+QOS_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: /clock: reliable too (a best-effort /clock subscriber, e.g. rclpy's TimeSource, still matches).
+QOS_CLOCK = QOS_STREAM
+#: Status / progress: the last messages are kept for late joiners.
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Like /parameter_events.
+QOS_EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+# ------------------------------------------------------------------------------------------
+# stamps
+_NS = 1_000_000_000
+
+
+def dt_to_ns(dt: float) -> int:
+    ns = int(round(float(dt) * 1e9))
+    if ns <= 0 or abs(ns - dt * 1e9) > 1e-3:
+        raise ValueError(f'dt must be a positive whole number of nanoseconds, got {dt!r}')
+    return ns
+
+
+def stamp_to_ns(stamp) -> int:
+    return int(stamp.sec) * _NS + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, stamp) -> None:
+    stamp.sec, stamp.nanosec = divmod(int(ns), _NS)
+
+
+set_stamp = ns_to_stamp
+
+
+def as_f64(seq) -> np.ndarray:
+    """A message's float64[] field as a numpy view (array.array from rclpy) or copy."""
+    try:
+        return np.frombuffer(seq, dtype=np.float64)
+    except TypeError:
+        return np.asarray(seq, dtype=np.float64)
+
+
+def json_dumps(obj) -> str:
+    def conv(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, (np.floating, np.integer, np.bool_)):
+            return o.item()
+        return str(o)
+    return json.dumps(obj, default=conv, allow_nan=True)
+
+
+# ------------------------------------------------------------------------------------------
+# stop flag + signals
+_STOP = {'flag': False, 'guards': []}
+
+
+def stop_requested() -> bool:
+    return _STOP['flag']
+
+
+def request_stop(*_a) -> None:
+    _STOP['flag'] = True
+    for g in list(_STOP['guards']):
+        try:
+            g.trigger()
+        except Exception:
+            pass
+
+
+def _install_signals():
+    for s in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(s, request_stop)
+        except (ValueError, OSError):   # not the main thread
+            pass
+
+
+# ------------------------------------------------------------------------------------------
+class FastExecutor:
+    """Minimal wait-set executor for one or more nodes (see the module doc)."""
+
+    def __init__(self, nodes: Iterable = (), context=None):
+        self._nodes: List = []
+        self._context = context
+        self._ws = None
+        self._sig = None
+        self._guard = None
+        for n in nodes:
+            self.add_node(n)
+
+    def add_node(self, node) -> bool:
+        if node in self._nodes:
+            return False
+        self._nodes.append(node)
+        if self._context is None:
+            self._context = node.context
+        if self._guard is None:
+            self._guard = GuardCondition(None, None, context=self._context)
+            _STOP['guards'].append(self._guard)
+        self._ws = None
+        return True
+
+    def remove_node(self, node) -> None:
+        if node in self._nodes:
+            self._nodes.remove(node)
+            self._ws = None
+
+    def get_nodes(self):
+        return list(self._nodes)
+
+    def wake(self) -> None:
+        if self._guard is not None:
+            self._guard.trigger()
+
+    def _signature(self):
+        # the node's entity lists (rclpy keeps them in these lists; the public properties are
+        # generators): lengths and last members change whenever an entity is added or removed
+        sig = []
+        for n in self._nodes:
+            for lst in (n._subscriptions, n._services, n._clients, n._timers):
+                sig.append(len(lst))
+                sig.append(id(lst[-1]) if lst else 0)
+                sig.append(id(lst[0]) if lst else 0)
+        return tuple(sig)
+
+    def _build(self):
+        subs, srvs, clis, tmrs = [], [], [], []
+        for n in self._nodes:
+            subs.extend(n._subscriptions)
+            srvs.extend(n._services)
+            clis.extend(n._clients)
+            tmrs.extend(n._timers)
+        self._subs = [(s.handle, s.handle.pointer, s) for s in subs]
+        self._srvs = [(s.handle, s.handle.pointer, s) for s in srvs]
+        self._clis = [(c.handle, c.handle.pointer, c) for c in clis]
+        self._tmrs = [(t.handle, t.handle.pointer, t) for t in tmrs]
+        self._ws = _rclpy.WaitSet(len(subs), 1, len(tmrs), len(clis), len(srvs), 0,
+                                  self._context.handle)
+        self._sig = self._signature()
+
+    def spin_once(self, timeout_sec: Optional[float] = None) -> int:
+        """Wait up to ``timeout_sec`` (None: IDLE_WAIT_S) and run what is ready; returns the
+        number of callbacks run."""
+        if self._ws is None or self._signature() != self._sig:
+            self._build()
+        ws = self._ws
+        ws.clear_entities()
+        for h, _, _ in self._subs:
+            ws.add_subscription(h)
+        for h, _, _ in self._srvs:
+            ws.add_service(h)
+        for h, _, _ in self._clis:
+            ws.add_client(h)
+        for h, _, _ in self._tmrs:
+            ws.add_timer(h)
+        ws.add_guard_condition(self._guard.handle)
+        t = IDLE_WAIT_S if timeout_sec is None else max(0.0, float(timeout_sec))
+        ws.wait(int(t * 1e9))
+        ran = 0
+        ready = ws.get_ready_entities('subscription')
+        if ready:
+            for h, p, s in self._subs:
+                if p in ready:
+                    cb = s.callback
+                    mt = s.msg_type
+                    raw = s.raw
+                    while True:
+                        r = h.take_message(mt, raw)
+                        if r is None:
+                            break
+                        cb(r[0])
+                        ran += 1
+        if self._srvs:
+            ready = ws.get_ready_entities('service')
+            if ready:
+                for h, p, s in self._srvs:
+                    if p in ready:
+                        while True:
+                            rh = h.service_take_request(s.srv_type.Request)
+                            if rh is None or rh[1] is None:
+                                break
+                            req, header = rh
+                            resp = s.callback(req, s.srv_type.Response())
+                            s.send_response(resp, header)
+                            ran += 1
+        if self._clis:
+            ready = ws.get_ready_entities('client')
+            if ready:
+                for h, p, c in self._clis:
+                    if p in ready:
+                        while True:
+                            hr = h.take_response(c.srv_type.Response)
+                            if hr is None or hr[0] is None:
+                                break
+                            header, resp = hr
+                            try:
+                                fut = c.get_pending_request(header.request_id.sequence_number)
+                            except KeyError:
+                                continue
+                            fut.set_result(resp)
+                            ran += 1
+        if self._tmrs:
+            ready = ws.get_ready_entities('timer')
+            if ready:
+                for h, p, t in self._tmrs:
+                    if p in ready and h.is_timer_ready():
+                        try:
+                            h.call_timer()
+                        except Exception:
+                            continue
+                        t.callback()
+                        ran += 1
+        return ran
+
+    def spin_until(self, pred: Callable[[], bool], timeout_sec: Optional[float] = None,
+                   poll_sec: float = IDLE_WAIT_S) -> bool:
+        """Spin until ``pred()`` is true (True) or the timeout / a stop request (False)."""
+        end = None if timeout_sec is None else time.monotonic() + float(timeout_sec)
+        while not pred():
+            if stop_requested():
+                return False
+            w = poll_sec
+            if end is not None:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return bool(pred())
+                w = min(w, left)
+            self.spin_once(w)
+        return True
+
+    def spin_until_future_complete(self, future, timeout_sec: Optional[float] = None) -> bool:
+        return self.spin_until(future.done, timeout_sec)
+
+    def spin(self) -> None:
+        while not stop_requested() and self._context.ok():
+            self.spin_once(None)
+
+    def shutdown(self, timeout_sec=None) -> bool:
+        if self._guard is not None:
+            try:
+                _STOP['guards'].remove(self._guard)
+            except ValueError:
+                pass
+            try:
+                self._guard.destroy()
+            except Exception:
+                pass
+            self._guard = None
+        self._nodes = []
+        self._ws = None
+        return True
+
+
+# ------------------------------------------------------------------------------------------
+def init_rclpy(args=None):
+    """rclpy.init without rclpy's signal handlers (we install our own, see module doc)."""
+    if not rclpy.ok():
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def run_node(factory: Callable, args=None, loop: Optional[Callable] = None) -> int:
+    """Process main for one node: init, build ``factory()``, spin until SIGINT/SIGTERM, clean up.
+
+    ``loop(executor, node)`` replaces the plain spin when given (the simulator's paced loop).
+    """
+    argv = sys.argv if args is None else args
+    init_rclpy(argv)
+    _install_signals()
+    node = None
+    ex = None
+    rc = 0
+    try:
+        node = factory()
+        ex = FastExecutor([node])
+        if hasattr(node, 'attach_executor'):
+            node.attach_executor(ex)
+        if loop is not None:
+            loop(ex, node)
+        elif hasattr(node, 'loop'):
+            node.loop(ex)
+        else:
+            ex.spin()
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # pragma: no cover - reported, then a clean exit code
+        import traceback
+        traceback.print_exc()
+        print(f'{getattr(node, "get_name", lambda: "node")()}: {exc}', file=sys.stderr)
+        rc = 1
+    finally:
+        if node is not None and hasattr(node, 'close'):
+            try:
+                node.close()
+            except Exception:
+                pass
+        if ex is not None:
+            ex.shutdown()
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        try:
+            rclpy.try_shutdown()
+        except Exception:
+            pass
+    return rc
+
+
+def env_domain_note() -> str:
+    return 'ROS_DOMAIN_ID=%s RMW=%s' % (os.environ.get('ROS_DOMAIN_ID', '0'),
+                                       os.environ.get('RMW_IMPLEMENTATION', 'default'))
+
+
+def finite(x) -> bool:
+    return all(math.isfinite(v) for v in x)
+
+
+# ------------------------------------------------------------------------------------------
+class LookaheadStreamer:
+    """Publishes a precomputed per-step series ahead of the sim clock (reference, disturbance).
+
+    On ``/clock`` = t_k it publishes the samples k .. k + lookahead that it has not published
+    since the last jump (so normally one sample, k + lookahead, per clock tick). A clock that
+    goes back (reset) or jumps forward restarts the window at k; a repeated clock (the
+    simulator's re-send after a discovery race) publishes the whole window again (receivers key
+    the samples by stamp, duplicates are harmless). Publishing ahead takes these nodes off the
+    lockstep critical path: the sample stamped t_k is already at the controller / simulator
+    when the state stamped t_k arrives.
+    """
+
+    def __init__(self, publish: Callable[[int], None], lookahead: int = 10):
+        self.publish = publish
+        self.lookahead = int(lookahead)
+        self.n = 0            # samples available: k < n
+        self.prev = None      # last clock step seen
+        self.next = 0         # next sample to publish
+
+    def restart(self):
+        self.prev = None
+
+    def on_clock(self, k: int) -> None:
+        if self.prev is None or k < self.prev or k > self.next:
+            self.next = k
+        elif k == self.prev:
+            self.next = min(self.next, k)        # re-send the window
+        self.prev = k
+        end = min(k + self.lookahead, self.n - 1)
+        while self.next <= end:
+            self.publish(self.next)
+            self.next += 1
+
+
+# ------------------------------------------------------------------------------------------
+# Raw CDR for the per-step messages.
+#
+# Publishing an rclpy message object costs ~20-30 us of Python->C conversion before the DDS
+# write (even for rosgraph_msgs/Clock), and taking one costs as much again; publishing bytes
+# (``Publisher.publish(bytes)``) and raw subscriptions skip that. The hot-path messages are
+# therefore encoded here directly in standard ROS 2 CDR (XCDR1, little endian, encapsulation
+# 00 01 00 00), identical to ``rclpy.serialization.serialize_message`` output (tests check it),
+# so any ROS tool sees ordinary messages.
+import struct as _struct
+
+_LE_HDR = b'\x00\x01\x00\x00'
+
+
+def _cdr_string(out: bytearray, s: str) -> None:
+    b = s.encode('utf-8') + b'\x00'
+    _align(out, 4)
+    out += _struct.pack('<I', len(b))
+    out += b
+
+
+def _align(out: bytearray, a: int) -> None:
+    pad = (-(len(out) - 4)) % a
+    out += b'\x00' * pad
+
+
+class JointStateCodec:
+    """Encoder of sensor_msgs/JointState with fixed names and 3-vectors (position, velocity,
+    effort; ``n_pos``/``n_vel``/``n_eff`` elements each, 0 for an empty field).
+
+    ``q``, ``dq``, ``tau``: writable numpy views into the message buffer; :meth:`encode` stamps
+    it and returns the CDR bytes."""
+
+    def __init__(self, names=JOINT_NAMES, frame_id: str = '', n_pos=3, n_vel=3, n_eff=3):
+        out = bytearray(_LE_HDR)
+        out += _struct.pack('<iI', 0, 0)
+        _cdr_string(out, frame_id)
+        _align(out, 4)
+        out += _struct.pack('<I', len(names))
+        for nm in names:
+            _cdr_string(out, nm)
+        offs = []
+        for n in (n_pos, n_vel, n_eff):
+            _align(out, 4)
+            out += _struct.pack('<I', n)
+            if n:
+                _align(out, 8)
+            offs.append(len(out))
+            out += b'\x00' * (8 * n)
+        self.buf = out
+        self.q = np.frombuffer(out, dtype='<f8', count=n_pos, offset=offs[0])
+        self.dq = np.frombuffer(out, dtype='<f8', count=n_vel, offset=offs[1])
+        self.tau = np.frombuffer(out, dtype='<f8', count=n_eff, offset=offs[2])
+
+    def encode(self, ns: int) -> bytes:
+        _struct.pack_into('<iI', self.buf, 4, *divmod(int(ns), _NS))
+        return bytes(self.buf)
+
+
+class Float64ArrayCodec:
+    """Encoder of std_msgs/Float64MultiArray with an empty layout and ``n`` values (``data``)."""
+
+    def __init__(self, n=3):
+        out = bytearray(_LE_HDR)
+        out += _struct.pack('<II', 0, 0)          # layout.dim = [], layout.data_offset = 0
+        out += _struct.pack('<I', n)
+        if n:
+            _align(out, 8)
+        off = len(out)
+        out += b'\x00' * (8 * n)
+        self.buf = out
+        self.data = np.frombuffer(out, dtype='<f8', count=n, offset=off)
+
+    def encode(self) -> bytes:
+        return bytes(self.buf)
+
+
+def encode_clock(ns: int) -> bytes:
+    """rosgraph_msgs/Clock."""
+    return _LE_HDR + _struct.pack('<iI', *divmod(int(ns), _NS))
+
+
+_unpack = _struct.unpack_from
+
+
+def decode_stamp(data: bytes) -> int:
+    """ns of the first builtin_interfaces/Time of a message (header.stamp, Clock.clock)."""
+    sec, nsec = _unpack('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * _NS + nsec
+
+
+def decode_joint_state(data: bytes):
+    """(stamp_ns, frame_id, position, velocity, effort) of a CDR sensor_msgs/JointState; the
+    arrays are read-only float64 views (copy to keep)."""
+    le = data[1] == 1
+    e = '<' if le else '>'
+    sec, nsec = _unpack(e + 'iI', data, 4)
+    o = 12
+    (n,) = _unpack(e + 'I', data, o)
+    frame = data[o + 4:o + 3 + n].decode('utf-8', 'replace') if n > 1 else ''
+    o += 4 + n
+    o += (-(o - 4)) % 4
+    (cnt,) = _unpack(e + 'I', data, o)
+    o += 4
+    for _ in range(cnt):
+        o += (-(o - 4)) % 4
+        (n,) = _unpack(e + 'I', data, o)
+        o += 4 + n
+    arrs = []
+    dt = np.dtype('<f8' if le else '>f8')
+    for _ in range(3):
+        o += (-(o - 4)) % 4
+        (n,) = _unpack(e + 'I', data, o)
+        o += 4
+        if n:
+            o += (-(o - 4)) % 8
+            arrs.append(np.frombuffer(data, dtype=dt, count=n, offset=o))
+            o += 8 * n
+        else:
+            arrs.append(np.zeros(0))
+    return sec * _NS + nsec, frame, arrs[0], arrs[1], arrs[2]
+
+
+def decode_float64_array(data: bytes) -> np.ndarray:
+    """``data`` of a CDR std_msgs/Float64MultiArray (read-only view)."""
+    le = data[1] == 1
+    e = '<' if le else '>'
+    o = 4
+    (ndim,) = _unpack(e + 'I', data, o)
+    o += 4
+    for _ in range(ndim):
+        o += (-(o - 4)) % 4
+        (n,) = _unpack(e + 'I', data, o)
+        o += 4 + n
+        o += (-(o - 4)) % 4
+        o += 8                                   # size, stride
+    o += (-(o - 4)) % 4
+    o += 4                                       # data_offset
+    (n,) = _unpack(e + 'I', data, o)
+    o += 4
+    if n:
+        o += (-(o - 4)) % 8
+    return np.frombuffer(data, dtype=np.dtype('<f8' if le else '>f8'), count=n, offset=o)
+
+
+def encode_float64_matrix(a: np.ndarray, labels=('rows', 'cols')) -> bytes:
+    """std_msgs/Float64MultiArray of a 2-D array (row-major; layout dims rows, cols)."""
+    a = np.ascontiguousarray(a, dtype='<f8')
+    r, c = a.shape
+    out = bytearray(_LE_HDR)
+    out += _struct.pack('<I', 2)
+    for label, size, stride in ((labels[0], r, r * c), (labels[1], c, c)):
+        _cdr_string(out, label)
+        _align(out, 4)
+        out += _struct.pack('<II', size, stride)
+    _align(out, 4)
+    out += _struct.pack('<I', 0)                 # data_offset
+    out += _struct.pack('<I', a.size)
+    if a.size:
+        _align(out, 8)
+        out += a.tobytes()
+    return bytes(out)
+
+
+def decode_float64_multiarray(data: bytes):
+    """(dims [(label, size, stride)], data view) of a CDR std_msgs/Float64MultiArray."""
+    le = data[1] == 1
+    e = '<' if le else '>'
+    o = 4
+    (ndim,) = _unpack(e + 'I', data, o)
+    o += 4
+    dims = []
+    for _ in range(ndim):
+        o += (-(o - 4)) % 4
+        (n,) = _unpack(e + 'I', data, o)
+        label = data[o + 4:o + 3 + n].decode('utf-8', 'replace') if n > 1 else ''
+        o += 4 + n
+        o += (-(o - 4)) % 4
+        size, stride = _unpack(e + 'II', data, o)
+        o += 8
+        dims.append((label, size, stride))
+    o += (-(o - 4)) % 4
+    o += 4
+    (n,) = _unpack(e + 'I', data, o)
+    o += 4
+    if n:
+        o += (-(o - 4)) % 8
+    return dims, np.frombuffer(data, dtype=np.dtype('<f8' if le else '>f8'), count=n, offset=o)

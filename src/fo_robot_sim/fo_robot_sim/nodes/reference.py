@@ -1,0 +1,108 @@
+"""``/fo_reference``: the joint-space reference of one of the two trajectories (console script
+``reference``).
+
+Publishes ``/fo_reference/joint_reference`` (sensor_msgs/JointState: position = q_ref, velocity =
+dq_ref, effort = ddq_ref), one sample per sim step, stamped ``t_k = k dt`` (exact integer ns), ``header.frame_id`` = ``trajectory:duration:generation``
+(the series id; the controller drops kept samples when it changes),
+driven by ``/clock``: when the clock reads t_k it publishes the samples up to
+``t_{k + lookahead}`` not yet sent (:class:`~fo_robot_sim.nodes.common.LookaheadStreamer`), so the
+sample for a step is at the controller before the joint state of that step. The series is
+``fo_robot_sim.trajectory.get_trajectory(trajectory, dt=dt, duration=duration)``: the very call
+of ``fo_tuner.episode``, hence the same bits.
+
+Parameters: ``trajectory`` ('circle' | 'figure_eight'), ``dt`` (1e-3), ``duration`` (12.0 s),
+``lookahead`` (10 steps). Changing ``trajectory`` or ``duration`` recomputes the series (takes
+effect at the next clock jump, i.e. the simulator's reset).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import (JOINT_NAMES, QOS_CLOCK, QOS_STREAM, TOPIC_SIM_TICK, TOPIC_REFERENCE,
+                     JointStateCodec, LookaheadStreamer, decode_stamp, dt_to_ns, run_node)
+
+
+class ReferenceNode(Node):
+    def __init__(self, **kw):
+        super().__init__('fo_reference', **kw)
+        self.declare_parameter('trajectory', 'circle')
+        self.declare_parameter('dt', 1e-3)
+        self.declare_parameter('duration', 12.0)
+        self.declare_parameter('lookahead', 250)
+        self.declare_parameter('clock_topic', TOPIC_SIM_TICK)
+        self.dt = float(self.get_parameter('dt').value)
+        self.dt_ns = dt_to_ns(self.dt)
+        self.pub = self.create_publisher(JointState, TOPIC_REFERENCE, QOS_STREAM)
+        self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
+        self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value))
+        self.add_on_set_parameters_callback(self._on_params)
+        self.create_subscription(Clock, self.get_parameter('clock_topic').value, self._on_clock,
+                                 QOS_CLOCK, raw=True)
+        self.get_logger().info(f'trajectory {self.name!r}: {self.q.shape[0]} samples, dt {self.dt}')
+
+    def _load(self, name, duration):
+        from fo_robot_sim.trajectory import DEFAULT_DURATION, get_trajectory
+        dur = duration if duration > 0 else DEFAULT_DURATION
+        traj = get_trajectory(name, dt=self.dt, duration=dur)
+        n = int(round(dur / self.dt))
+        self.name = name
+        self.q = np.ascontiguousarray(np.asarray(traj.q, dtype=np.float64)[:n])
+        self.dq = np.ascontiguousarray(np.asarray(traj.dq, dtype=np.float64)[:n])
+        ddq = getattr(traj, 'ddq', None)
+        self.ddq = (np.zeros_like(self.q) if ddq is None
+                    else np.ascontiguousarray(np.asarray(ddq, dtype=np.float64)[:n]))
+        self.streamer.n = self.q.shape[0]
+        self.streamer.restart()
+        self._gen = getattr(self, '_gen', 0) + 1
+        self._js = JointStateCodec(JOINT_NAMES, frame_id=f'{name}:{dur:g}:{self._gen}')
+
+    def _on_params(self, params):
+        name = self.name
+        dur = float(self.get_parameter('duration').value)
+        for p in params:
+            if p.name == 'trajectory':
+                from fo_robot_sim.trajectory import trajectory_names
+                if p.value not in trajectory_names():
+                    return SetParametersResult(successful=False,
+                                               reason=f'unknown trajectory {p.value!r}; one of {trajectory_names()}')
+                name = p.value
+            elif p.name == 'duration':
+                if not (isinstance(p.value, float) and math.isfinite(p.value)):
+                    return SetParametersResult(successful=False, reason='duration must be a float')
+                dur = float(p.value)
+            elif p.name == 'lookahead':
+                if not (isinstance(p.value, int) and p.value >= 0):
+                    return SetParametersResult(successful=False, reason='lookahead must be an int >= 0')
+                self.streamer.lookahead = int(p.value)
+            elif p.name == 'dt':
+                return SetParametersResult(successful=False, reason='dt is fixed at start-up')
+        try:
+            self._load(name, dur)
+        except Exception as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_clock(self, data):
+        self.streamer.on_clock(decode_stamp(data) // self.dt_ns)
+
+    def _publish(self, k):
+        js = self._js
+        js.q[:] = self.q[k]
+        js.dq[:] = self.dq[k]
+        js.tau[:] = self.ddq[k]
+        self.pub.publish(js.encode(k * self.dt_ns))
+
+
+def main(args=None):
+    return run_node(ReferenceNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,524 @@
+"""``/fo_sim``: the RX-60 plant as a ROS 2 node (console script ``simulator``).
+
+A thin shell over :func:`fo_robot_sim.plant.plant_step` (B = 1, lanes-last ``(3, 1)`` buffers),
+running the episode loop of docs/ARCHITECTURE.md with the controller and the disturbance in other
+processes.
+
+Topics
+------
+publishes
+    ``/joint_states`` (sensor_msgs/JointState): names, position q_k, velocity dq_k, effort = the
+    torque applied over the previous step (zeros at k = 0); stamped ``k * dt`` (sim time, exact
+    integer nanoseconds), one per step, k = 0 .. N-1 (the final state after the last step is only
+    reported in the status).
+    ``/clock`` (rosgraph_msgs/Clock): the same stamp, right after each joint state.
+    ``/fo_sim/tick`` (rosgraph_msgs/Clock): the clock every ``tick_every`` steps (100) and at
+    every jump (start, reset, re-send): what the reference and disturbance nodes follow, so that
+    the per-step ``/clock`` has no reader in the lockstep loop (each reader of a per-step topic
+    costs the publisher ~0.1-0.3 ms here).
+    ``/fo_sim/status`` (std_msgs/String, JSON, transient local): state changes (``running``,
+    ``stopped``, ``reset``, ``done``, ``diverged``) and a 1 s heartbeat with the step rate.
+subscribes
+    ``/fo_controller/command_stamped`` (JointState, effort = u, stamp = the state it answers):
+    the lockstep command. ``/effort_controller/commands`` (std_msgs/Float64MultiArray, no stamp):
+    taken as the latest command in paced mode only. ``/fo_disturbance/torque`` (JointState,
+    effort = d, stamped): added to the command, ``tau = u + d``. (The plain-command subscription
+    exists only while ``mode = paced``.)
+
+Modes (parameter ``mode``)
+--------------------------
+``lockstep``: after publishing state k the node waits; step k is taken when the command stamped
+``t_k`` has arrived and, when a disturbance publisher is present (``disturbance_sync = auto``,
+checked at every start/reset and once a second) or ``disturbance_sync = always``, the disturbance
+stamped ``t_k`` too. Then ``plant_step``, divergence check, publish state k+1. Messages with
+other stamps are ignored (older) or kept (newer, for the disturbance). Deterministic: the same
+kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``resend_timeout`` s
+the current state is published again (discovery races; the controller answers a repeated stamp
+with its cached command, it does not step twice).
+
+``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
+received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
+one). If the loop falls more than ``max_lag`` s behind, it re-anchors the wall clock (logged).
+
+Divergence: a non-finite command, or after a step a non-finite state or ``|dq| > dq_limit``
+(``dq_limit_factor`` x the arm's joint speed limits, as ``fo_tuner.episode``) stops the stepping,
+logs an error and publishes ``diverged`` with the reason; the node keeps running (reset to go on).
+
+Services (std_srvs)
+-------------------
+``/fo_sim/reset`` (Trigger): back to k = 0 on the initial state (the trajectory's first point at
+rest, or ``initial_position``/``initial_velocity``), a new episode id; keeps run/stop.
+``/fo_sim/run`` (SetBool): start (true) or stop (false). ``/fo_sim/get_status`` (Trigger): the
+status JSON in ``message``.
+
+Parameters: ``mode``, ``real_time_factor`` (1.0), ``dt`` (1e-3), ``substeps`` (1), ``duration``
+(s of sim time per episode, <= 0: unlimited), ``trajectory`` ('circle'), ``initial_position``,
+``initial_velocity`` (empty: from the trajectory), ``friction`` (false), ``dq_limit_factor``
+(10), ``disturbance_sync`` (auto|always|never), ``autostart`` (true), ``resend_timeout`` (0.5 s),
+``max_lag`` (0.1 s), ``tick_every`` (100). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
+``real_time_factor`` and ``dq_limit_factor`` may be changed while running; they apply at the next
+reset (``mode``/``real_time_factor`` at once).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from rclpy.node import Node
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rosgraph_msgs.msg import Clock  # noqa: F401 (type of /clock)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool, Trigger
+
+from .common import (IDLE_WAIT_S, JOINT_NAMES, QOS_CLOCK, QOS_LATCHED, QOS_STREAM,
+                     TOPIC_CLOCK, TOPIC_COMMAND_STAMPED, TOPIC_COMMANDS, TOPIC_DISTURBANCE,
+                     TOPIC_JOINT_STATES, TOPIC_SIM_STATUS, TOPIC_SIM_TICK, JointStateCodec, as_f64,
+                     decode_float64_array, decode_joint_state, dt_to_ns, encode_clock,
+                     json_dumps, run_node, stop_requested)
+
+_INF = math.inf
+
+
+def _speed_limits(arm):
+    v = getattr(arm, 'dq_max', None)
+    if v is not None:
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        if v.size >= 3 and np.all(np.isfinite(v[:3])) and np.all(v[:3] > 0):
+            return v[:3].copy()
+    return np.deg2rad([287.0, 287.0, 319.0])
+
+
+class SimulatorNode(Node):
+    def __init__(self, **kw):
+        super().__init__('fo_sim', **kw)
+        d = self.declare_parameter
+        d('mode', 'lockstep', ParameterDescriptor(description='lockstep | paced'))
+        d('real_time_factor', 1.0)
+        d('dt', 1e-3)
+        d('substeps', 1)
+        d('duration', 12.0)
+        d('trajectory', 'circle')
+        d('initial_position', [0.0, 0.0, 0.0])
+        d('initial_velocity', [0.0, 0.0, 0.0])
+        d('use_initial_state', False)
+        d('friction', False)
+        d('dq_limit_factor', 10.0)
+        d('disturbance_sync', 'auto')
+        d('autostart', True)
+        d('resend_timeout', 0.5)
+        d('max_lag', 0.1)
+        d('tick_every', 100)
+        self.add_on_set_parameters_callback(self._on_params)
+
+        from fo_robot_sim.model import Arm
+        from fo_robot_sim.plant import plant_step
+        self._plant_step = plant_step
+        self._arm = Arm.rx60()
+        self._P_cache = {}
+        self._dq_lim_nominal = _speed_limits(self._arm)
+
+        self.dt = float(self.get_parameter('dt').value)
+        self.dt_ns = dt_to_ns(self.dt)
+        self.substeps = int(self.get_parameter('substeps').value)
+
+        self.q = np.zeros((3, 1))
+        self.dq = np.zeros((3, 1))
+        self.tau = np.zeros((3, 1))
+        self.u = np.zeros((3, 1))
+        self.dvec = np.zeros((3, 1))
+        self.k = 0
+        self.n_steps = 0
+        self.episode = 0
+        self.running = False
+        self.diverged = False
+        self.done = False
+        self.reason = ''
+        self._have_cmd = False
+        self._dist = {}            # k -> (3,) disturbance
+        self._latest_cmd = None    # paced
+        self._last_pub_wall = time.monotonic()
+        self._wait_dist = False
+        self._steps_since_beat = 0
+        self._beat_wall = time.monotonic()
+        self._paced_t0 = None
+        self._paced_k0 = 0
+
+        self.pub_js = self.create_publisher(JointState, TOPIC_JOINT_STATES, QOS_STREAM)
+        self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_CLOCK)
+        self.pub_status = self.create_publisher(String, TOPIC_SIM_STATUS, QOS_LATCHED)
+        self.pub_tick = self.create_publisher(Clock, TOPIC_SIM_TICK, QOS_CLOCK)
+        self.tick_every = max(1, int(self.get_parameter('tick_every').value))
+        self._tick_pending = True
+        # raw CDR in and out on the per-step topics (nodes/common.py, "Raw CDR")
+        self.create_subscription(JointState, TOPIC_COMMAND_STAMPED, self._on_cmd, QOS_STREAM, raw=True)
+        self.create_subscription(JointState, TOPIC_DISTURBANCE, self._on_dist, QOS_STREAM, raw=True)
+        self._sub_plain = None          # /effort_controller/commands: paced mode only
+        self.create_service(Trigger, '~/reset', self._srv_reset)
+        self.create_service(SetBool, '~/run', self._srv_run)
+        self.create_service(Trigger, '~/get_status', self._srv_status)
+        self.create_timer(1.0, self._heartbeat)
+
+        self._js = JointStateCodec(JOINT_NAMES)
+        self._warmup()
+
+        self._apply_episode_params()
+        self._reset_state()
+        self.get_logger().info(
+            f'mode={self.mode} dt={self.dt} duration={self.duration} trajectory={self.trajectory} '
+            f'friction={self.friction} steps/episode={self.n_steps or "unlimited"}')
+        if bool(self.get_parameter('autostart').value):
+            self._start()
+
+    # ------------------------------------------------------------------ parameters
+    def _on_params(self, params):
+        for p in params:
+            v = p.value
+            if p.name == 'mode' and v not in ('lockstep', 'paced'):
+                return SetParametersResult(successful=False, reason="mode must be 'lockstep' or 'paced'")
+            if p.name == 'real_time_factor' and not (isinstance(v, float) and math.isfinite(v) and v > 0):
+                return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
+            if p.name == 'disturbance_sync' and v not in ('auto', 'always', 'never'):
+                return SetParametersResult(successful=False, reason='disturbance_sync: auto|always|never')
+            if p.name in ('dt', 'substeps') and self.running:
+                return SetParametersResult(successful=False, reason=f'{p.name} is fixed at start-up')
+            if p.name == 'trajectory':
+                from fo_robot_sim.trajectory import trajectory_names
+                if v not in trajectory_names():
+                    return SetParametersResult(successful=False,
+                                               reason=f'unknown trajectory {v!r}; one of {trajectory_names()}')
+            if p.name in ('initial_position', 'initial_velocity'):
+                a = list(v)
+                if len(a) != 3 or not all(math.isfinite(x) for x in a):
+                    return SetParametersResult(successful=False, reason=f'{p.name}: 3 finite values')
+            if p.name == 'dq_limit_factor' and not (isinstance(v, float) and v > 0):
+                return SetParametersResult(successful=False, reason='dq_limit_factor must be > 0')
+        for p in params:
+            if p.name == 'mode':
+                self.mode = p.value
+                self._paced_t0 = None
+                self._sync_plain_sub()
+            elif p.name == 'real_time_factor':
+                self.rtf = float(p.value)
+                self._paced_t0 = None
+        return SetParametersResult(successful=True)
+
+    def _sync_plain_sub(self):
+        # the unstamped ros2_control-style command topic is only read in paced mode, so that in
+        # lockstep the controller's publish on it has no reader to deliver to
+        want = self.mode == 'paced'
+        if want and self._sub_plain is None:
+            self._sub_plain = self.create_subscription(Float64MultiArray, TOPIC_COMMANDS,
+                                                       self._on_cmd_plain, QOS_STREAM, raw=True)
+        elif not want and self._sub_plain is not None:
+            self.destroy_subscription(self._sub_plain)
+            self._sub_plain = None
+
+    def _apply_episode_params(self):
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.mode = g('mode')
+        self.rtf = float(g('real_time_factor'))
+        self.duration = float(g('duration'))
+        self.trajectory = str(g('trajectory'))
+        self.friction = bool(g('friction'))
+        self.n_steps = int(round(self.duration / self.dt)) if self.duration > 0 else 0
+        self.dq_lim = self._dq_lim_nominal * float(g('dq_limit_factor'))
+        self.P = self._plant_params(self.friction)
+        if bool(g('use_initial_state')):
+            q0 = np.asarray(g('initial_position'), dtype=np.float64)
+            dq0 = np.asarray(g('initial_velocity'), dtype=np.float64)
+        else:
+            q0, dq0 = self._trajectory_start(self.trajectory, self.duration)
+        self.q0 = np.ascontiguousarray(q0, dtype=np.float64).reshape(3)
+        self.dq0 = np.ascontiguousarray(dq0, dtype=np.float64).reshape(3)
+
+    def _plant_params(self, friction):
+        P = self._P_cache.get(friction)
+        if P is None:
+            from fo_robot_sim.plant import plant_params
+            P = np.ascontiguousarray(np.asarray(plant_params(self._arm, friction=friction),
+                                                dtype=np.float64))
+            self._P_cache[friction] = P
+        return P
+
+    def _trajectory_start(self, name, duration):
+        # The same call as fo_tuner.episode (so q[0], dq[0] are the same bits).
+        from fo_robot_sim.trajectory import DEFAULT_DURATION, get_trajectory
+        dur = duration if duration > 0 else DEFAULT_DURATION
+        n = int(round(dur / self.dt))
+        traj = get_trajectory(name, dt=self.dt, duration=dur) if n >= 1 else get_trajectory(name, dt=self.dt)
+        return np.asarray(traj.q[0], dtype=np.float64), np.asarray(traj.dq[0], dtype=np.float64)
+
+    # ------------------------------------------------------------------ state
+    def _warmup(self):
+        # compile / load the njit kernel now, not at the first lockstep step
+        q = np.ascontiguousarray(self.q0.reshape(3, 1)) if hasattr(self, 'q0') else np.zeros((3, 1))
+        self._plant_step(q.copy(), np.zeros((3, 1)), np.zeros((3, 1)), self._plant_params(False),
+                         self.dt, self.substeps)
+
+    def _reset_state(self):
+        self.q[:, 0] = self.q0
+        self.dq[:, 0] = self.dq0
+        self.tau[...] = 0.0
+        self.k = 0
+        self.diverged = False
+        self.done = False
+        self.reason = ''
+        self._have_cmd = False
+        self._dist.clear()
+        self._latest_cmd = None
+        self._paced_t0 = None
+        self._tick_pending = True
+        self.episode += 1
+        self._stats = dict.fromkeys(('n', 'wait_cmd_s', 'pub_state_s', 'pub_clock_s'), 0)
+        self._stats['n'] = 0
+        self._last_pub_perf = time.perf_counter()
+
+    def _update_dist_sync(self):
+        mode = self.get_parameter('disturbance_sync').value
+        if mode == 'always':
+            self._wait_dist = True
+        elif mode == 'never':
+            self._wait_dist = False
+        else:
+            self._wait_dist = self.count_publishers(TOPIC_DISTURBANCE) > 0
+
+    def status(self, state=None):
+        return {'node': 'fo_sim', 'state': state or self._state_name(), 'step': self.k,
+                't': self.k * self.dt, 'episode': self.episode, 'mode': self.mode,
+                'n_steps': self.n_steps, 'diverged': self.diverged, 'done': self.done,
+                'reason': self.reason, 'trajectory': self.trajectory, 'friction': self.friction,
+                'disturbance_sync': self._wait_dist, 'q': self.q[:, 0].tolist(),
+                'dq': self.dq[:, 0].tolist(), 'timing': self._timing()}
+
+    def _timing(self):
+        st = self._stats
+        n = max(st['n'], 1)
+        return {'steps_timed': st['n'], 'mean_wait_for_command_us': st['wait_cmd_s'] / n * 1e6,
+                'mean_publish_state_us': st['pub_state_s'] / n * 1e6,
+                'mean_publish_clock_us': st['pub_clock_s'] / n * 1e6}
+
+    def _state_name(self):
+        if self.diverged:
+            return 'diverged'
+        if self.done:
+            return 'done'
+        return 'running' if self.running else 'stopped'
+
+    def _publish_status(self, state=None, **extra):
+        s = self.status(state)
+        s.update(extra)
+        self.pub_status.publish(String(data=json_dumps(s)))
+
+    def _start(self):
+        self._update_dist_sync()
+        self._sync_plain_sub()
+        self._tick_pending = True
+        self.running = True
+        self._paced_t0 = None
+        self._publish_status('running')
+        if not (self.done or self.diverged):
+            self._publish_state()
+
+    def _stop(self):
+        self.running = False
+        self._publish_status('stopped')
+
+    # ------------------------------------------------------------------ services
+    def _srv_reset(self, req, resp):
+        self._apply_episode_params()
+        self._reset_state()
+        self._update_dist_sync()
+        self._publish_status('reset')
+        if self.running:
+            self._paced_t0 = None
+            self._publish_state()
+        resp.success = True
+        resp.message = json_dumps(self.status())
+        return resp
+
+    def _srv_run(self, req, resp):
+        if req.data and not self.running:
+            self._start()
+        elif not req.data and self.running:
+            self._stop()
+        resp.success = True
+        resp.message = self._state_name()
+        return resp
+
+    def _srv_status(self, req, resp):
+        resp.success = True
+        resp.message = json_dumps(self.status())
+        return resp
+
+    def _heartbeat(self):
+        now = time.monotonic()
+        rate = self._steps_since_beat / max(now - self._beat_wall, 1e-9)
+        self._steps_since_beat = 0
+        self._beat_wall = now
+        if self.running and not (self.done or self.diverged):
+            if self.get_parameter('disturbance_sync').value == 'auto' and self.mode == 'lockstep':
+                self._update_dist_sync()
+            self._publish_status(None, steps_per_s=rate, real_time_factor_measured=rate * self.dt)
+
+    # ------------------------------------------------------------------ stepping
+    def _publish_state(self):
+        t0 = time.perf_counter()
+        ns = self.k * self.dt_ns
+        js = self._js
+        js.q[:] = self.q[:, 0]
+        js.dq[:] = self.dq[:, 0]
+        js.tau[:] = self.tau[:, 0]
+        self.pub_js.publish(js.encode(ns))
+        t1 = time.perf_counter()
+        clock = encode_clock(ns)
+        self.pub_clock.publish(clock)
+        if self._tick_pending or self.k % self.tick_every == 0:
+            self.pub_tick.publish(clock)
+            self._tick_pending = False
+        t2 = time.perf_counter()
+        st = self._stats
+        st['pub_state_s'] += t1 - t0
+        st['pub_clock_s'] += t2 - t1
+        self._last_pub_wall = time.monotonic()
+        self._last_pub_perf = t1
+
+    def _diverge(self, reason):
+        self.diverged = True
+        self.reason = reason
+        self.get_logger().error(f'diverged at step {self.k} (t = {self.k * self.dt:.3f} s): {reason}')
+        self._publish_status('diverged')
+
+    def _step(self, u, d):
+        """Plant step k -> k+1 with ``tau = u + d`` (u, d (3,) arrays or sequences)."""
+        uu = self.u
+        uu[:, 0] = as_f64(u)
+        if not (abs(uu[0, 0]) < _INF and abs(uu[1, 0]) < _INF and abs(uu[2, 0]) < _INF):
+            self._diverge('non-finite command torque')
+            return False
+        # tau = u + d[k] exactly as fo_tuner.episode (d = 0.0 when there is no disturbance)
+        self.dvec[:, 0] = 0.0 if d is None else as_f64(d)
+        np.add(uu, self.dvec, out=self.tau)
+        self._plant_step(self.q, self.dq, self.tau, self.P, self.dt, self.substeps)
+        self.k += 1
+        self._steps_since_beat += 1
+        q, dq, lim = self.q, self.dq, self.dq_lim
+        if not (abs(q[0, 0]) < _INF and abs(q[1, 0]) < _INF and abs(q[2, 0]) < _INF):
+            self._diverge('non-finite joint position')
+            return False
+        if not (abs(dq[0, 0]) <= lim[0] and abs(dq[1, 0]) <= lim[1] and abs(dq[2, 0]) <= lim[2]):
+            bad = 'non-finite joint velocity' if not np.all(np.isfinite(dq)) else (
+                f'joint speed {np.abs(dq[:, 0]).round(3).tolist()} rad/s beyond the bound '
+                f'{lim.round(3).tolist()}')
+            self._diverge(bad)
+            return False
+        if self.n_steps and self.k >= self.n_steps:
+            self.done = True
+            self._publish_status('done')
+            return False
+        return True
+
+    def _on_cmd(self, data):
+        ns, _, _, _, eff = decode_joint_state(data)
+        if self.mode != 'lockstep':
+            if len(eff) == 3:
+                self._latest_cmd = eff.copy()
+            return
+        if not self.running or self.done or self.diverged:
+            return
+        k = ns // self.dt_ns
+        if k != self.k:
+            return
+        st = self._stats
+        st['wait_cmd_s'] += time.perf_counter() - self._last_pub_perf
+        st['n'] += 1
+        if len(eff) != 3:
+            self.get_logger().warn('command with %d efforts ignored' % len(eff))
+            return
+        self._cmd = eff
+        self._have_cmd = True
+        self._try_step()
+
+    def _on_cmd_plain(self, data):
+        if self.mode == 'paced':
+            u = decode_float64_array(data)
+            if len(u) == 3:
+                self._latest_cmd = u.copy()
+
+    def _on_dist(self, data):
+        ns, _, _, _, eff = decode_joint_state(data)
+        k = ns // self.dt_ns
+        if k < self.k or len(eff) != 3:
+            return
+        self._dist[k] = eff
+        if len(self._dist) > 20000:           # nobody is stepping: do not grow forever
+            for kk in sorted(self._dist)[:10000]:
+                del self._dist[kk]
+        if self.mode == 'lockstep' and self._have_cmd:
+            self._try_step()
+
+    def _try_step(self):
+        if self._wait_dist:
+            d = self._dist.pop(self.k, None)
+            if d is None:
+                return
+        else:
+            d = self._dist.pop(self.k, None)
+        self._have_cmd = False
+        if self._step(self._cmd, d):
+            self._publish_state()
+
+    def _paced_step(self):
+        d = self._dist.pop(self.k, None)
+        if d is None and self._dist:
+            older = [kk for kk in self._dist if kk < self.k]
+            if older:
+                d = self._dist[max(older)]
+                for kk in older:
+                    if kk != max(older):
+                        del self._dist[kk]
+        u = self._latest_cmd if self._latest_cmd is not None else (0.0, 0.0, 0.0)
+        if self._step(u, d):
+            self._publish_state()
+
+    # ------------------------------------------------------------------ main loop
+    def loop(self, ex):
+        resend = float(self.get_parameter('resend_timeout').value)
+        while not stop_requested():
+            if not self.running or self.done or self.diverged:
+                ex.spin_once(IDLE_WAIT_S)
+                continue
+            if self.mode == 'lockstep':
+                ex.spin_once(IDLE_WAIT_S)
+                if (self.running and not (self.done or self.diverged) and resend > 0
+                        and time.monotonic() - self._last_pub_wall > resend):
+                    self._update_dist_sync()
+                    self._tick_pending = True
+                    self._publish_state()
+                continue
+            # paced
+            now = time.monotonic()
+            if self._paced_t0 is None:
+                self._paced_t0, self._paced_k0 = now, self.k
+            due = self._paced_t0 + (self.k + 1 - self._paced_k0) * self.dt / self.rtf
+            if now >= due:
+                lag = now - due
+                if lag > float(self.get_parameter('max_lag').value):
+                    self.get_logger().warn(f'paced loop {lag * 1e3:.0f} ms behind; re-anchoring',
+                                           throttle_duration_sec=5.0)
+                    self._paced_t0, self._paced_k0 = now, self.k
+                ex.spin_once(0.0)
+                if self.running and self.mode == 'paced' and not (self.done or self.diverged):
+                    self._paced_step()
+            else:
+                ex.spin_once(min(due - now, IDLE_WAIT_S))
+
+
+def main(args=None):
+    return run_node(SimulatorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

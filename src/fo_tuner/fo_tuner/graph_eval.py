@@ -1,0 +1,312 @@
+"""Episodes through the live ROS 2 node graph (``fo-tune --evaluator graph``, best-candidate
+replays, ``fo-reproduce``).
+
+:func:`evaluate_in_graph` runs one candidate as a lockstep episode through ``/fo_sim``,
+``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` (separate processes; started with
+:class:`fo_robot_sim.bringup.Graph` if none answers on this ``ROS_DOMAIN_ID``, and stopped at
+exit), through the ``/fo_tuner`` node of this process (:mod:`fo_tuner.nodes.tuner`):
+parameters via the nodes' ``set_parameters_atomically`` services, reset, run, collect the
+controller's command log, and compute the metrics with the same functions as the engine's
+reports (:func:`fo_tuner.metrics.series_metrics` on the recorded series ``t_k, e_k, u_k``).
+
+The nodes call the very kernels of the plain path (``plant_step``, ``control_step``, B = 1) in the
+order of the contract's episode loop, and every float crosses DDS unchanged, so the metrics equal
+``fo_tuner.episode.run_episode``/``evaluate`` bit for bit (the tests require 1e-9).
+
+Divergence: the simulator stops the episode (non-finite torque or state, or a joint speed beyond
+``dq_limit_factor`` x the nominal limits); the metrics cover the completed steps and the cost is
+:func:`fo_tuner.metrics.penalty` (as the engine).
+
+Session: one rclpy context and ``/fo_tuner`` node per process (:func:`session`), kept between
+calls; :func:`shutdown` (also at exit) stops graph processes this process started. Progress:
+:func:`publish_progress` publishes on ``/fo_tuner/progress`` (JSON); each episode publishes
+``episode_start`` and ``episode_done`` events there.
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+__all__ = ['evaluate_in_graph', 'series_from_bag', 'publish_progress', 'session', 'shutdown',
+           'GraphSession']
+
+_LOCK = threading.RLock()
+_SESSION = None
+
+
+class GraphSession:
+    """rclpy context + ``/fo_tuner`` node + executor, and the graph processes if started here."""
+
+    def __init__(self, start_graph: bool = True, startup_timeout: float = 180.0,
+                 log_dir: Optional[str] = None, probe_timeout: float = 3.0):
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from fo_robot_sim.nodes.common import FastExecutor
+
+        from .nodes.tuner import TunerNode
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = TunerNode(context=self.context)
+        self.ex = FastExecutor([self.node], context=self.context)
+        self.graph = None
+        self.log_dir = log_dir
+        if not self.node.graph_up(self.ex, probe_timeout):
+            if not start_graph:
+                raise RuntimeError('no fo-ros graph answers on this ROS_DOMAIN_ID')
+            self._start_graph(startup_timeout)
+
+    def _start_graph(self, timeout):
+        from fo_robot_sim.bringup import Graph, find_params_file, wait_graph_ready
+        from fo_robot_sim.trajectory import DEFAULT_DURATION
+        self.log_dir = self.log_dir or tempfile.mkdtemp(prefix='fo_graph_')
+        params = {
+            'fo_sim': {'mode': 'lockstep', 'autostart': False, 'duration': float(DEFAULT_DURATION),
+                       'disturbance_sync': 'always'},
+            'fo_reference': {'duration': float(DEFAULT_DURATION)},
+            'fo_disturbance': {'enabled': False},
+            'fo_controller': {'lockstep': True},
+        }
+        self.graph = Graph(params, find_params_file(), log_dir=self.log_dir).start()
+        if not wait_graph_ready(self.ex, self.node, timeout, disturbance=True, graph=self.graph):
+            why = ', '.join(self.graph.failed()) or 'timeout'
+            tail = self.graph.log_tail()
+            self.graph.stop()
+            self.graph = None
+            raise RuntimeError(f'graph did not come up ({why}); logs in {self.log_dir}\n{tail}')
+
+    def close(self):
+        import rclpy
+        if self.graph is not None:
+            try:
+                self.graph.stop()
+            finally:
+                self.graph = None
+        try:
+            self.ex.shutdown()
+            self.node.destroy_node()
+        except Exception:
+            pass
+        try:
+            rclpy.try_shutdown(context=self.context)
+        except Exception:
+            pass
+
+
+def session(**kw) -> GraphSession:
+    """The process-wide session (created on first use; keyword arguments then apply)."""
+    global _SESSION
+    with _LOCK:
+        if _SESSION is None:
+            _SESSION = GraphSession(**kw)
+        return _SESSION
+
+
+def shutdown() -> None:
+    """Close the session and stop graph processes started by it."""
+    global _SESSION
+    with _LOCK:
+        if _SESSION is not None:
+            s, _SESSION = _SESSION, None
+            s.close()
+
+
+atexit.register(shutdown)
+
+
+def publish_progress(event: str, **info) -> None:
+    """Publish ``{"event": event, **info}`` on ``/fo_tuner/progress`` (creates the session)."""
+    s = session()
+    s.node.progress(event, **info)
+    s.ex.spin_once(0.0)
+
+
+# ------------------------------------------------------------------------------------------
+def _trajectory(name, dt, duration):
+    from fo_robot_sim.trajectory import DEFAULT_DURATION, get_trajectory
+    dur = float(duration) if duration is not None else float(DEFAULT_DURATION)
+    traj = get_trajectory(name, dt=dt, duration=dur)
+    n = int(round(dur / dt))
+    return (np.asarray(traj.t, dtype=np.float64)[:n], np.asarray(traj.q, dtype=np.float64)[:n],
+            np.asarray(traj.dq, dtype=np.float64)[:n], dur)
+
+
+def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: bool = False,
+                      disturbance: bool = False, record: Optional[str] = None,
+                      duration: Optional[float] = None, bag_dir: str = 'bags',
+                      oustaloup: Sequence = (5, 1e-2, 1e2), objective: str = 'itae',
+                      dq_limit_factor: float = 10.0, timeout: Optional[float] = None,
+                      retries: int = 1, **_ignored) -> Dict:
+    """One lockstep episode of candidate ``params`` ((3*P,) or (3, P)) through the graph.
+
+    Returns a dict: ``itae, iae, ise, itse`` (floats), ``itae_joint`` ... ``mae``, ``rms_torque``
+    (= ``rms``) (3,) arrays, ``diverged``, ``steps_completed``, ``n_steps``, ``penalty``,
+    ``cost`` (the objective, or the penalty if diverged), the series ``t`` (N,), ``e``, ``de``,
+    ``u``, ``q`` (= q_ref - e), ``q_ref`` (N, 3) (the completed part), ``bag`` (path or None),
+    ``wall_s``, ``real_time_factor``, ``episode``.
+
+    ``record``: bag name; the episode is recorded (all topics, sim-time log times) into
+    ``bag_dir/record/`` (an existing bag there is replaced). Starting the graph takes a while
+    the first time (process start-up and kernel loading, ~10-30 s).
+    """
+    from fo_controllers.laws import normalize_params, param_names
+    from fo_controllers.nodes.controller import config_from_params
+
+    from . import metrics as M
+    from .nodes.tuner import GraphError
+
+    p = normalize_params(ctype, params)          # ValueError for bad values, before any I/O
+    if p.shape[0] != 1:
+        raise ValueError('evaluate_in_graph runs one candidate at a time')
+    N_o, wb, wh = oustaloup
+    dt = 1e-3
+    t, qref, dqref, dur = _trajectory(trajectory, dt, duration)
+    n = t.shape[0]
+    cfg = config_from_params(ctype, p[0])
+    ctrl = {'controller_type': ctype, 'oustaloup_N': int(N_o), 'oustaloup_wb': float(wb),
+            'oustaloup_wh': float(wh), 'lockstep': True}
+    ctrl.update(cfg)
+    if timeout is None:
+        timeout = max(120.0, 30.0 * dur)
+
+    with _LOCK:
+        s = session()
+        node, ex = s.node, s.ex
+        node.set_params(ex, 'fo_sim', {'mode': 'lockstep', 'trajectory': trajectory, 'duration': dur,
+                                       'friction': bool(friction),
+                                       'dq_limit_factor': float(dq_limit_factor)})
+        node.set_params(ex, 'fo_reference', {'trajectory': trajectory, 'duration': dur})
+        try:
+            node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance)})
+        except GraphError:
+            if disturbance:
+                raise
+        node.set_params(ex, 'fo_controller', ctrl)
+        info = {'controller': ctype, 'params': p[0].reshape(-1).tolist(), 'trajectory': trajectory,
+                'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur}
+        node.progress('episode_start', **info)
+        rec = None
+        bag_path = None
+        for attempt in range(retries + 1):
+            if record:
+                rec = _start_recorder(s, Path(bag_dir) / record, info)
+            try:
+                r = node.run_episode(ex, n, timeout)
+            finally:
+                if rec is not None:
+                    bag_path = _stop_recorder(s, rec)
+                    rec = None
+            if r['missing'] == 0:
+                break
+            if attempt == retries:
+                raise GraphError(f"{r['missing']} command-log rows of {r['steps']} steps never "
+                                 'arrived')
+    status = r['status']
+    diverged = status.get('state') == 'diverged'
+    steps = min(int(r['steps']), n)
+    k = steps if diverged else n
+    e, de, u = r['e'][:k], r['de'][:k], r['u'][:k]
+    m = M.series_metrics(t[:k], e, u, dt) if k > 0 else _empty_metrics()
+    out = {name: float(m[name]) for name in M.METRIC_NAMES}
+    for name in M.METRIC_NAMES:
+        out[name + '_joint'] = np.asarray(m[name + '_joint'], dtype=np.float64)
+    out['mae'] = np.asarray(m['mae'], dtype=np.float64)
+    out['rms_torque'] = np.asarray(m['rms_torque'], dtype=np.float64)
+    out['rms'] = out['rms_torque']
+    out['diverged'] = bool(diverged)
+    out['steps_completed'] = int(k)
+    out['n_steps'] = int(n)
+    out['penalty'] = float(M.penalty(k, n))
+    val = out.get(objective, out['itae'])
+    out['cost'] = (float(out['penalty']) if diverged or not np.isfinite(val)
+                   else float(min(val, M.PENALTY_BASE)))
+    out['reason'] = status.get('reason', '')
+    out.update({'t': t[:k].copy(), 'e': e, 'de': de, 'u': u, 'q_ref': qref[:k].copy(),
+                'dq_ref': dqref[:k].copy(), 'q': qref[:k] - e, 'bag': bag_path,
+                'wall_s': r['wall_s'], 'real_time_factor': (steps * dt) / max(r['wall_s'], 1e-9),
+                'episode': r['episode'], 'controller_type': ctype,
+                'param_names': list(param_names(ctype))})
+    with _LOCK:
+        s.node.progress('episode_done', **info, **{key: out[key] for key in (
+            'itae', 'iae', 'cost', 'diverged', 'steps_completed', 'wall_s', 'real_time_factor')},
+            mae=out['mae'].tolist(), bag=bag_path)
+        s.ex.spin_once(0.0)
+    return out
+
+
+def _empty_metrics():
+    z = np.zeros(3)
+    d = {name: 0.0 for name in ('itae', 'iae', 'ise', 'itse')}
+    for name in ('itae', 'iae', 'ise', 'itse'):
+        d[name + '_joint'] = z
+    d['mae'] = z
+    d['rms_torque'] = z
+    return d
+
+
+def _start_recorder(s, path: Path, info):
+    import shutil
+
+    from fo_robot_sim.bringup import Recorder
+    path = Path(path)
+    if path.exists():
+        for f in list(path.glob('*.mcap')) + list(path.glob('metadata.yaml')):
+            f.unlink()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = Recorder(s.node, path, custom_data={'fo_ros.' + k: str(v) for k, v in info.items()})
+    want = {'/joint_states', '/clock', '/fo_controller/command_stamped',
+            '/fo_reference/joint_reference', '/fo_tuner/progress', '/parameter_events'}
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        rec.discover()
+        if want <= set(rec.subs):
+            break
+        s.ex.spin_once(0.05)
+    s.ex.spin_until(lambda: all(sub.get_publisher_count() > 0 for sub in rec.subs.values()), 3.0)
+    s.ex.spin_once(0.2)
+    _ = shutil
+    return rec
+
+
+def _stop_recorder(s, rec) -> str:
+    end = time.monotonic() + 15.0
+    while time.monotonic() < end and rec.idle_for() < 0.3:
+        s.ex.spin_once(0.05)
+    return rec.close()
+
+
+# ------------------------------------------------------------------------------------------
+def series_from_bag(bag) -> Dict[str, np.ndarray]:
+    """Time series of a recorded episode: ``t`` (s), ``q``, ``q_ref``, ``e``, ``de``, ``u`` (N, 3),
+    from ``/fo_controller/command_stamped`` (e, de, u by stamp), ``/joint_states`` (q) and
+    ``/fo_reference/joint_reference`` (q_ref), on the steps the controller answered."""
+    from fo_robot_sim.bag import read_bag
+    from fo_robot_sim.nodes.common import decode_joint_state
+    cmd, js, ref = {}, {}, {}
+    topics = {'/fo_controller/command_stamped': cmd, '/joint_states': js,
+              '/fo_reference/joint_reference': ref}
+    for topic, data, _ in read_bag(bag, topics=list(topics), decode='raw'):
+        ns, _, a, b, c = decode_joint_state(bytes(data))
+        topics[topic][ns] = (a.copy(), b.copy(), c.copy())
+    if not cmd:
+        raise ValueError(f'{bag}: no /fo_controller/command_stamped messages')
+    stamps = sorted(cmd)
+    t = np.array(stamps, dtype=np.float64) * 1e-9
+    e = np.array([cmd[s][0] for s in stamps])
+    de = np.array([cmd[s][1] for s in stamps])
+    u = np.array([cmd[s][2] for s in stamps])
+    q = np.array([js[s][0] if s in js else np.full(3, np.nan) for s in stamps])
+    q_ref = np.array([ref[s][0] if s in ref else (js[s][0] + cmd[s][0] if s in js else np.full(3, np.nan))
+                      for s in stamps])
+    return {'t': t, 'q': q, 'q_ref': q_ref, 'e': e, 'de': de, 'u': u}
+
+
+def _env_note() -> str:
+    return f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"

@@ -1,0 +1,264 @@
+"""``/fo_tuner``: runs episodes through the live node graph (``python -m fo_tuner.nodes.tuner``).
+
+:class:`TunerNode` is the client side of ``fo_tuner.graph_eval``: it configures the nodes through
+their ``set_parameters`` services (only values that differ from what it last set), resets and
+starts the simulator, collects the controller's ``/fo_controller/command_log`` batches (rows
+``[k, e, de, u]``), watches ``/fo_sim/status`` for the end of the episode, and publishes
+progress on ``/fo_tuner/progress`` (std_msgs/String, JSON: ``{"event": ..., ...}``).
+
+Episode protocol (lockstep)::
+
+    set parameters  (/fo_sim, /fo_reference, /fo_disturbance, /fo_controller; atomically per node)
+    /fo_sim/run false           stop (if running)
+    /fo_controller/reset        zero the law state (pending parameters apply without offset)
+    /fo_sim/reset               k = 0 on the trajectory's start, new episode id
+    /fo_sim/run true            the simulator publishes state 0 and the lockstep loop runs
+    ... until /fo_sim/status says done or diverged for that episode id, and every row of the
+    command log up to the last step has arrived.
+
+Main: ``python -m fo_tuner.nodes.tuner --controller PID --params 350 5 350 ...`` evaluates one
+candidate through the graph (starting it if needed) and prints the metrics as JSON;
+``--tune --population P --iterations T`` runs a small GWO-PSO tuning where every candidate is an
+episode through the graph (slow: one episode at a time; use ``fo-tune`` for real tuning).
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool, Trigger
+
+from fo_robot_sim.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_STREAM, TOPIC_COMMAND_LOG,
+                                       TOPIC_SIM_STATUS, TOPIC_TUNER_PROGRESS,
+                                       decode_float64_multiarray, json_dumps)
+
+__all__ = ['TunerNode', 'GraphError', 'main']
+
+GRAPH_NODES = ('fo_sim', 'fo_reference', 'fo_disturbance', 'fo_controller')
+
+
+class GraphError(RuntimeError):
+    """The graph did not answer / refused a setting / lost data."""
+
+
+class TunerNode(Node):
+    def __init__(self, **kw):
+        super().__init__('fo_tuner', **kw)
+        self.pub_progress = self.create_publisher(String, TOPIC_TUNER_PROGRESS, QOS_EVENTS)
+        self.create_subscription(String, TOPIC_SIM_STATUS, self._on_status, QOS_LATCHED)
+        self.create_subscription(Float64MultiArray, TOPIC_COMMAND_LOG, self._on_log, QOS_STREAM,
+                                 raw=True)
+        self.status: Dict = {}
+        self._svc_clients = {}
+        self._set_cache: Dict[str, Dict] = {}
+        self._buf = None               # (k, e, de, u) arrays of the current episode
+        self._got = None
+        self._n = 0
+
+    # ------------------------------------------------------------------ topics
+    def _on_status(self, msg):
+        try:
+            self.status = json.loads(msg.data)
+        except ValueError:
+            pass
+
+    def _on_log(self, data):
+        if self._buf is None:
+            return
+        dims, flat = decode_float64_multiarray(data)
+        if len(dims) != 2 or dims[1][1] != 10 or flat.size == 0:
+            return
+        rows = flat.reshape(-1, 10)
+        k = rows[:, 0].astype(np.int64)
+        ok = (k >= 0) & (k < self._n)
+        if not ok.all():
+            rows, k = rows[ok], k[ok]
+        e, de, u = self._buf
+        e[k] = rows[:, 1:4]
+        de[k] = rows[:, 4:7]
+        u[k] = rows[:, 7:10]
+        self._got[k] = True
+
+    def progress(self, event: str, **info) -> None:
+        info['event'] = event
+        info.setdefault('wall_time', time.time())
+        self.pub_progress.publish(String(data=json_dumps(info)))
+
+    # ------------------------------------------------------------------ services
+    def client(self, srv_type, name):
+        c = self._svc_clients.get(name)
+        if c is None:
+            c = self._svc_clients[name] = self.create_client(srv_type, name)
+        return c
+
+    def call(self, ex, srv_type, name, request=None, timeout=10.0):
+        cli = self.client(srv_type, name)
+        if not ex.spin_until(cli.service_is_ready, timeout):
+            raise GraphError(f'service {name} is not available')
+        fut = cli.call_async(request if request is not None else srv_type.Request())
+        if not ex.spin_until(fut.done, timeout):
+            raise GraphError(f'service {name} did not answer within {timeout} s')
+        return fut.result()
+
+    def graph_up(self, ex, timeout=0.0) -> bool:
+        cli = self.client(SetBool, '/fo_sim/run')
+        if timeout <= 0:
+            ex.spin_once(0.0)
+            return cli.service_is_ready()
+        return ex.spin_until(cli.service_is_ready, timeout)
+
+    def set_params(self, ex, node: str, values: Dict, force=False, timeout=10.0) -> None:
+        """Set ``values`` on ``/node`` atomically; raises GraphError with the node's reason."""
+        cache = self._set_cache.setdefault(node, {})
+        todo = {k: v for k, v in values.items() if force or cache.get(k, object()) != v}
+        if not todo:
+            return
+        req = SetParametersAtomically.Request()
+        req.parameters = [Parameter(k, value=_pyval(v)).to_parameter_msg() for k, v in todo.items()]
+        resp = self.call(ex, SetParametersAtomically, f'/{node}/set_parameters_atomically', req, timeout)
+        r = resp.result
+        if not r.successful:
+            for k in todo:
+                cache.pop(k, None)
+            raise GraphError(f'/{node} refused {sorted(todo)}: {r.reason}')
+        cache.update(todo)
+
+    def set_params_each(self, ex, node: str, values: Dict, timeout=10.0) -> List:
+        """``ros2 param set`` style: one SetParameters call, results per parameter
+        [(name, successful, reason)]."""
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=_pyval(v)).to_parameter_msg() for k, v in values.items()]
+        resp = self.call(ex, SetParameters, f'/{node}/set_parameters', req, timeout)
+        self._set_cache.pop(node, None)
+        return [(k, r.successful, r.reason) for k, r in zip(values, resp.results)]
+
+    def forget_settings(self):
+        self._set_cache.clear()
+
+    # ------------------------------------------------------------------ episode
+    def run_episode(self, ex, n_steps: int, timeout: float = 120.0) -> Dict:
+        """Reset and run one lockstep episode of ``n_steps``; returns the collected rows and the
+        final simulator status. The nodes must be configured already."""
+        st = self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False))
+        self.call(ex, Trigger, '/fo_controller/reset')
+        resp = self.call(ex, Trigger, "/fo_sim/reset", timeout=120.0)   # friction fit: seconds
+        try:
+            episode = json.loads(resp.message)['episode']
+        except (ValueError, KeyError):
+            raise GraphError(f'/fo_sim/reset gave {resp.message!r}') from None
+        n = int(n_steps)
+        self._n = n
+        self._buf = (np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 3), np.nan))
+        self._got = np.zeros(n, dtype=bool)
+        t0 = time.monotonic()
+        st = self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=True))
+        if not st.success:
+            raise GraphError(f'/fo_sim/run refused: {st.message}')
+
+        def finished():
+            s = self.status
+            return s.get('episode') == episode and s.get('state') in ('done', 'diverged')
+
+        if not ex.spin_until(finished, timeout):
+            s = dict(self.status)
+            raise GraphError(f'episode did not finish within {timeout} s (sim at step '
+                             f'{s.get("step")}, state {s.get("state")}, {int(self._got.sum())} rows)')
+        wall = time.monotonic() - t0
+        status = dict(self.status)
+        steps = int(status.get('step', 0))
+        need = min(steps, n)
+        ex.spin_until(lambda: bool(self._got[:need].all()), 10.0)
+        missing = int((~self._got[:need]).sum())
+        e, de, u = self._buf
+        self._buf = None
+        return {'episode': episode, 'status': status, 'wall_s': wall, 'steps': steps,
+                'e': e, 'de': de, 'u': u, 'missing': missing, 'received': self._got.copy()}
+
+
+def _pyval(v):
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, (list, tuple)):
+        if all(isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) for x in v):
+            return [float(x) for x in v]
+        return list(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+# ------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog='fo_tuner.nodes.tuner', description=__doc__.split('\n\n')[0])
+    ap.add_argument('--controller', default='PID')
+    ap.add_argument('--params', nargs='*', type=float, default=None,
+                    help='candidate (3*P values, joint 1 first); default: fo-episode defaults')
+    ap.add_argument('--trajectory', default='circle')
+    ap.add_argument('--friction', action='store_true')
+    ap.add_argument('--disturbance', action='store_true')
+    ap.add_argument('--duration', type=float, default=None)
+    ap.add_argument('--record', default=None)
+    ap.add_argument('--bag-dir', default='bags')
+    ap.add_argument('--tune', action='store_true', help='GWO-PSO through the graph')
+    ap.add_argument('--population', type=int, default=6)
+    ap.add_argument('--iterations', type=int, default=3)
+    ap.add_argument('--seed', type=int, default=1)
+    args = ap.parse_args(argv if argv is not None else [a for a in sys.argv[1:] if a != '--ros-args'])
+
+    from .. import graph_eval
+
+    if args.params:
+        x = np.asarray(args.params, dtype=float)
+    else:
+        try:
+            from ..episode_cli import DEFAULT_GAINS
+            x = np.asarray(DEFAULT_GAINS[args.controller], dtype=float).reshape(-1)
+        except Exception:
+            from fo_controllers.nodes.controller import DEFAULTS, params_from_config
+            cfg = dict(DEFAULTS, controller_type=args.controller)
+            x = params_from_config(cfg).reshape(-1)
+    kw = dict(trajectory=args.trajectory, friction=args.friction, disturbance=args.disturbance,
+              duration=args.duration, bag_dir=args.bag_dir)
+    try:
+        if not args.tune:
+            r = graph_eval.evaluate_in_graph(args.controller, x, record=args.record, **kw)
+            out = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()
+                   if k not in ('t', 'e', 'de', 'u', 'q', 'q_ref')}
+            print(json.dumps(out, indent=1))
+            return 0
+        from fo_controllers.laws import candidate_bounds
+        from ..optimizers import make_optimizer
+        lo, hi = candidate_bounds(args.controller)
+        opt = make_optimizer('gwo-pso', lo, hi, population=args.population,
+                             iterations=args.iterations, seed=args.seed)
+        while not opt.done:
+            X = opt.ask()
+            costs = np.array([graph_eval.evaluate_in_graph(args.controller, xi, **kw)['cost']
+                              for xi in X])
+            opt.tell(costs)
+            graph_eval.publish_progress('iteration', controller=args.controller,
+                                        iteration=opt.iteration, best_cost=float(opt.best_f),
+                                        best_x=np.asarray(opt.best_x).tolist())
+            print(f'iteration {opt.iteration}: best cost {opt.best_f:.6g}', flush=True)
+        print(json.dumps({'best_cost': float(opt.best_f), 'best_x': np.asarray(opt.best_x).tolist()}))
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        graph_eval.shutdown()
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
