@@ -54,6 +54,20 @@ def test_lanes_are_independent_of_batch():
         assert np.array_equal(np.asarray(getattr(plain_one, f))[0], np.asarray(getattr(one, f))[0])
 
 
+def test_chunk_width_does_not_change_results():
+    spec = ep.EpisodeSpec(duration=0.3, friction=True)
+    data = ep.episode_data(spec)
+    X = _swarm("FOPTID", 21, 5)
+    X[0] = FOPTID_TUNED
+    coef, state = ep.controller_arrays(spec, "FOPTID", X)
+    ref = ep.evaluate_arrays(data, coef, state, lanes=8)
+    for w in (1, 3, 16, 32, 64):
+        got = ep.evaluate_arrays(data, coef, state, lanes=w)
+        for a, b in zip(got[:3], ref[:3]):
+            np.testing.assert_array_equal(a, b)
+    assert ep.chunk_lanes(30, 2) == 16 and ep.chunk_lanes(30, 1) == 32 and ep.chunk_lanes(1, 2) == 8
+
+
 def test_recorded_series_reproduce_the_metrics():
     spec = ep.EpisodeSpec(duration=0.5, disturbance=True)
     X = np.array([PID_TUNED, PID_TUNED])

@@ -24,9 +24,11 @@ Both paths run the very same njit kernels on lanes-last buffers, so they agree b
 * :func:`run_episode`: a Python loop over time calling ``control_step`` and ``plant_step`` once per
   step for the whole batch (any B), metrics accumulated with numpy in the same order;
 * :func:`evaluate`: one njit call (``parallel=True``) for a whole swarm; ``prange`` over chunks of
-  ``LANES = 8`` candidates; each chunk copies its coefficients, controller state and plant state
-  into contiguous ``(…, 8)`` buffers and runs the full time loop on them. One compiled signature
-  serves every controller type (the coefficient arrays differ only in size), ``cache=True``.
+  W candidates (W a multiple of ``LANES = 8``, by default 8..32 from :func:`chunk_lanes`; a
+  run-time argument); each chunk copies its coefficients, controller state and plant state into
+  contiguous ``(..., W)`` buffers and runs the full time loop on them. One compiled signature
+  serves every controller type and chunk width (the arrays differ only in size), ``cache=True``.
+  Lanes are independent: a candidate's bits depend neither on B, W, nor its batch-mates.
 
 Threads: ``evaluate`` uses numba's thread pool; call ``numba.set_num_threads`` (the tuner CLI does
 it per process so that jobs x threads ~ cores).
@@ -52,8 +54,11 @@ __all__ = [
     "make_objective", "default_speed_limits", "warmup", "engine_cached",
 ]
 
-#: Candidates per SIMD chunk of the engine (8 doubles = one AVX-512 register).
+#: Granule of the engine's chunk width (8 doubles = one AVX-512 register): chunks hold a
+#: multiple of LANES candidates.
 LANES = 8
+#: Widest chunk the default policy picks (see :func:`chunk_lanes`).
+MAX_LANES = 32
 
 #: Nominal joint speed limits of the RX-60 (spec §1), used when the Arm does not expose them.
 RX60_SPEED_LIMITS = np.deg2rad([287.0, 287.0, 319.0])
@@ -383,18 +388,22 @@ _INF = np.inf
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _engine(coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-            sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+            sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record, lanes):
     """Swarm engine. coef (3, NC, B), state0 (3, NS, B) lanes-last; q0, dq0 (3,); qref, dqref,
     dist (N, 3); tgrid (N,); P plant parameters; dqlim (3,). Outputs: sums_out (NSUMS, 3, B),
     nd_out (B,) samples accumulated, alive_out (B,) 1.0 if the lane completed without diverging;
-    rec_* (N, 3, B) time series when ``record`` (else dummies).
+    rec_* (N, 3, B) time series when ``record`` (else dummies). ``lanes``: chunk width W.
 
-    The per-chunk vectors are flat (3*LANES,) buffers, index j*LANES + l, handed to the kernels as
-    (3, LANES) views: flat loops over constant trip counts are what LLVM vectorises here."""
+    ``prange`` over chunks of W lanes; each chunk copies its lanes into contiguous buffers (the
+    last chunk padded with copies of lane B-1) and runs the whole time loop on them. The
+    per-chunk vectors are flat (3*W,) buffers, index j*W + l, handed to the kernels as (3, W)
+    views: flat loops are what LLVM vectorises here. W is a run-time value on purpose: a
+    compile-time 8 lets LLVM fully unroll the kernels' lane loops, which then stay scalar."""
     B = coef.shape[2]
     NC = coef.shape[1]
     NSt = state0.shape[1]
     N = qref.shape[0]
+    _L = lanes
     M = 3 * _L
     nchunk = (B + _L - 1) // _L
     for c in numba.prange(nchunk):
@@ -554,9 +563,26 @@ def _engine_fn():
     return _ENGINE
 
 
-def evaluate_arrays(data: EpisodeData, coef, state, record=False):
-    """Run the engine on lanes-last controller arrays; returns (sums, nd, alive, rec)."""
+def chunk_lanes(B, threads=None) -> int:
+    """Default chunk width for a batch of B: B split over the numba threads, rounded up to a
+    multiple of LANES, within [LANES, MAX_LANES]. (Measured: LLVM vectorises the kernels' lane
+    loops only from trip counts of about 16; 16-32 lanes per chunk run 20-50 % faster than 8.)
+    Results do not depend on it."""
+    threads = numba.get_num_threads() if threads is None else int(threads)
+    per = -(-int(B) // max(1, threads))
+    w = -(-per // LANES) * LANES
+    return int(min(MAX_LANES, max(LANES, w)))
+
+
+def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None):
+    """Run the engine on lanes-last controller arrays; returns (sums, nd, alive, rec).
+
+    lanes: candidates per chunk (default :func:`chunk_lanes`); any value >= 1 gives the same
+    results, it only changes speed."""
     eng = _engine_fn()
+    lanes = chunk_lanes(coef.shape[2]) if lanes is None else int(lanes)
+    if lanes < 1:
+        raise ValueError("lanes must be >= 1")
     coef = np.ascontiguousarray(coef, dtype=np.float64)
     state = np.ascontiguousarray(state, dtype=np.float64)
     B = coef.shape[2]
@@ -569,7 +595,7 @@ def evaluate_arrays(data: EpisodeData, coef, state, record=False):
     if B > 0:
         eng(coef, state, data.q0, data.dq0, data.qref, data.dqref, data.dist, data.t, data.P,
             float(data.spec.dt), int(data.spec.substeps), data.dq_limit,
-            sums, nd, alive, rq, rdq, ru, bool(record))
+            sums, nd, alive, rq, rdq, ru, bool(record), int(lanes))
     return sums, nd, alive, ((rq, rdq, ru) if record else None)
 
 

@@ -1,0 +1,158 @@
+#!/usr/bin/env python
+"""Episode throughput of the swarm engine vs a straightforward scipy ``solve_ivp`` episode.
+
+    python benchmarks/bench_engine.py                 # engine and solve_ivp, all four types
+    python benchmarks/bench_engine.py --protocol      # + wall time of the full default protocol
+                                                      #   (fo-tune defaults, via the CLI code)
+
+Engine: ``fo_tuner.episode.evaluate`` on a swarm of ``--batch`` candidates (the default gains
+of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
+tuning's swarm) over the full tuning episode (circle, 12 s at 1 ms = 12,000 steps), numba
+threads = ``--threads`` (default: all cores). Episodes/s = batch / wall time (best of
+``--repeat``).
+
+solve_ivp reference (per candidate, no numba in the loop): the same discrete controller
+(``ControlLaw.step``, batch of one) every 1 ms, and per step one ``scipy.integrate.solve_ivp``
+call (RK45, rtol 1e-9, atol 1e-12) of the plant ODE with the torque held over the step
+(zero-order hold, as the engine), right-hand side ``Plant.forward_dynamics`` of the same fitted
+model. It is timed on ``--ivp-seconds`` of the episode (default 0.5 s) and scaled to the 12 s
+episode; the ITAE over that window is compared with the engine's as a sanity check.
+
+Timings on a shared machine are noisy; the numbers are printed, never asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def _swarm(ctype, batch, seed=0):
+    """Candidates around the default (stable) gains, +-20 %, clipped to the bounds: a swarm in
+    the state it spends most of a tuning in (random candidates often diverge early and would
+    flatter the engine, which stops a chunk once all its lanes diverged)."""
+    from fo_controllers.laws import candidate_bounds
+    from fo_tuner.episode_cli import DEFAULT_GAINS
+    lo, hi = candidate_bounds(ctype)
+    g = np.asarray(DEFAULT_GAINS[ctype], dtype=np.float64).reshape(-1)
+    rng = np.random.default_rng(seed)
+    return np.clip(g * rng.uniform(0.8, 1.2, (batch, g.size)), lo, hi)
+
+
+def _engine_rate(ctype, batch, repeat, seed=0):
+    from fo_tuner.episode import EpisodeSpec, episode_data, evaluate
+    spec = EpisodeSpec()
+    data = episode_data(spec)
+    X = _swarm(ctype, batch, seed)
+    evaluate(spec, ctype, X[:8], data=data)                  # compile / load, first touch
+    best = np.inf
+    cpu = np.inf
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = evaluate(spec, ctype, X, data=data)
+        best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return batch / best, batch / cpu, data.n_steps, int(r.diverged.sum())
+
+
+def _ivp_episode(ctype, x, seconds):
+    from scipy.integrate import solve_ivp
+    from fo_controllers.laws import ControlLaw
+    from fo_robot_sim.model import Arm
+    from fo_robot_sim.plant import Plant
+    from fo_tuner.episode import EpisodeSpec, episode_data
+    spec = EpisodeSpec(duration=seconds)
+    data = episode_data(spec)
+    plant = Plant(Arm.rx60(), dt=spec.dt, friction=False)
+    law = ControlLaw(ctype, x, dt=spec.dt)
+    q, dq = data.q0.copy(), data.dq0.copy()
+    itae = 0.0
+    dt = spec.dt
+    for k in range(data.n_steps):
+        e = data.qref[k] - q
+        de = data.dqref[k] - dq
+        u = law.step(e, de)
+        tau = u + data.dist[k]
+        itae += data.t[k] * float(np.abs(e).sum()) * dt
+
+        def rhs(_t, y, tau=tau):
+            return np.concatenate([y[3:], plant.forward_dynamics(y[:3], y[3:], tau)])
+
+        sol = solve_ivp(rhs, (0.0, dt), np.concatenate([q, dq]), method="RK45", rtol=1e-9,
+                        atol=1e-12)
+        q, dq = sol.y[:3, -1].copy(), sol.y[3:, -1].copy()
+        if not (np.all(np.isfinite(q)) and np.all(np.abs(dq) <= data.dq_limit)):
+            break
+    return itae
+
+
+def _ivp_rate(ctype, seconds, gains):
+    from fo_tuner.episode import EpisodeSpec, evaluate
+    x = np.asarray(gains, dtype=np.float64)
+    _ivp_episode(ctype, x, 0.005)                             # first calls (numba, imports)
+    t0 = time.perf_counter()
+    itae = _ivp_episode(ctype, x, seconds)
+    wall = time.perf_counter() - t0
+    eng = float(evaluate(EpisodeSpec(duration=seconds), ctype, x[None]).itae[0])
+    full = 12.0 / seconds * wall                              # one 12 s episode
+    return 1.0 / full, itae, eng
+
+
+def _protocol(jobs):
+    from fo_tuner import cli
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        rc = cli.main(["--out", os.path.join(d, "res"), "--jobs", str(jobs), "--quiet"])
+        wall = time.perf_counter() - t0
+    return rc, wall
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=240)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--ivp-seconds", type=float, default=0.5)
+    p.add_argument("--no-ivp", action="store_true")
+    p.add_argument("--controllers", default="PID,FOPID,PTID,FOPTID")
+    p.add_argument("--protocol", action="store_true", help="also time the default protocol")
+    p.add_argument("--jobs", type=int, default=2, help="--jobs of the protocol run")
+    a = p.parse_args(argv)
+    import numba
+    if a.threads:
+        numba.set_num_threads(a.threads)
+    from fo_tuner.episode import engine_cached, warmup
+    from fo_tuner.episode_cli import DEFAULT_GAINS
+    cached = engine_cached()
+    t0 = time.perf_counter()
+    warmup()
+    print(f"engine {'loaded from cache' if cached else 'compiled'} in "
+          f"{time.perf_counter() - t0:.1f} s; numba threads {numba.get_num_threads()}, "
+          f"cores {os.cpu_count()}")
+    types = [c.strip() for c in a.controllers.split(",") if c.strip()]
+    print(f"\nepisode: circle, 12 s at 1 ms; engine batch {a.batch} candidates near the default gains; "
+          f"solve_ivp: per-step RK45 with the torque held, on {a.ivp_seconds:g} s scaled to 12 s")
+    print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
+          f"{'solve_ivp eps/s':>16} {'ratio':>10} {'ITAE ivp / engine (window)':>28}")
+    for c in types:
+        rate, rate_cpu, n, div = _engine_rate(c, a.batch, a.repeat)
+        if a.no_ivp:
+            print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d}")
+            continue
+        g = np.asarray(DEFAULT_GAINS[c], dtype=np.float64).reshape(-1)
+        ivp, itae_ivp, itae_eng = _ivp_rate(c, a.ivp_seconds, g)
+        print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {ivp:16.4f} {rate / ivp:10.3g} "
+              f"{itae_ivp:13.6g} / {itae_eng:<13.6g}")
+        sys.stdout.flush()
+    if a.protocol:
+        rc, wall = _protocol(a.jobs)
+        print(f"\ndefault protocol (4 types x 10 runs x 101 x 30 = 121,200 episodes, jobs "
+              f"{a.jobs}): {wall:.1f} s wall (rc {rc}), {121200 / wall:.0f} episodes/s")
+
+
+if __name__ == "__main__":
+    main()
