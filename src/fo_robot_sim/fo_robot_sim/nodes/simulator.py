@@ -33,8 +33,10 @@ checked at every start/reset and once a second) or ``disturbance_sync = always``
 stamped ``t_k`` too. Then ``plant_step``, divergence check, publish state k+1. Messages with
 other stamps are ignored (older) or kept (newer, for the disturbance). Deterministic: the same
 kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``resend_timeout`` s
-the current state is published again (discovery races; the controller answers a repeated stamp
-with its cached command, it does not step twice).
+the current state is published again -- only until the first command of a run has arrived
+(a discovery race at the start; later, reliable delivery loses nothing and a stall is only
+waited out). The controller answers a repeated stamp with its cached command, it does not step
+twice.
 
 ``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
 received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
@@ -55,7 +57,8 @@ Parameters: ``mode``, ``real_time_factor`` (1.0), ``dt`` (1e-3), ``substeps`` (1
 (s of sim time per episode, <= 0: unlimited), ``trajectory`` ('circle'), ``initial_position``,
 ``initial_velocity`` (empty: from the trajectory), ``friction`` (false), ``dq_limit_factor``
 (10), ``disturbance_sync`` (auto|always|never), ``autostart`` (true), ``resend_timeout`` (0.5 s),
-``max_lag`` (0.1 s), ``tick_every`` (100). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
+``max_lag`` (0.1 s), ``tick_every`` (100), ``exit_on_done`` (false: stay up for the next
+reset). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
 ``real_time_factor`` and ``dq_limit_factor`` may be changed while running; they apply at the next
 reset (``mode``/``real_time_factor`` at once).
 """
@@ -111,6 +114,7 @@ class SimulatorNode(Node):
         d('resend_timeout', 0.5)
         d('max_lag', 0.1)
         d('tick_every', 100)
+        d('exit_on_done', False)
         self.add_on_set_parameters_callback(self._on_params)
 
         from fo_robot_sim.model import Arm
@@ -271,6 +275,7 @@ class SimulatorNode(Node):
         self._latest_cmd = None
         self._paced_t0 = None
         self._tick_pending = True
+        self._answered = False
         self.episode += 1
         self._stats = dict.fromkeys(('n', 'wait_cmd_s', 'pub_state_s', 'pub_clock_s'), 0)
         self._stats['n'] = 0
@@ -313,6 +318,7 @@ class SimulatorNode(Node):
         self.pub_status.publish(String(data=json_dumps(s)))
 
     def _start(self):
+        self._answered = False
         self._update_dist_sync()
         self._sync_plain_sub()
         self._tick_pending = True
@@ -431,6 +437,7 @@ class SimulatorNode(Node):
         k = ns // self.dt_ns
         if k != self.k:
             return
+        self._answered = True
         st = self._stats
         st['wait_cmd_s'] += time.perf_counter() - self._last_pub_perf
         st['n'] += 1
@@ -488,12 +495,16 @@ class SimulatorNode(Node):
         resend = float(self.get_parameter('resend_timeout').value)
         while not stop_requested():
             if not self.running or self.done or self.diverged:
+                if (self.done or self.diverged) and bool(self.get_parameter('exit_on_done').value):
+                    for _ in range(10):            # let the last status go out
+                        ex.spin_once(0.01)
+                    break
                 ex.spin_once(IDLE_WAIT_S)
                 continue
             if self.mode == 'lockstep':
                 ex.spin_once(IDLE_WAIT_S)
                 if (self.running and not (self.done or self.diverged) and resend > 0
-                        and time.monotonic() - self._last_pub_wall > resend):
+                        and not self._answered and time.monotonic() - self._last_pub_wall > resend):
                     self._update_dist_sync()
                     self._tick_pending = True
                     self._publish_state()

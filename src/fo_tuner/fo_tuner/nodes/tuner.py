@@ -61,6 +61,7 @@ class TunerNode(Node):
         self._buf = None               # (k, e, de, u) arrays of the current episode
         self._got = None
         self._n = 0
+        self._t0 = time.monotonic()
 
     # ------------------------------------------------------------------ topics
     def _on_status(self, msg):
@@ -146,9 +147,14 @@ class TunerNode(Node):
     def run_episode(self, ex, n_steps: int, timeout: float = 120.0) -> Dict:
         """Reset and run one lockstep episode of ``n_steps``; returns the collected rows and the
         final simulator status. The nodes must be configured already."""
-        st = self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False))
+        episode = self.start_episode(ex, n_steps)
+        return self.wait_episode(ex, episode, timeout)
+
+    def start_episode(self, ex, n_steps: int) -> int:
+        """Stop, reset controller and simulator, start; returns the episode id."""
+        self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False))
         self.call(ex, Trigger, '/fo_controller/reset')
-        resp = self.call(ex, Trigger, "/fo_sim/reset", timeout=120.0)   # friction fit: seconds
+        resp = self.call(ex, Trigger, '/fo_sim/reset', timeout=120.0)   # friction fit: seconds
         try:
             episode = json.loads(resp.message)['episode']
         except (ValueError, KeyError):
@@ -157,11 +163,20 @@ class TunerNode(Node):
         self._n = n
         self._buf = (np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 3), np.nan))
         self._got = np.zeros(n, dtype=bool)
-        t0 = time.monotonic()
+        self._t0 = time.monotonic()
         st = self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=True))
         if not st.success:
             raise GraphError(f'/fo_sim/run refused: {st.message}')
+        return episode
 
+    def rows_received(self) -> int:
+        """Leading rows of the current episode's command log received so far."""
+        if self._got is None:
+            return 0
+        bad = np.flatnonzero(~self._got)
+        return int(bad[0]) if bad.size else int(self._got.size)
+
+    def wait_episode(self, ex, episode: int, timeout: float = 120.0) -> Dict:
         def finished():
             s = self.status
             return s.get('episode') == episode and s.get('state') in ('done', 'diverged')
@@ -170,10 +185,10 @@ class TunerNode(Node):
             s = dict(self.status)
             raise GraphError(f'episode did not finish within {timeout} s (sim at step '
                              f'{s.get("step")}, state {s.get("state")}, {int(self._got.sum())} rows)')
-        wall = time.monotonic() - t0
+        wall = time.monotonic() - self._t0
         status = dict(self.status)
         steps = int(status.get('step', 0))
-        need = min(steps, n)
+        need = min(steps, self._n)
         ex.spin_until(lambda: bool(self._got[:need].all()), 10.0)
         missing = int((~self._got[:need]).sum())
         e, de, u = self._buf

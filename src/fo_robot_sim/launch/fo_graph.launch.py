@@ -1,0 +1,75 @@
+"""ROS 2 launch file of the fo-ros node graph (for full Jazzy installs with ``ros2 launch``).
+
+    ros2 launch fo_robot_sim fo_graph.launch.py mode:=lockstep duration:=12.0 \\
+        controller_type:=FOPID trajectory:=circle friction:=false disturbance:=true \\
+        params_file:=/path/to/fo_controller.yaml record:=demo
+
+Starts the same four processes as ``ros2 run fo_robot_sim bringup`` (which is what works on
+pip-only installs without ``launch``): ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance``,
+``/fo_controller``, with ``autostart`` on for the simulator (lockstep waits for the controller,
+re-sending its first state until answered). ``record:=NAME`` adds ``ros2 bag record -a -s mcap``
+into ``bags/NAME`` (wall-clock log times, unlike the bring-up's recorder, which logs sim time).
+The simulator exits when the episode is done (``exit_on_done``) and the launch then shuts
+everything down.
+"""
+import os
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+try:
+    from ament_index_python.packages import get_package_share_directory
+    _DEFAULT_PARAMS = os.path.join(get_package_share_directory('fo_controllers'), 'config',
+                                   'fo_controller.yaml')
+except Exception:  # not installed as an ament package
+    _DEFAULT_PARAMS = os.path.join('ros_ws', 'config', 'fo_controller.yaml')
+
+ARGS = {
+    'mode': ('lockstep', 'lockstep | paced'),
+    'real_time_factor': ('1.0', 'paced mode: sim seconds per wall second'),
+    'duration': ('12.0', 'seconds of sim time per episode'),
+    'trajectory': ('circle', 'circle | figure_eight'),
+    'friction': ('false', 'Coulomb + viscous joint friction in the plant'),
+    'disturbance': ('false', 'Eq. 31 disturbance torque'),
+    'controller_type': ('PID', 'PID | FOPID | PTID | FOPTID'),
+    'params_file': (_DEFAULT_PARAMS, 'controller parameter YAML (fo_controller: ros__parameters:)'),
+    'record': ('', 'bag name under bags/ (empty: no recording)'),
+}
+
+
+def _nodes(context):
+    cfg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
+    truth = {'true': True, 'false': False}
+    lockstep = cfg['mode'] == 'lockstep'
+    sim = Node(package='fo_robot_sim', executable='simulator', name='fo_sim', output='screen',
+               parameters=[{'mode': cfg['mode'], 'real_time_factor': float(cfg['real_time_factor']),
+                            'duration': float(cfg['duration']), 'trajectory': cfg['trajectory'],
+                            'friction': truth.get(cfg['friction'].lower(), False),
+                            'disturbance_sync': 'always', 'autostart': True,
+                            'exit_on_done': True}])
+    ref = Node(package='fo_robot_sim', executable='reference', name='fo_reference', output='screen',
+               parameters=[{'trajectory': cfg['trajectory'], 'duration': float(cfg['duration'])}])
+    dist = Node(package='fo_robot_sim', executable='disturbance', name='fo_disturbance',
+                output='screen',
+                parameters=[{'enabled': truth.get(cfg['disturbance'].lower(), False)}])
+    ctrl = Node(package='fo_controllers', executable='controller', name='fo_controller',
+                output='screen',
+                parameters=[cfg['params_file'], {'controller_type': cfg['controller_type'],
+                                                 'lockstep': lockstep}])
+    actions = [ref, dist, ctrl, sim,
+               RegisterEventHandler(OnProcessExit(target_action=sim,
+                                                  on_exit=[EmitEvent(event=Shutdown(reason='simulator exited'))]))]
+    if cfg['record']:
+        actions.append(ExecuteProcess(cmd=['ros2', 'bag', 'record', '-a', '-s', 'mcap', '-o',
+                                           os.path.join('bags', cfg['record'])], output='screen'))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [DeclareLaunchArgument(k, default_value=v, description=d) for k, (v, d) in ARGS.items()]
+        + [OpaqueFunction(function=_nodes)])

@@ -1,0 +1,36 @@
+"""Shared set-up of the ROS graph tests: real DDS between processes, localhost-only discovery,
+a ROS_DOMAIN_ID per test module (derived from the pytest process id, so concurrent test runs on
+one machine do not see each other either)."""
+import os
+
+import pytest
+
+os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('PYTHONUNBUFFERED', '1')
+
+_BASE = 30 + (os.getpid() % 17) * 4           # 30 .. 101 (outside the ephemeral port range)
+_MODULE_OFFSET = {'test_graph': 0, 'test_bringup': 1, 'test_bench': 2}
+
+
+def domain_for(module_name: str) -> int:
+    return _BASE + _MODULE_OFFSET.get(module_name.rsplit('.', 1)[-1], 3)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if 'tests/ros/' in str(item.fspath).replace(os.sep, '/'):
+            item.add_marker(pytest.mark.ros)
+
+
+@pytest.fixture(scope='module')
+def ros_domain(request):
+    """Set this module's ROS_DOMAIN_ID (before any rclpy context of the module is created)."""
+    old = os.environ.get('ROS_DOMAIN_ID')
+    dom = domain_for(request.module.__name__)
+    os.environ['ROS_DOMAIN_ID'] = str(dom)
+    yield dom
+    if old is None:
+        os.environ.pop('ROS_DOMAIN_ID', None)
+    else:
+        os.environ['ROS_DOMAIN_ID'] = old
