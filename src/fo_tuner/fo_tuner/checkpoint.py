@@ -7,9 +7,13 @@ Layout of an output folder ``<out>``::
     <out>/runs/<ctype>_run<r>.json          when the run is complete: its final record
     <out>/results.json, table1.csv, runs.csv, convergence.csv   (fo_tuner.results)
 
-Every file is written to a temporary file in the same folder, flushed, fsync'ed and moved into
-place with ``os.replace``, so a reader (or a resumed tuning) sees either the previous or the new
-content, never a partial one. Floats go through ``repr`` (exact round trip); non-finite floats
+Every file is written to a temporary file in the same folder and moved into place with
+``os.replace``, so a reader (or a resumed tuning) sees either the previous or the new content,
+never a partial one, whenever the writing process dies (SIGKILL included: the kernel keeps the
+written pages). Per-iteration checkpoints are not fsync'ed (an fsync costs about 10 ms here, more
+than an iteration's bookkeeping); run files and results are. After an operating-system crash a
+checkpoint may therefore be empty or stale: an unreadable checkpoint is ignored (with a warning)
+and that run starts again from its seed, which still gives the same result. Floats go through ``repr`` (exact round trip); non-finite floats
 are stored as ``{"__float__": "inf"}`` so the files are strict JSON.
 
 A run is identified by ``run_key`` (a hash of every setting that changes its result: optimiser,
@@ -75,7 +79,9 @@ def dumps(obj: Any, indent=None) -> str:
     return json.dumps(to_jsonable(obj), allow_nan=False, indent=indent)
 
 
-def atomic_write_text(path, text: str) -> None:
+def atomic_write_text(path, text: str, durable: bool = True) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file + os.replace); ``durable`` adds an
+    fsync of the data before the rename."""
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
@@ -83,8 +89,9 @@ def atomic_write_text(path, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -94,9 +101,9 @@ def atomic_write_text(path, text: str) -> None:
         raise
 
 
-def atomic_write_json(path, obj: Any, indent=None) -> None:
-    """Write ``obj`` as strict JSON atomically (temporary file + fsync + os.replace)."""
-    atomic_write_text(path, dumps(obj, indent=indent))
+def atomic_write_json(path, obj: Any, indent=None, durable: bool = True) -> None:
+    """Write ``obj`` as strict JSON atomically (temporary file [+ fsync] + os.replace)."""
+    atomic_write_text(path, dumps(obj, indent=indent), durable=durable)
 
 
 def read_json(path) -> Any:

@@ -243,8 +243,14 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
                          iterations=settings["iterations"], seed=seed)
     cp = ck.checkpoint_path(out, ctype, run)
     wall = 0.0
+    doc = None
     if cp.exists():
-        doc = ck.read_json(cp)
+        try:
+            doc = ck.read_json(cp)
+        except (ValueError, OSError) as exc:
+            sys.stderr.write(f"fo-tune: ignoring unreadable checkpoint {cp} ({exc}); "
+                             f"{ctype} run {run} starts again\n")
+    if doc is not None:
         if doc.get("run_key") != key:
             raise ck.CheckpointMismatch(f"{cp} was made with other settings; use another --out "
                                         f"or --fresh")
@@ -264,7 +270,7 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
             "run_key": key, "settings": rs, "iteration": opt.iteration,
             "evaluations": opt.evaluations, "wall_s": wall + time.perf_counter() - t0,
             "optimizer": opt.state_dict(),
-        })
+        }, durable=False)
         if progress is not None:
             progress(ctype, run, len(opt.history), total, opt.best_f)
         if _DELAY > 0:                      # test hook: widen the window for a kill -9
@@ -425,6 +431,12 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
     out = Path(settings["out"])
     tasks = [(c, r) for c in settings["controllers"] for r in range(settings["runs"])]
     progress = progress or Progress(len(tasks), enabled=False)
+    for sub in ("checkpoints", "runs"):           # temporary files of a killed tuning
+        for p in (out / sub).glob(".tmp-*") if (out / sub).is_dir() else ():
+            try:
+                p.unlink()
+            except OSError:
+                pass
     records = {}
     pending = []
     for c, r in tasks:
