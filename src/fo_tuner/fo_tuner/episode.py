@@ -523,7 +523,7 @@ def _deps_stamp():
     import fo_robot_sim.plant as plant
     h = hashlib.sha256()
     mods = [laws, plant]
-    for extra in ("fo_robot_sim.fastmath", "fo_controllers.oustaloup", "fo_controllers.operator"):
+    for extra in ("fo_robot_sim.fastmath",):
         try:
             mods.append(__import__(extra, fromlist=["x"]))
         except Exception:
