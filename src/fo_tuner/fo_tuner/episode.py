@@ -394,124 +394,137 @@ def _engine(coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dq
     nd_out (B,) samples accumulated, alive_out (B,) 1.0 if the lane completed without diverging;
     rec_* (N, 3, B) time series when ``record`` (else dummies). ``lanes``: chunk width W.
 
-    ``prange`` over chunks of W lanes; each chunk copies its lanes into contiguous buffers (the
-    last chunk padded with copies of lane B-1) and runs the whole time loop on them. The
-    per-chunk vectors are flat (3*W,) buffers, index j*W + l, handed to the kernels as (3, W)
-    views: flat loops are what LLVM vectorises here. W is a run-time value on purpose: a
-    compile-time 8 lets LLVM fully unroll the kernels' lane loops, which then stay scalar."""
+    ``prange`` over chunks of W lanes, each run by :func:`_run_chunk` (a plain njit function: a
+    parfor body holding the inlined kernels took ~15x longer to compile)."""
+    B = coef.shape[2]
+    nchunk = (B + lanes - 1) // lanes
+    for c in numba.prange(nchunk):
+        _run_chunk(c * lanes, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
+                   substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
+               sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+    """Lanes b0 .. b0+W-1 of the swarm over the whole episode (see :func:`_engine`).
+
+    The chunk copies its lanes into contiguous buffers (lanes past B are padded with copies of
+    lane B-1) and runs the whole time loop on them. The per-chunk vectors are flat (3*W,)
+    buffers, index j*W + l, handed to the kernels as (3, W) views: flat loops are what LLVM
+    vectorises here. W is a run-time value on purpose: a compile-time 8 lets LLVM fully unroll
+    the kernels' lane loops, which then stay scalar."""
     B = coef.shape[2]
     NC = coef.shape[1]
     NSt = state0.shape[1]
     N = qref.shape[0]
     _L = lanes
     M = 3 * _L
-    nchunk = (B + _L - 1) // _L
-    for c in numba.prange(nchunk):
-        b0 = c * _L
-        cf = np.empty((3, NC, _L))
-        st = np.empty((3, NSt, _L))
-        qf = np.empty(M)
-        dqf = np.empty(M)
-        ef = np.empty(M)
-        def_ = np.empty(M)
-        uf = np.zeros(M)
-        tauf = np.empty(M)
-        q = qf.reshape((3, _L))
-        dq = dqf.reshape((3, _L))
-        e = ef.reshape((3, _L))
-        de = def_.reshape((3, _L))
-        u = uf.reshape((3, _L))
-        tau = tauf.reshape((3, _L))
-        a0 = np.zeros(M)
-        a1 = np.zeros(M)
-        a2 = np.zeros(M)
-        a3 = np.zeros(M)
-        a4 = np.zeros(M)
-        alive = np.ones(_L)
-        alivem = np.ones(M)
-        nd = np.zeros(_L)
-        for l in range(_L):
-            src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
-            fin = True
-            for j in range(3):
-                for m in range(NC):
-                    v = coef[j, m, src]
-                    cf[j, m, l] = v
-                    fin = fin and abs(v) < _INF
-                for m in range(NSt):
-                    v = state0[j, m, src]
-                    st[j, m, l] = v
-                    fin = fin and abs(v) < _INF
-                qf[j * _L + l] = q0[j]
-                dqf[j * _L + l] = dq0[j]
-            if not fin:
-                alive[l] = 0.0
-        for k in range(N):
-            tk = tgrid[k]
-            for j in range(3):
-                qr = qref[k, j]
-                dqr = dqref[k, j]
-                for l in range(_L):
-                    i = j * _L + l
-                    ef[i] = qr - qf[i]
-                    def_[i] = dqr - dqf[i]
-            control_step(e, de, cf, st, u)
+    cf = np.empty((3, NC, _L))
+    st = np.empty((3, NSt, _L))
+    qf = np.empty(M)
+    dqf = np.empty(M)
+    ef = np.empty(M)
+    def_ = np.empty(M)
+    uf = np.zeros(M)
+    tauf = np.empty(M)
+    q = qf.reshape((3, _L))
+    dq = dqf.reshape((3, _L))
+    e = ef.reshape((3, _L))
+    de = def_.reshape((3, _L))
+    u = uf.reshape((3, _L))
+    tau = tauf.reshape((3, _L))
+    a0 = np.zeros(M)
+    a1 = np.zeros(M)
+    a2 = np.zeros(M)
+    a3 = np.zeros(M)
+    a4 = np.zeros(M)
+    alive = np.ones(_L)
+    alivem = np.ones(M)
+    nd = np.zeros(_L)
+    for l in range(_L):
+        src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
+        fin = True
+        for j in range(3):
+            for m in range(NC):
+                v = coef[j, m, src]
+                cf[j, m, l] = v
+                fin = fin and abs(v) < _INF
+            for m in range(NSt):
+                v = state0[j, m, src]
+                st[j, m, l] = v
+                fin = fin and abs(v) < _INF
+            qf[j * _L + l] = q0[j]
+            dqf[j * _L + l] = dq0[j]
+        if not fin:
+            alive[l] = 0.0
+    for k in range(N):
+        tk = tgrid[k]
+        for j in range(3):
+            qr = qref[k, j]
+            dqr = dqref[k, j]
             for l in range(_L):
-                okl = (abs(uf[l]) < _INF) & (abs(uf[_L + l]) < _INF) & (abs(uf[2 * _L + l]) < _INF)
-                a = alive[l] if okl else 0.0
-                alive[l] = a
-                nd[l] += a
-                alivem[l] = a
-                alivem[_L + l] = a
-                alivem[2 * _L + l] = a
-            for i in range(M):
-                ok = alivem[i] > 0.0
-                ev = ef[i]
-                ae = abs(ev)
-                e2 = ev * ev
-                uu = uf[i]
-                a0[i] += (tk * ae) if ok else 0.0
-                a1[i] += ae if ok else 0.0
-                a2[i] += e2 if ok else 0.0
-                a3[i] += (tk * e2) if ok else 0.0
-                a4[i] += (uu * uu) if ok else 0.0
-            for j in range(3):
-                dk = dist[k, j]
-                for l in range(_L):
-                    i = j * _L + l
-                    tauf[i] = uf[i] + dk
-            if record:
-                for j in range(3):
-                    for l in range(_L):
-                        b = b0 + l
-                        if b < B:
-                            rec_q[k, j, b] = qf[j * _L + l]
-                            rec_dq[k, j, b] = dqf[j * _L + l]
-                            rec_u[k, j, b] = uf[j * _L + l]
-            plant_step(q, dq, tau, P, dt, substeps)
-            nalive = 0.0
-            l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
-            for l in range(_L):
-                okl = ((abs(qf[l]) < _INF) & (abs(qf[_L + l]) < _INF) & (abs(qf[2 * _L + l]) < _INF)
-                       & (abs(dqf[l]) <= l0) & (abs(dqf[_L + l]) <= l1)
-                       & (abs(dqf[2 * _L + l]) <= l2))
-                a = alive[l] if okl else 0.0
-                alive[l] = a
-                nalive += a
-            if nalive == 0.0:
-                break                         # whole chunk diverged: nothing left to run
+                i = j * _L + l
+                ef[i] = qr - qf[i]
+                def_[i] = dqr - dqf[i]
+        control_step(e, de, cf, st, u)
         for l in range(_L):
-            b = b0 + l
-            if b < B:
-                for j in range(3):
-                    i = j * _L + l
-                    sums_out[0, j, b] = a0[i]
-                    sums_out[1, j, b] = a1[i]
-                    sums_out[2, j, b] = a2[i]
-                    sums_out[3, j, b] = a3[i]
-                    sums_out[4, j, b] = a4[i]
-                nd_out[b] = nd[l]
-                alive_out[b] = alive[l]
+            okl = (abs(uf[l]) < _INF) & (abs(uf[_L + l]) < _INF) & (abs(uf[2 * _L + l]) < _INF)
+            a = alive[l] if okl else 0.0
+            alive[l] = a
+            nd[l] += a
+            alivem[l] = a
+            alivem[_L + l] = a
+            alivem[2 * _L + l] = a
+        for i in range(M):
+            ok = alivem[i] > 0.0
+            ev = ef[i]
+            ae = abs(ev)
+            e2 = ev * ev
+            uu = uf[i]
+            a0[i] += (tk * ae) if ok else 0.0
+            a1[i] += ae if ok else 0.0
+            a2[i] += e2 if ok else 0.0
+            a3[i] += (tk * e2) if ok else 0.0
+            a4[i] += (uu * uu) if ok else 0.0
+        for j in range(3):
+            dk = dist[k, j]
+            for l in range(_L):
+                i = j * _L + l
+                tauf[i] = uf[i] + dk
+        if record:
+            for j in range(3):
+                for l in range(_L):
+                    b = b0 + l
+                    if b < B:
+                        rec_q[k, j, b] = qf[j * _L + l]
+                        rec_dq[k, j, b] = dqf[j * _L + l]
+                        rec_u[k, j, b] = uf[j * _L + l]
+        plant_step(q, dq, tau, P, dt, substeps)
+        nalive = 0.0
+        l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
+        for l in range(_L):
+            okl = ((abs(qf[l]) < _INF) & (abs(qf[_L + l]) < _INF) & (abs(qf[2 * _L + l]) < _INF)
+                   & (abs(dqf[l]) <= l0) & (abs(dqf[_L + l]) <= l1)
+                   & (abs(dqf[2 * _L + l]) <= l2))
+            a = alive[l] if okl else 0.0
+            alive[l] = a
+            nalive += a
+        if nalive == 0.0:
+            break                         # whole chunk diverged: nothing left to run
+    for l in range(_L):
+        b = b0 + l
+        if b < B:
+            for j in range(3):
+                i = j * _L + l
+                sums_out[0, j, b] = a0[i]
+                sums_out[1, j, b] = a1[i]
+                sums_out[2, j, b] = a2[i]
+                sums_out[3, j, b] = a3[i]
+                sums_out[4, j, b] = a4[i]
+            nd_out[b] = nd[l]
+            alive_out[b] = alive[l]
+
+
 
 
 _ENGINE = None
@@ -546,13 +559,15 @@ def _engine_fn():
         try:
             cache = eng._cache
             stamp_file = os.path.join(cache._cache_path, "episode_engine.deps")
+            caches = (cache, _run_chunk._cache)
             stamp = _deps_stamp()
             old = None
             if os.path.exists(stamp_file):
                 with open(stamp_file) as f:
                     old = f.read().strip()
             if old != stamp:
-                cache.flush()
+                for c in caches:
+                    c.flush()
                 tmp = stamp_file + f".{os.getpid()}.tmp"
                 with open(tmp, "w") as f:
                     f.write(stamp)
