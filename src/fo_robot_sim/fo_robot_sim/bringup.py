@@ -312,6 +312,21 @@ def wait_graph_ready(ex, node, timeout=60.0, disturbance=True, graph: Optional[G
         ex.spin_once(0.05)
     good = ready() and not (graph is not None and graph.failed())
     node.destroy_client(cli)
+    # endpoints exist from construction on; a node answers services only once it spins (after
+    # its start-up work: plant fit, kernels): ask each for a parameter
+    from rcl_interfaces.srv import GetParameters
+    names = ['fo_sim', 'fo_reference', 'fo_controller'] + (['fo_disturbance'] if disturbance else [])
+    for name in names:
+        if not good:
+            break
+        try:
+            call_service(ex, node, GetParameters, f'/{name}/get_parameters',
+                         GetParameters.Request(names=['use_sim_time']),
+                         timeout=max(1.0, end - time.monotonic()))
+        except TimeoutError:
+            good = False
+        if graph is not None and graph.failed():
+            good = False
     return good
 
 

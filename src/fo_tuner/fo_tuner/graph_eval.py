@@ -176,33 +176,37 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
     if timeout is None:
         timeout = max(120.0, 30.0 * dur)
 
+    info = {'controller': ctype, 'params': p[0].reshape(-1).tolist(), 'trajectory': trajectory,
+            'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur}
     with _LOCK:
         s = session()
         node, ex = s.node, s.ex
-        node.set_params(ex, 'fo_sim', {'mode': 'lockstep', 'trajectory': trajectory, 'duration': dur,
-                                       'friction': bool(friction),
-                                       'dq_limit_factor': float(dq_limit_factor)})
-        node.set_params(ex, 'fo_reference', {'trajectory': trajectory, 'duration': dur})
-        try:
-            node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance)})
-        except GraphError:
-            if disturbance:
-                raise
-        node.set_params(ex, 'fo_controller', ctrl)
-        info = {'controller': ctype, 'params': p[0].reshape(-1).tolist(), 'trajectory': trajectory,
-                'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur}
-        node.progress('episode_start', **info)
-        rec = None
         bag_path = None
         for attempt in range(retries + 1):
-            if record:
-                rec = _start_recorder(s, Path(bag_dir) / record, info)
+            rec = _start_recorder(s, Path(bag_dir) / record, info) if record else None
             try:
+                # with a recorder the settings are sent again, so that the bag's /parameter_events
+                # document them
+                force = rec is not None
+                node.set_params(ex, 'fo_sim', {'mode': 'lockstep', 'trajectory': trajectory,
+                                               'duration': dur, 'friction': bool(friction),
+                                               'dq_limit_factor': float(dq_limit_factor)}, force)
+                node.set_params(ex, 'fo_reference', {'trajectory': trajectory, 'duration': dur}, force)
+                try:
+                    node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance)}, force)
+                except GraphError:
+                    if disturbance:
+                        raise
+                node.set_params(ex, 'fo_controller', ctrl, force)
+                node.progress('episode_start', **info)
                 r = node.run_episode(ex, n, timeout)
+                if r['missing'] == 0:
+                    node.progress('episode_done', **info, steps=int(r['steps']),
+                                  state=r['status'].get('state'), wall_s=r['wall_s'])
             finally:
                 if rec is not None:
+                    ex.spin_once(0.05)
                     bag_path = _stop_recorder(s, rec)
-                    rec = None
             if r['missing'] == 0:
                 break
             if attempt == retries:
@@ -233,11 +237,6 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                 'wall_s': r['wall_s'], 'real_time_factor': (steps * dt) / max(r['wall_s'], 1e-9),
                 'episode': r['episode'], 'controller_type': ctype,
                 'param_names': list(param_names(ctype))})
-    with _LOCK:
-        s.node.progress('episode_done', **info, **{key: out[key] for key in (
-            'itae', 'iae', 'cost', 'diverged', 'steps_completed', 'wall_s', 'real_time_factor')},
-            mae=out['mae'].tolist(), bag=bag_path)
-        s.ex.spin_once(0.0)
     return out
 
 
@@ -252,8 +251,6 @@ def _empty_metrics():
 
 
 def _start_recorder(s, path: Path, info):
-    import shutil
-
     from fo_robot_sim.bringup import Recorder
     path = Path(path)
     if path.exists():
@@ -271,7 +268,6 @@ def _start_recorder(s, path: Path, info):
         s.ex.spin_once(0.05)
     s.ex.spin_until(lambda: all(sub.get_publisher_count() > 0 for sub in rec.subs.values()), 3.0)
     s.ex.spin_once(0.2)
-    _ = shutil
     return rec
 
 

@@ -197,6 +197,9 @@ class ControllerNode(Node):
         self._dropped = 0
         self._steps = 0
         self._last_cmd_ready = False
+        self._t_rx = time.perf_counter()
+        self._time_to_cmd = 0.0
+        self._time_total = 0.0
 
         # reference first: when both are ready in one wait, the sample is stored before the state
         # raw CDR in and out on the per-step topics (fo_robot_sim/nodes/common.py, "Raw CDR")
@@ -328,6 +331,9 @@ class ControllerNode(Node):
         self.last_k = -1
         self._pending_state = None
         self._last_cmd_ready = False
+        self._t_rx = time.perf_counter()
+        self._time_to_cmd = 0.0
+        self._time_total = 0.0
 
     def _srv_reset(self, req, resp):
         self.reset()
@@ -340,6 +346,8 @@ class ControllerNode(Node):
         return {'node': 'fo_controller', 'controller_type': self.ctype, 'step': self.last_k,
                 'steps': self._steps, 'dropped': self._dropped, 'switches': self._switch_count,
                 'lockstep': self.lockstep, 'offset_active': self._offset_on,
+                'mean_state_to_command_us': self._time_to_cmd / max(self._steps, 1) * 1e6,
+                'mean_step_us': self._time_total / max(self._steps, 1) * 1e6,
                 'params': {n: self._cfg[n] for n in _laws.param_names(self.ctype)},
                 'oustaloup': [self._cfg['oustaloup_N'], self._cfg['oustaloup_wb'], self._cfg['oustaloup_wh']]}
 
@@ -365,6 +373,7 @@ class ControllerNode(Node):
             self._control(*ps)
 
     def _on_state(self, data):
+        self._t_rx = time.perf_counter()
         ns, _, q, dq, _ = decode_joint_state(data)
         k = ns // self.dt_ns
         if k == self.last_k:
@@ -418,6 +427,8 @@ class ControllerNode(Node):
         js.tau[:] = u[:, 0]
         b = js.encode(k * self.dt_ns)
         self.pub_cmd_stamped.publish(b)
+        t1 = time.perf_counter()
+        self._time_to_cmd += t1 - self._t_rx
         self._last_cmd_bytes = b
         self._last_cmd_ready = True
         self._cmd.data[:] = u[:, 0]
@@ -434,6 +445,7 @@ class ControllerNode(Node):
         if self._log_n == self.log_every:
             self._flush_log()
         self._last_state_wall = time.monotonic()
+        self._time_total += time.perf_counter() - self._t_rx
 
     def _flush_log(self):
         if self._log_n:

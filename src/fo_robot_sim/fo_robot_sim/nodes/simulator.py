@@ -277,7 +277,9 @@ class SimulatorNode(Node):
         self._tick_pending = True
         self._answered = False
         self.episode += 1
-        self._stats = dict.fromkeys(('n', 'wait_cmd_s', 'pub_state_s', 'pub_clock_s'), 0)
+        self._stats = dict.fromkeys(('n', 'pub_n', 'wait_cmd_s', 'pub_state_s', 'pub_clock_s',
+                                     'cycle_s'), 0)
+        self._rx_perf = time.perf_counter()
         self._stats['n'] = 0
         self._last_pub_perf = time.perf_counter()
 
@@ -301,9 +303,11 @@ class SimulatorNode(Node):
     def _timing(self):
         st = self._stats
         n = max(st['n'], 1)
+        m = max(st['pub_n'], 1)
         return {'steps_timed': st['n'], 'mean_wait_for_command_us': st['wait_cmd_s'] / n * 1e6,
-                'mean_publish_state_us': st['pub_state_s'] / n * 1e6,
-                'mean_publish_clock_us': st['pub_clock_s'] / n * 1e6}
+                'mean_publish_state_us': st['pub_state_s'] / m * 1e6,
+                'mean_publish_clock_us': st['pub_clock_s'] / m * 1e6,
+                'mean_step_us': st['cycle_s'] / n * 1e6}
 
     def _state_name(self):
         if self.diverged:
@@ -388,6 +392,9 @@ class SimulatorNode(Node):
         st = self._stats
         st['pub_state_s'] += t1 - t0
         st['pub_clock_s'] += t2 - t1
+        st['pub_n'] += 1
+        if self._answered:
+            st['cycle_s'] += t2 - self._rx_perf
         self._last_pub_wall = time.monotonic()
         self._last_pub_perf = t1
 
@@ -439,7 +446,8 @@ class SimulatorNode(Node):
             return
         self._answered = True
         st = self._stats
-        st['wait_cmd_s'] += time.perf_counter() - self._last_pub_perf
+        self._rx_perf = time.perf_counter()
+        st['wait_cmd_s'] += self._rx_perf - self._last_pub_perf
         st['n'] += 1
         if len(eff) != 3:
             self.get_logger().warn('command with %d efforts ignored' % len(eff))

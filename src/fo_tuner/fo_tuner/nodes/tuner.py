@@ -99,7 +99,7 @@ class TunerNode(Node):
             c = self._svc_clients[name] = self.create_client(srv_type, name)
         return c
 
-    def call(self, ex, srv_type, name, request=None, timeout=10.0):
+    def call(self, ex, srv_type, name, request=None, timeout=30.0):
         cli = self.client(srv_type, name)
         if not ex.spin_until(cli.service_is_ready, timeout):
             raise GraphError(f'service {name} is not available')
@@ -115,7 +115,7 @@ class TunerNode(Node):
             return cli.service_is_ready()
         return ex.spin_until(cli.service_is_ready, timeout)
 
-    def set_params(self, ex, node: str, values: Dict, force=False, timeout=10.0) -> None:
+    def set_params(self, ex, node: str, values: Dict, force=False, timeout=60.0) -> None:
         """Set ``values`` on ``/node`` atomically; raises GraphError with the node's reason."""
         cache = self._set_cache.setdefault(node, {})
         todo = {k: v for k, v in values.items() if force or cache.get(k, object()) != v}
@@ -131,7 +131,7 @@ class TunerNode(Node):
             raise GraphError(f'/{node} refused {sorted(todo)}: {r.reason}')
         cache.update(todo)
 
-    def set_params_each(self, ex, node: str, values: Dict, timeout=10.0) -> List:
+    def set_params_each(self, ex, node: str, values: Dict, timeout=30.0) -> List:
         """``ros2 param set`` style: one SetParameters call, results per parameter
         [(name, successful, reason)]."""
         req = SetParameters.Request()

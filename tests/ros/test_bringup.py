@@ -1,0 +1,110 @@
+"""fo-bringup: one command starts the four node processes; SIGINT stops them all cleanly and
+leaves a finalised bag (sim-time log times); the launch file is valid Python."""
+import ast
+import os
+import py_compile
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+LAUNCH = ROOT / 'src' / 'fo_robot_sim' / 'launch' / 'fo_graph.launch.py'
+
+
+def _children(pid):
+    """Pids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in Path('/proc').iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / 'stat').read_text()
+            except OSError:
+                continue
+            ppid = int(stat.rsplit(')', 1)[1].split()[1])
+            if ppid == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid):
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return False
+    return stat.rsplit(')', 1)[1].split()[0] != 'Z'
+
+
+def test_launch_file_is_valid_python(tmp_path):
+    ast.parse(LAUNCH.read_text(), filename=str(LAUNCH))
+    py_compile.compile(str(LAUNCH), doraise=True, cfile=str(tmp_path / 'launch.pyc'))
+    assert 'def generate_launch_description' in LAUNCH.read_text()
+
+
+def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path):
+    from fo_robot_sim.bag import load_metadata, read_bag
+    from fo_robot_sim.nodes.common import decode_stamp
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'lockstep', '--duration', '60',
+           '--record', 'sigint', '--bag-dir', str(tmp_path), '--controller', 'PID',
+           '--log-dir', str(tmp_path / 'logs')]
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        end = time.monotonic() + 150
+        while time.monotonic() < end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'running:' in line:
+                break
+        assert any('running:' in ln for ln in lines), ''.join(lines)
+        kids = _children(p.pid)
+        assert len(kids) == 4, kids
+        time.sleep(3.0)                                   # let it run and record a while
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+        lines.append(out)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    text = ''.join(lines)
+    assert p.returncode == 0, text
+    assert 'bag finalised' in text, text
+    time.sleep(0.2)
+    assert not [k for k in kids if _alive(k)], 'orphan node processes'
+    bag = tmp_path / 'sigint'
+    meta = load_metadata(bag)
+    info = meta.get('rosbag2_bagfile_information', meta)
+    assert info['message_count'] > 0
+    assert (bag / 'sigint_0.mcap').is_file()
+    with open(bag / 'sigint_0.mcap', 'rb') as f:        # finalised: summary + footer + magic
+        f.seek(-8, 2)
+        assert f.read(8) == b'\x89MCAP0\r\n'
+    counts = {}
+    stamps = []
+    times = []
+    for topic, data, t in read_bag(bag, decode='raw'):
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic == '/joint_states':
+            stamps.append(decode_stamp(bytes(data)))
+            times.append(t)
+    for topic in ('/joint_states', '/clock', '/fo_controller/command_stamped',
+                  '/fo_reference/joint_reference', '/parameter_events', '/fo_sim/status'):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+    s = np.array(sorted(stamps))
+    assert s.size > 100 and np.all(np.diff(s) == 1_000_000)   # consecutive 1 ms sim steps
+    assert np.array_equal(np.sort(np.array(times)), s)        # log time = sim time
+
+
+@pytest.mark.parametrize('flag', ['--help'])
+def test_cli_help(flag):
+    r = subprocess.run([sys.executable, '-m', 'fo_robot_sim.bringup', flag], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and '--record' in r.stdout and '--mode' in r.stdout
