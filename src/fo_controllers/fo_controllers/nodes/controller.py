@@ -188,6 +188,7 @@ class ControllerNode(Node):
         self.de = np.zeros((3, 1))
         self.u = np.zeros((3, 1))
         self.offset = np.zeros((3, 1))
+        self._e1, self._de1, self._u1 = self.e[:, 0], self.de[:, 0], self.u[:, 0]
         self._decay = 0.0
         self._offset_on = False
         self.last_k = -1
@@ -403,9 +404,10 @@ class ControllerNode(Node):
             ref = self._refs.pop(k)
         qr, dqr = ref
         e, de, u = self.e, self.de, self.u
-        # exactly fo_tuner.episode: e = q_ref - q, de = dq_ref - dq on (3, 1) buffers
-        np.subtract(qr[:, None], q[:, None], out=e)
-        np.subtract(dqr[:, None], dq[:, None], out=de)
+        e1, de1, u1 = self._e1, self._de1, self._u1          # (3,) views of the (3, 1) buffers
+        # exactly fo_tuner.episode: e = q_ref - q, de = dq_ref - dq (element-wise, same bits)
+        np.subtract(qr, q, out=e1)
+        np.subtract(dqr, dq, out=de1)
         if self._pending is not None:
             self._switch(k)
         _laws.control_step(e, de, self.coef, self.state, u)
@@ -422,25 +424,23 @@ class ControllerNode(Node):
             for kk in [kk for kk in self._refs if kk <= k]:
                 del self._refs[kk]
         js = self._js
-        js.q[:] = e[:, 0]
-        js.dq[:] = de[:, 0]
-        js.tau[:] = u[:, 0]
+        js.q[:] = e1
+        js.dq[:] = de1
+        js.tau[:] = u1
         b = js.encode(k * self.dt_ns)
         self.pub_cmd_stamped.publish(b)
         t1 = time.perf_counter()
         self._time_to_cmd += t1 - self._t_rx
         self._last_cmd_bytes = b
         self._last_cmd_ready = True
-        self._cmd.data[:] = u[:, 0]
+        self._cmd.data[:] = u1
         self.pub_cmd.publish(self._cmd.encode())
         if self.publish_error:
-            self._err.data[:] = e[:, 0]
+            self._err.data[:] = e1
             self.pub_err.publish(self._err.encode())
         row = self._log[self._log_n]
         row[0] = k
-        row[1:4] = e[:, 0]
-        row[4:7] = de[:, 0]
-        row[7:10] = u[:, 0]
+        np.concatenate((e1, de1, u1), out=row[1:10])
         self._log_n += 1
         if self._log_n == self.log_every:
             self._flush_log()

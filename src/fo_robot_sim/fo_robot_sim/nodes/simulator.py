@@ -133,6 +133,9 @@ class SimulatorNode(Node):
         self.tau = np.zeros((3, 1))
         self.u = np.zeros((3, 1))
         self.dvec = np.zeros((3, 1))
+        # (3,) views of the (3, 1) kernel buffers
+        self._q1, self._dq1, self._tau1 = self.q[:, 0], self.dq[:, 0], self.tau[:, 0]
+        self._u1, self._d1 = self.u[:, 0], self.dvec[:, 0]
         self.k = 0
         self.n_steps = 0
         self.episode = 0
@@ -229,6 +232,7 @@ class SimulatorNode(Node):
         self.friction = bool(g('friction'))
         self.n_steps = int(round(self.duration / self.dt)) if self.duration > 0 else 0
         self.dq_lim = self._dq_lim_nominal * float(g('dq_limit_factor'))
+        self._lim = [float(v) for v in self.dq_lim]
         self.P = self._plant_params(self.friction)
         if bool(g('use_initial_state')):
             q0 = np.asarray(g('initial_position'), dtype=np.float64)
@@ -378,9 +382,9 @@ class SimulatorNode(Node):
         t0 = time.perf_counter()
         ns = self.k * self.dt_ns
         js = self._js
-        js.q[:] = self.q[:, 0]
-        js.dq[:] = self.dq[:, 0]
-        js.tau[:] = self.tau[:, 0]
+        js.q[:] = self._q1
+        js.dq[:] = self._dq1
+        js.tau[:] = self._tau1
         self.pub_js.publish(js.encode(ns))
         t1 = time.perf_counter()
         clock = encode_clock(ns)
@@ -406,25 +410,29 @@ class SimulatorNode(Node):
 
     def _step(self, u, d):
         """Plant step k -> k+1 with ``tau = u + d`` (u, d (3,) arrays or sequences)."""
-        uu = self.u
-        uu[:, 0] = as_f64(u)
-        if not (abs(uu[0, 0]) < _INF and abs(uu[1, 0]) < _INF and abs(uu[2, 0]) < _INF):
+        u1 = self._u1
+        u1[:] = as_f64(u)
+        a, b, c = u1.tolist()
+        if not (abs(a) < _INF and abs(b) < _INF and abs(c) < _INF):
             self._diverge('non-finite command torque')
             return False
         # tau = u + d[k] exactly as fo_tuner.episode (d = 0.0 when there is no disturbance)
-        self.dvec[:, 0] = 0.0 if d is None else as_f64(d)
-        np.add(uu, self.dvec, out=self.tau)
+        self._d1[:] = 0.0 if d is None else as_f64(d)
+        np.add(self.u, self.dvec, out=self.tau)
         self._plant_step(self.q, self.dq, self.tau, self.P, self.dt, self.substeps)
         self.k += 1
         self._steps_since_beat += 1
-        q, dq, lim = self.q, self.dq, self.dq_lim
-        if not (abs(q[0, 0]) < _INF and abs(q[1, 0]) < _INF and abs(q[2, 0]) < _INF):
+        lim = self._lim
+        a, b, c = self._q1.tolist()
+        if not (abs(a) < _INF and abs(b) < _INF and abs(c) < _INF):
             self._diverge('non-finite joint position')
             return False
-        if not (abs(dq[0, 0]) <= lim[0] and abs(dq[1, 0]) <= lim[1] and abs(dq[2, 0]) <= lim[2]):
+        a, b, c = self._dq1.tolist()
+        if not (abs(a) <= lim[0] and abs(b) <= lim[1] and abs(c) <= lim[2]):
+            dq = self.dq
             bad = 'non-finite joint velocity' if not np.all(np.isfinite(dq)) else (
                 f'joint speed {np.abs(dq[:, 0]).round(3).tolist()} rad/s beyond the bound '
-                f'{lim.round(3).tolist()}')
+                f'{self.dq_lim.round(3).tolist()}')
             self._diverge(bad)
             return False
         if self.n_steps and self.k >= self.n_steps:
