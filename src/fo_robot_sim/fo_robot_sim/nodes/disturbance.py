@@ -1,17 +1,19 @@
 """``/fo_disturbance``: the Eq. 31 external joint torque (console script ``disturbance``).
 
-Publishes ``/fo_disturbance/torque`` (sensor_msgs/JointState, effort = tau_d in N m), one sample
-per sim step stamped ``t_k``, ahead of ``/clock`` like the reference
-(:class:`~fo_robot_sim.nodes.common.LookaheadStreamer`). The simulator adds it to the command
-(``tau = u + d[k]``) and, in lockstep, waits for it. When ``enabled`` is false the node still
-publishes, zeros, so the lockstep handshake is the same either way.
+Publishes ``/fo_disturbance/torque`` (sensor_msgs/JointState, effort = tau_d in N m; no
+position/velocity), one sample per sim step stamped ``t_k``, published ahead of the sim clock
+like the reference (follows ``clock_topic``, default ``/fo_sim/tick``; look-ahead 250 steps;
+:class:`~fo_robot_sim.nodes.common.LookaheadStreamer`). The simulator adds it to the command
+(``tau = u + d[k]``) and, in lockstep, waits for the sample of each step. When ``enabled`` is
+false the node still publishes, zeros, so the lockstep handshake is the same either way.
 
 Samples: ``fo_robot_sim.disturbance.disturbance_torque(t, amplitude, offset, t_start, omega)`` on
 blocks ``t = arange(k0, k1) * dt`` (the same bits as the vectorised call of ``fo_tuner.episode``).
 
 Parameters: ``enabled`` (true), ``amplitude`` ([250, 350, 450] N m), ``offset`` (same),
-``t_start`` (2.0 s), ``omega`` (1.0 rad/s), ``dt`` (1e-3), ``lookahead`` (10). Changes apply to
-samples not yet published.
+``t_start`` (2.0 s), ``omega`` (1.0 rad/s), ``dt`` (1e-3), ``lookahead`` (250),
+``clock_topic``. Changes apply to samples not yet published (change them while the simulator
+is stopped for a clean episode).
 """
 from __future__ import annotations
 

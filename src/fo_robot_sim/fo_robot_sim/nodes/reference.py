@@ -2,17 +2,23 @@
 ``reference``).
 
 Publishes ``/fo_reference/joint_reference`` (sensor_msgs/JointState: position = q_ref, velocity =
-dq_ref, effort = ddq_ref), one sample per sim step, stamped ``t_k = k dt`` (exact integer ns), ``header.frame_id`` = ``trajectory:duration:generation``
-(the series id; the controller drops kept samples when it changes),
-driven by ``/clock``: when the clock reads t_k it publishes the samples up to
-``t_{k + lookahead}`` not yet sent (:class:`~fo_robot_sim.nodes.common.LookaheadStreamer`), so the
-sample for a step is at the controller before the joint state of that step. The series is
+dq_ref, effort = ddq_ref), one sample per sim step, stamped ``t_k = k dt`` (exact integer ns);
+``header.frame_id`` = ``trajectory:duration:generation`` names the series (the controller drops
+samples it kept from an older series when it changes).
+
+Timing: the samples are published *ahead* of the sim clock. The node follows ``clock_topic``
+(default ``/fo_sim/tick``, the simulator's clock every 100 steps and at every jump; ``/clock``
+works too, one tick per step): at a tick t_k it publishes the samples up to ``t_{k + lookahead}``
+not yet sent (:class:`~fo_robot_sim.nodes.common.LookaheadStreamer`; a clock that goes back,
+i.e. a reset, restarts at k). So the sample of a step is at the controller long before the joint
+state of that step, and this node is off the lockstep loop's critical path. The series is
 ``fo_robot_sim.trajectory.get_trajectory(trajectory, dt=dt, duration=duration)``: the very call
 of ``fo_tuner.episode``, hence the same bits.
 
 Parameters: ``trajectory`` ('circle' | 'figure_eight'), ``dt`` (1e-3), ``duration`` (12.0 s),
-``lookahead`` (10 steps). Changing ``trajectory`` or ``duration`` recomputes the series (takes
-effect at the next clock jump, i.e. the simulator's reset).
+``lookahead`` (250 steps; keep it above the simulator's ``tick_every``), ``clock_topic``.
+Changing ``trajectory`` or ``duration`` recomputes the series (published from the next clock
+jump on, i.e. the simulator's reset).
 """
 from __future__ import annotations
 
