@@ -18,7 +18,9 @@ Divergence: the simulator stops the episode (non-finite torque or state, or a jo
 :func:`fo_tuner.metrics.penalty` (as the engine).
 
 Session: one rclpy context and ``/fo_tuner`` node per process (:func:`session`), kept between
-calls; :func:`shutdown` (also at exit) stops graph processes this process started. Progress:
+calls; :func:`shutdown` (also at exit) stops graph processes this process started; a session
+whose graph processes died is replaced at the next call. One evaluating process per
+``ROS_DOMAIN_ID`` (a file lock enforces it): parallel tuning jobs need a domain each. Progress:
 :func:`publish_progress` publishes on ``/fo_tuner/progress`` (JSON); each episode publishes
 ``episode_start`` and ``episode_done`` events there.
 """
@@ -52,6 +54,7 @@ class GraphSession:
         from fo_robot_sim.nodes.common import FastExecutor
 
         from .nodes.tuner import TunerNode
+        self._lock_file = _domain_lock()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = TunerNode(context=self.context)
@@ -82,8 +85,16 @@ class GraphSession:
             self.graph = None
             raise RuntimeError(f'graph did not come up ({why}); logs in {self.log_dir}\n{tail}')
 
+    def healthy(self) -> bool:
+        return self.graph is None or not self.graph.failed()
+
     def close(self):
         import rclpy
+        if self._lock_file is not None:
+            try:
+                self._lock_file.close()
+            finally:
+                self._lock_file = None
         if self.graph is not None:
             try:
                 self.graph.stop()
@@ -100,10 +111,31 @@ class GraphSession:
             pass
 
 
+def _domain_lock():
+    """One evaluating process per ROS domain: two tuners driving one graph would mix their
+    episodes. Held (flock) for the session's lifetime; a second process gets a clear error."""
+    import fcntl
+    dom = os.environ.get('ROS_DOMAIN_ID', '0') or '0'
+    path = Path(tempfile.gettempdir()) / f'fo_ros_graph_domain_{dom}.lock'
+    f = open(path, 'a+')
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise RuntimeError(f'another process is already evaluating through the fo-ros graph on '
+                           f'ROS_DOMAIN_ID={dom} (lock {path}); run graph evaluations one process '
+                           f'per domain (e.g. set ROS_DOMAIN_ID per job)') from None
+    return f
+
+
 def session(**kw) -> GraphSession:
-    """The process-wide session (created on first use; keyword arguments then apply)."""
+    """The process-wide session (created on first use; keyword arguments then apply). A session
+    whose own graph processes died is replaced by a fresh one."""
     global _SESSION
     with _LOCK:
+        if _SESSION is not None and not _SESSION.healthy():
+            old, _SESSION = _SESSION, None
+            old.close()
         if _SESSION is None:
             _SESSION = GraphSession(**kw)
         return _SESSION

@@ -255,9 +255,13 @@ class SimulatorNode(Node):
         # The same call as fo_tuner.episode (so q[0], dq[0] are the same bits).
         from fo_robot_sim.trajectory import DEFAULT_DURATION, get_trajectory
         dur = duration if duration > 0 else DEFAULT_DURATION
-        n = int(round(dur / self.dt))
-        traj = get_trajectory(name, dt=self.dt, duration=dur) if n >= 1 else get_trajectory(name, dt=self.dt)
-        return np.asarray(traj.q[0], dtype=np.float64), np.asarray(traj.dq[0], dtype=np.float64)
+        key = (name, dur)
+        cache = self.__dict__.setdefault('_start_cache', {})
+        if key not in cache:
+            traj = get_trajectory(name, dt=self.dt, duration=dur)
+            cache[key] = (np.asarray(traj.q[0], dtype=np.float64).copy(),
+                          np.asarray(traj.dq[0], dtype=np.float64).copy())
+        return cache[key]
 
     # ------------------------------------------------------------------ state
     def _warmup(self):
