@@ -108,3 +108,19 @@ def test_cli_help(flag):
     r = subprocess.run([sys.executable, '-m', 'fo_robot_sim.bringup', flag], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and '--record' in r.stdout and '--mode' in r.stdout
+
+
+def test_paced_mode_runs_at_the_real_time_factor(ros_domain, tmp_path):
+    """--mode paced --real-time-factor 2: 2 s of sim time take about 1 s of wall time (never
+    less), then the bring-up stops by itself."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    r = subprocess.run([sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced',
+                        '--real-time-factor', '2', '--duration', '2', '--no-disturbance-node',
+                        '--log-dir', str(tmp_path / 'logs')],
+                       env=env, capture_output=True, text=True, timeout=240)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    line = [ln for ln in out.splitlines() if 'sim done at step 2000' in ln]
+    assert line, out
+    wall = float(line[0].split(' after ')[1].split(' s wall')[0])
+    assert 0.95 <= wall <= 6.0, line[0]
