@@ -56,7 +56,7 @@ status JSON in ``message``.
 Parameters: ``mode``, ``real_time_factor`` (1.0), ``dt`` (1e-3), ``substeps`` (1), ``duration``
 (s of sim time per episode, <= 0: unlimited), ``trajectory`` ('circle'), ``initial_position``,
 ``initial_velocity`` (empty: from the trajectory), ``friction`` (false), ``dq_limit_factor``
-(10), ``disturbance_sync`` (auto|always|never), ``autostart`` (true), ``resend_timeout`` (0.5 s),
+(10), ``disturbance_sync`` (auto|always|never), ``autostart`` (true), ``resend_timeout`` (1.0 s),
 ``max_lag`` (0.1 s), ``tick_every`` (100), ``exit_on_done`` (false: stay up for the next
 reset). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
 ``real_time_factor`` and ``dq_limit_factor`` may be changed while running; they apply at the next
@@ -111,7 +111,7 @@ class SimulatorNode(Node):
         d('dq_limit_factor', 10.0)
         d('disturbance_sync', 'auto')
         d('autostart', True)
-        d('resend_timeout', 0.5)
+        d('resend_timeout', 1.0)
         d('max_lag', 0.1)
         d('tick_every', 100)
         d('exit_on_done', False)
