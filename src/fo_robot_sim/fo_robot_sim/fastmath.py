@@ -8,6 +8,9 @@ that calls them runs one lane at a time.  The functions here use only arithmetic
 operation is IEEE-rounded, so a lane gives the same bits whether it is computed in a SIMD
 register or alone (B = 1 and B = 8 agree bit for bit).
 
+``fma(a, b, c)``
+    ``a * b + c`` with one rounding (``llvm.fma.f64``), deterministic and vectorisable.
+
 ``sincos(x) -> (sin x, cos x)``
     Cody-Waite reduction ``r = x - k pi/2`` with ``k = floor(x 2/pi + 1/2)`` and pi/2 split into
     33 + 33 + 53 bits (fdlibm's ``pio2_1``, ``pio2_2``, ``pio2_2t``): ``k pio2_1`` and ``k pio2_2``
@@ -24,8 +27,10 @@ register or alone (B = 1 and B = 8 agree bit for bit).
 """
 import numpy as np
 import numba
+from numba.core import types
+from numba.extending import intrinsic
 
-__all__ = ['sincos', 'sin', 'cos', 'sign', 'SINCOS_MAX_ARG']
+__all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'SINCOS_MAX_ARG']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -51,17 +56,38 @@ _C5 = 2.08757232129817482790e-09
 _C6 = -1.13596475577881948265e-11
 
 
+@intrinsic
+def fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (``llvm.fma.f64``: ``vfmadd`` on x86-64, vectorised as
+    ``vfmadd...pd``).  IEEE-754 fused multiply-add is exactly specified, so a lane gives the
+    same bits in a vector register or alone -- unlike ``fastmath`` contraction, which LLVM may
+    apply differently to the vector body and a scalar remainder.  Arguments are cast to
+    float64."""
+    for t in (a, b, c):
+        if not isinstance(t, (types.Float, types.Integer, types.Boolean)):
+            return None
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, sig, args):
+        return builder.fma(args[0], args[1], args[2])
+    return sig, codegen
+
+
 @numba.njit(inline='always', error_model='numpy')
 def sincos(x):
     """(sin x, cos x), branch-free and vectorisable; see the module docstring for accuracy."""
     k = np.floor(x * _INVPIO2 + 0.5)
-    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T
+    # k pio2_1 and k pio2_2 are exact products (33-bit constants, |k| < 2**20): the first two
+    # fma are plain exact subtractions, the third rounds once
+    r = fma(-k, _PIO2_2T, fma(-k, _PIO2_2, fma(-k, _PIO2_1, x)))
     z = r * r
-    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    ps = fma(z, fma(z, fma(z, fma(z, fma(z, _S6, _S5), _S4), _S3), _S2), _S1)
+    s = fma(r * z, ps, r)
+    pc = fma(z, fma(z, fma(z, fma(z, fma(z, _C6, _C5), _C4), _C3), _C2), _C1)
     hz = 0.5 * z
     w = 1.0 - hz
     # fdlibm's compensated 1 - z/2: w + ((1 - w) - hz) recovers the rounding of 1 - hz
-    c = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6))))))
+    c = w + fma(z * z, pc, (1.0 - w) - hz)
     # quadrant k mod 4 (k integral-valued float; floor works for negative k as well)
     h = np.floor(0.5 * k)
     odd = k - 2.0 * h                          # bit 0 of k: 0 or 1
