@@ -50,7 +50,8 @@ Services (std_srvs)
 -------------------
 ``/fo_sim/reset`` (Trigger): back to k = 0 on the initial state (the trajectory's first point at
 rest, or ``initial_position``/``initial_velocity``), a new episode id; keeps run/stop.
-``/fo_sim/run`` (SetBool): start (true) or stop (false). ``/fo_sim/get_status`` (Trigger): the
+``/fo_sim/run`` (SetBool): start (true) or stop (false); ``/fo_sim/start``, ``/fo_sim/stop``
+(Trigger): the same. ``/fo_sim/get_status`` (Trigger): the
 status JSON in ``message``.
 
 Parameters: ``mode``, ``real_time_factor`` (1.0), ``dt`` (1e-3), ``substeps`` (1), ``duration``
@@ -165,6 +166,8 @@ class SimulatorNode(Node):
         self._sub_plain = None          # /effort_controller/commands: paced mode only
         self.create_service(Trigger, '~/reset', self._srv_reset)
         self.create_service(SetBool, '~/run', self._srv_run)
+        self.create_service(Trigger, '~/start', self._srv_start)
+        self.create_service(Trigger, '~/stop', self._srv_stop)
         self.create_service(Trigger, '~/get_status', self._srv_status)
         self.create_timer(1.0, self._heartbeat)
 
@@ -364,6 +367,16 @@ class SimulatorNode(Node):
             self._stop()
         resp.success = True
         resp.message = self._state_name()
+        return resp
+
+    def _srv_start(self, req, resp):
+        r = self._srv_run(SetBool.Request(data=True), SetBool.Response())
+        resp.success, resp.message = r.success, r.message
+        return resp
+
+    def _srv_stop(self, req, resp):
+        r = self._srv_run(SetBool.Request(data=False), SetBool.Response())
+        resp.success, resp.message = r.success, r.message
         return resp
 
     def _srv_status(self, req, resp):
