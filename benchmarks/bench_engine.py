@@ -5,11 +5,11 @@
     python benchmarks/bench_engine.py --protocol      # + wall time of the full default protocol
                                                       #   (fo-tune defaults, via the CLI code)
 
-Engine: ``fo_tuner.episode.evaluate`` on a swarm of ``--batch`` candidates (the default gains
+Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
 tuning's swarm) over the full tuning episode (circle, 12 s at 1 ms = 12,000 steps), numba
 threads = ``--threads`` (default: all cores). Episodes/s = batch / wall time (best of
-``--repeat``).
+``--repeat``); ``--lanes 8,16,32`` sweeps the chunk width.
 
 solve_ivp reference (per candidate, no numba in the loop): the same discrete controller
 (``ControlLaw.step``, batch of one) every 1 ms, and per step one ``scipy.integrate.solve_ivp``
@@ -43,20 +43,21 @@ def _swarm(ctype, batch, seed=0):
     return np.clip(g * rng.uniform(0.8, 1.2, (batch, g.size)), lo, hi)
 
 
-def _engine_rate(ctype, batch, repeat, seed=0):
-    from fo_tuner.episode import EpisodeSpec, episode_data, evaluate
+def _engine_rate(ctype, batch, repeat, seed=0, lanes=None):
+    from fo_tuner.episode import EpisodeSpec, controller_arrays, episode_data, evaluate_arrays
     spec = EpisodeSpec()
     data = episode_data(spec)
     X = _swarm(ctype, batch, seed)
-    evaluate(spec, ctype, X[:8], data=data)                  # compile / load, first touch
+    coef, state = controller_arrays(spec, ctype, X)
+    evaluate_arrays(data, coef[:, :, :8].copy(), state[:, :, :8].copy())   # first touch
     best = np.inf
     cpu = np.inf
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
-        r = evaluate(spec, ctype, X, data=data)
+        _, _, alive, _ = evaluate_arrays(data, coef, state, lanes=lanes)
         best = min(best, time.perf_counter() - t0)
         cpu = min(cpu, time.process_time() - c0)
-    return batch / best, batch / cpu, data.n_steps, int(r.diverged.sum())
+    return batch / best, batch / cpu, data.n_steps, int((alive == 0).sum())
 
 
 def _ivp_episode(ctype, x, seconds):
@@ -118,6 +119,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--ivp-seconds", type=float, default=0.5)
     p.add_argument("--no-ivp", action="store_true")
+    p.add_argument("--lanes", default=None,
+                   help="comma-separated chunk widths to sweep (default: the engine's policy)")
     p.add_argument("--controllers", default="PID,FOPID,PTID,FOPTID")
     p.add_argument("--protocol", action="store_true", help="also time the default protocol")
     p.add_argument("--jobs", type=int, default=2, help="--jobs of the protocol run")
@@ -138,6 +141,16 @@ def main(argv=None):
           f"solve_ivp: per-step RK45 with the torque held, on {a.ivp_seconds:g} s scaled to 12 s")
     print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
           f"{'solve_ivp eps/s':>16} {'ratio':>10} {'ITAE ivp / engine (window)':>28}")
+    if a.lanes:
+        widths = [int(w) for w in a.lanes.split(",")]
+        print(f"\nchunk-width sweep, engine episodes/s (per CPU-s), batch {a.batch}")
+        for c in types:
+            cells = []
+            for w in widths:
+                rate, rate_cpu, _, _ = _engine_rate(c, a.batch, a.repeat, lanes=w)
+                cells.append(f"W={w}: {rate:.0f} ({rate_cpu:.0f})")
+            print(f"{c:>7}  " + "  ".join(cells))
+        print()
     for c in types:
         rate, rate_cpu, n, div = _engine_rate(c, a.batch, a.repeat)
         if a.no_ivp:

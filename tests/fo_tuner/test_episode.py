@@ -119,7 +119,7 @@ def test_nan_producing_coefficients_give_penalty():
     coef[0, laws.C_KP, 2] = np.nan          # NaN coefficient: dead from step 0
     state[1, 0, 3] = np.inf                 # non-finite initial state: dead from step 0
     sums, nd, alive, _ = ep.evaluate_arrays(data, coef, state)
-    res = ep._result(data, sums, nd, alive)
+    res = ep.result_from_sums(data, sums, nd, alive)
     cost = res.cost()
     assert np.all(np.isfinite(cost))
     assert list(res.diverged) == [False, True, True, True]

@@ -45,13 +45,16 @@ from typing import Optional
 
 import numba
 import numpy as np
+from fo_controllers.laws import control_step
+from fo_robot_sim.plant import plant_step
 
 from . import metrics as _m
 
 __all__ = [
     "LANES", "EpisodeSpec", "EpisodeData", "EpisodeResult", "episode_data",
     "validate_params", "controller_arrays", "run_episode", "evaluate", "evaluate_arrays",
-    "make_objective", "default_speed_limits", "warmup", "engine_cached",
+    "make_objective", "default_speed_limits", "warmup", "engine_cached", "chunk_lanes",
+    "result_from_sums", "MAX_LANES",
 ]
 
 #: Granule of the engine's chunk width (8 doubles = one AVX-512 register): chunks hold a
@@ -65,14 +68,8 @@ RX60_SPEED_LIMITS = np.deg2rad([287.0, 287.0, 319.0])
 
 
 # ----------------------------------------------------------------------------------------------
-# The kernels of the other packages: the very same functions the plain path and the ROS nodes call.
-
-from fo_robot_sim.plant import plant_step
-from fo_controllers.laws import control_step
-
-
-def _kernels():
-    return plant_step, control_step
+# The kernels of the other packages (imported above): plant_step and control_step, the very same
+# functions the plain path, the engine and the ROS nodes call.
 
 
 # ----------------------------------------------------------------------------------------------
@@ -307,7 +304,8 @@ class EpisodeResult:
         }
 
 
-def _result(data, sums, nd, alive, rec=None):
+def result_from_sums(data, sums, nd, alive, rec=None) -> "EpisodeResult":
+    """EpisodeResult from the engine's outputs (:func:`evaluate_arrays`)."""
     d = _m.finalize(sums, nd, alive == 0.0, data.n_steps, data.spec.dt)
     res = EpisodeResult(n_steps=data.n_steps, **d)
     if rec is not None:
@@ -349,7 +347,7 @@ def run_episode(spec: EpisodeSpec | None, ctype, params, record=False, data: Epi
         rec = (np.zeros((N, 3, B)), np.zeros((N, 3, B)), np.zeros((N, 3, B)))
     with np.errstate(all="ignore"):
         _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub)
-    return _result(data, sums, nd, alive, rec)
+    return result_from_sums(data, sums, nd, alive, rec)
 
 
 def _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub):
@@ -439,7 +437,6 @@ def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt
     a3 = np.zeros(M)
     a4 = np.zeros(M)
     alive = np.ones(_L)
-    alivem = np.ones(M)
     nd = np.zeros(_L)
     for l in range(_L):
         src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
@@ -472,20 +469,20 @@ def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt
             a = alive[l] if okl else 0.0
             alive[l] = a
             nd[l] += a
-            alivem[l] = a
-            alivem[_L + l] = a
-            alivem[2 * _L + l] = a
-        for i in range(M):
-            ok = alivem[i] > 0.0
-            ev = ef[i]
-            ae = abs(ev)
-            e2 = ev * ev
-            uu = uf[i]
-            a0[i] += (tk * ae) if ok else 0.0
-            a1[i] += ae if ok else 0.0
-            a2[i] += e2 if ok else 0.0
-            a3[i] += (tk * e2) if ok else 0.0
-            a4[i] += (uu * uu) if ok else 0.0
+        for j in range(3):
+            o = j * _L
+            for l in range(_L):
+                i = o + l
+                ok = alive[l] > 0.0
+                ev = ef[i]
+                ae = abs(ev)
+                e2 = ev * ev
+                uu = uf[i]
+                a0[i] += (tk * ae) if ok else 0.0
+                a1[i] += ae if ok else 0.0
+                a2[i] += e2 if ok else 0.0
+                a3[i] += (tk * e2) if ok else 0.0
+                a4[i] += (uu * uu) if ok else 0.0
         for j in range(3):
             dk = dist[k, j]
             for l in range(_L):
@@ -500,7 +497,7 @@ def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt
                         rec_dq[k, j, b] = dqf[j * _L + l]
                         rec_u[k, j, b] = uf[j * _L + l]
         plant_step(q, dq, tau, P, dt, substeps)
-        nalive = 0.0
+        nalive = 0                        # an integer count: an FP sum would not vectorise
         l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
         for l in range(_L):
             okl = ((abs(qf[l]) < _INF) & (abs(qf[_L + l]) < _INF) & (abs(qf[2 * _L + l]) < _INF)
@@ -508,8 +505,8 @@ def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt
                    & (abs(dqf[2 * _L + l]) <= l2))
             a = alive[l] if okl else 0.0
             alive[l] = a
-            nalive += a
-        if nalive == 0.0:
+            nalive += 1 if a > 0.0 else 0
+        if nalive == 0:
             break                         # whole chunk diverged: nothing left to run
     for l in range(_L):
         b = b0 + l
@@ -621,7 +618,7 @@ def evaluate(spec: EpisodeSpec | None, ctype, params, record=False, data: Episod
     data = data or episode_data(spec)
     coef, state = controller_arrays(spec, ctype, params)
     sums, nd, alive, rec = evaluate_arrays(data, coef, state, record)
-    return _result(data, sums, nd, alive, rec)
+    return result_from_sums(data, sums, nd, alive, rec)
 
 
 def engine_cached() -> bool:
