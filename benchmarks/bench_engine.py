@@ -137,10 +137,6 @@ def main(argv=None):
           f"{time.perf_counter() - t0:.1f} s; numba threads {numba.get_num_threads()}, "
           f"cores {os.cpu_count()}")
     types = [c.strip() for c in a.controllers.split(",") if c.strip()]
-    print(f"\nepisode: circle, 12 s at 1 ms; engine batch {a.batch} candidates near the default gains; "
-          f"solve_ivp: per-step RK45 with the torque held, on {a.ivp_seconds:g} s scaled to 12 s")
-    print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
-          f"{'solve_ivp eps/s':>16} {'ratio':>10} {'ITAE ivp / engine (window)':>28}")
     if a.lanes:
         widths = [int(w) for w in a.lanes.split(",")]
         print(f"\nchunk-width sweep, engine episodes/s (per CPU-s), batch {a.batch}")
@@ -151,6 +147,10 @@ def main(argv=None):
                 cells.append(f"W={w}: {rate:.0f} ({rate_cpu:.0f})")
             print(f"{c:>7}  " + "  ".join(cells))
         print()
+    print(f"\nepisode: circle, 12 s at 1 ms; engine batch {a.batch} candidates near the default gains; "
+          f"solve_ivp: per-step RK45 with the torque held, on {a.ivp_seconds:g} s scaled to 12 s")
+    print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
+          f"{'solve_ivp eps/s':>16} {'ratio':>10} {'ITAE ivp / engine (window)':>28}")
     for c in types:
         rate, rate_cpu, n, div = _engine_rate(c, a.batch, a.repeat)
         if a.no_ivp:
