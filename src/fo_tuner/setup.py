@@ -42,6 +42,7 @@ setup(
             'reproduce = fo_tuner.reproduce:main',
             'fo-reproduce = fo_tuner.reproduce:main',
             'fo-episode = fo_tuner.episode_cli:main',
+            'tuner = fo_tuner.nodes.tuner:main',
         ],
     },
 )

@@ -142,6 +142,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true",
                    help="discard checkpoints and runs already in --out")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--evaluator", choices=("engine", "graph"), default="engine",
+                   help="evaluate candidates by the fast engine, or one by one through the live "
+                        "ROS 2 graph in lockstep (bit-identical, far slower; implies --jobs 1)")
+    p.add_argument("--replay", action="store_true",
+                   help="replay the best candidate of each type through the ROS 2 graph and "
+                        "record it to <bags>/tune_<type>/")
+    p.add_argument("--bags", default="bags", help="folder of the --replay bags")
+    p.add_argument("--publish-progress", action="store_true",
+                   help="publish progress on /fo_tuner/progress (on with --evaluator graph)")
     return p
 
 
@@ -166,7 +175,8 @@ def settings_from_args(args) -> dict:
         "wb": float(args.band[0]),
         "wh": float(args.band[1]),
         "dq_limit_factor": float(spec.dq_limit_factor),
-        "jobs": int(args.jobs),
+        "jobs": 1 if args.evaluator == "graph" else int(args.jobs),
+        "evaluator": str(args.evaluator),
         "threads": None if args.threads is None else int(args.threads),
         "out": str(args.out),
     }
@@ -203,11 +213,35 @@ _DELAY = float(os.environ.get("FO_TUNE_ITERATION_DELAY", "0") or 0)
 
 def _objective(settings, ctype):
     from .episode import make_objective
-    key = (tuple(sorted(run_settings(settings).items())), ctype)
+    key = (tuple(sorted(run_settings(settings).items())), ctype, settings.get("evaluator", "engine"))
     f = _OBJECTIVES.get(key)
     if f is None:
-        f = make_objective(spec_from_settings(settings), ctype, settings["objective"])
+        if settings.get("evaluator", "engine") == "graph":
+            f = _graph_objective(settings, ctype)
+        else:
+            f = make_objective(spec_from_settings(settings), ctype, settings["objective"])
         _OBJECTIVES[key] = f
+    return f
+
+
+def _graph_kwargs(settings):
+    spec = spec_from_settings(settings)
+    return dict(trajectory=spec.trajectory, friction=spec.friction, disturbance=spec.disturbance,
+                duration=spec.duration, oustaloup=(spec.oustaloup_N, spec.wb, spec.wh),
+                objective=settings["objective"], dq_limit_factor=spec.dq_limit_factor)
+
+
+def _graph_objective(settings, ctype):
+    """Candidates evaluated one by one through the live graph (lockstep): reset the simulator,
+    set the controller through its set_parameters service, run, collect the metrics. The costs
+    equal the engine's bit for bit (tests/ros), so a graph-evaluated run resumes like any other."""
+    from . import graph_eval
+    if settings["substeps"] != 1:
+        raise SystemExit("fo-tune: --evaluator graph runs the simulator's 1 ms step (substeps 1)")
+    kw = _graph_kwargs(settings)
+
+    def f(X):
+        return np.array([graph_eval.evaluate_in_graph(ctype, x, **kw)["cost"] for x in X], float)
     return f
 
 
@@ -314,6 +348,7 @@ class Progress:
         self.n_runs = n_runs
         self.done = 0
         self.active = {}
+        self._finished = set()
         self._marks = {}
         self._last = 0.0
         self._lock = threading.Lock()
@@ -333,6 +368,8 @@ class Progress:
         if not self.enabled:
             return
         with self._lock:
+            if (ctype, run) in self._finished:      # a late message from a worker's queue
+                return
             self.active[(ctype, run)] = (k, n, best)
             if self.tty:
                 now = time.monotonic()
@@ -361,6 +398,7 @@ class Progress:
             self.done += 1
             key = (rec["ctype"], rec["run"])
             self.active.pop(key, None)
+            self._finished.add(key)
             n = len(rec["convergence"])
             how = "kept from an earlier tuning" if resumed else f"{rec['wall_s']:.1f} s"
             self._clear()
@@ -493,6 +531,43 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
 
 # ----------------------------------------------------------------------------------------------
 
+def replay_best(settings, results, bag_dir, quiet=False) -> dict:
+    """Replay each type's best candidate through the ROS 2 graph (lockstep), recorded to
+    ``<bag_dir>/tune_<type>/``; returns the graph's metrics and the bag paths."""
+    from . import graph_eval
+    kw = _graph_kwargs(settings)
+    out = {}
+    for ctype, c in results["controllers"].items():
+        g = graph_eval.evaluate_in_graph(ctype, c["best"]["x"], record=f"tune_{ctype}",
+                                         bag_dir=str(bag_dir), **kw)
+        out[ctype] = {"bag": g.get("bag"), "cost": float(g["cost"]), "itae": float(g["itae"]),
+                      "mae": [float(v) for v in g["mae"]], "diverged": bool(g.get("diverged", False)),
+                      "equals_engine": bool(float(g["cost"]) == float(c["best"]["cost"])),
+                      "real_time_factor": g.get("real_time_factor")}
+        if not quiet:
+            sys.stderr.write(f"fo-tune: replayed {ctype} best through the graph: J {g['cost']:.6g} "
+                             f"(engine {c['best']['cost']:.6g}), bag {g.get('bag')}\n")
+        graph_eval.publish_progress("replayed", controller=ctype, **{k: v for k, v in out[ctype].items()
+                                                                     if k != "mae"})
+    return out
+
+
+def _ros_progress(progress):
+    """Wrap a Progress so that every update is also published on /fo_tuner/progress."""
+    from . import graph_eval
+    inner = progress.update
+
+    def update(ctype, run, k, n, best):
+        inner(ctype, run, k, n, best)
+        try:
+            graph_eval.publish_progress("iteration", controller=ctype, run=int(run), iteration=int(k),
+                                        iterations=int(n), best_cost=float(best))
+        except Exception as exc:  # progress on ROS is a courtesy: never lose the tuning for it
+            sys.stderr.write(f"fo-tune: progress not published ({exc})\n")
+    progress.update = update
+    return progress
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     settings = settings_from_args(args)
@@ -504,6 +579,8 @@ def main(argv=None) -> int:
     from . import results as res
     n_runs = len(settings["controllers"]) * settings["runs"]
     progress = Progress(n_runs, enabled=not args.quiet)
+    if args.publish_progress or args.evaluator == "graph":
+        progress = _ros_progress(progress)
     if not args.quiet:
         per = settings["population"] * (settings["iterations"] + 1)
         sys.stderr.write(f"fo-tune: {','.join(settings['controllers'])} x {settings['runs']} runs, "
@@ -520,6 +597,8 @@ def main(argv=None) -> int:
         return 2
     wall = time.perf_counter() - t0
     results = res.collect(settings, records, wall)
+    if args.replay:
+        results["replay"] = replay_best(settings, results, args.bags, quiet=args.quiet)
     res.write_outputs(out, results)
     sys.stdout.write(res.format_tables(results))
     sys.stdout.write(f"\nwrote {out / 'results.json'}, table1.csv, runs.csv, convergence.csv "

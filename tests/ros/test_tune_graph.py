@@ -1,0 +1,69 @@
+"""``fo-tune --evaluator graph --replay``: candidates evaluated through the live ROS 2 graph give
+exactly the engine's tuning result; the best candidate is replayed and recorded; progress is
+published on /fo_tuner/progress (received here over DDS by another process)."""
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+DOMAIN = '83'
+ARGS = ['--controllers', 'PID', '--runs', '1', '--iterations', '1', '--population', '3', '--duration', '1',
+        '--seed', '3', '--quiet']
+
+
+def _tune(out, extra, env):
+    r = subprocess.run([sys.executable, '-m', 'fo_tuner.cli'] + ARGS + ['--out', str(out)] + extra,
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.load(open(out / 'results.json'))
+
+
+def test_graph_evaluator_equals_engine_and_replays(tmp_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN, RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    os.environ.update(ROS_DOMAIN_ID=DOMAIN)
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node('progress_listener', context=ctx)
+    got = []
+    from rclpy.qos import QoSProfile
+    node.create_subscription(String, '/fo_tuner/progress', lambda m: got.append(json.loads(m.data)),
+                             QoSProfile(depth=1000))
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
+                          daemon=True)
+    th.start()
+    try:
+        engine = _tune(tmp_path / 'engine', [], env)
+        graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--replay', '--bags', str(tmp_path / 'bags')],
+                      env)
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    e, g = engine['controllers']['PID'], graph['controllers']['PID']
+    assert g['best']['x'] == e['best']['x']
+    assert g['best']['cost'] == e['best']['cost']
+    assert [r['convergence'] for r in g['runs']] == [r['convergence'] for r in e['runs']]
+    rep = graph['replay']['PID']
+    assert rep['equals_engine'] and rep['cost'] == e['best']['cost']
+    bag = Path(rep['bag'])
+    assert (bag / 'metadata.yaml').is_file() and list(bag.glob('*.mcap'))
+    events = [m.get('event') for m in got]
+    assert 'iteration' in events, got[:5]
+    assert 'replayed' in events
