@@ -33,12 +33,12 @@ relative to the largest torque) raises ``ValueError``: the model is then outside
 For ``Arm.rx60()`` the residual is about 1e-15 and 36 of the 85 coefficients are nonzero.
 
 Kernel kinds.  If every nonzero coefficient lies in ``ELBOW_SUPPORT`` -- the pattern of an
-"elbow" arm (joint 1 vertical, joints 2 and 3 parallel and perpendicular to it: the RX-60, a
-PUMA; D11 in {1, c3, s3} + {cos 2q2, sin 2q2} x X(q3), D12 / D13 in {c2, s2} x {1, c3, s3} /
-{c3, s3}, D22 / D23 in {1, c3, s3}, V in {c2, s2} x {1, c3, s3}) -- P is marked KIND_ELBOW and
-the kernels evaluate only those 36 terms; otherwise (KIND_GENERIC) the full basis.  Both give
-the same bits for an elbow arm (the skipped terms are exact zeros); ``generic=True`` forces
-the full basis.
+"elbow" arm (joint 1 vertical, joints 2 and 3 parallel and perpendicular to it, any offsets and
+inertials: the RX-60, a PUMA; D11 in {1, c2, s2} x {1, c3, s3} + {cos 2q2, sin 2q2} x X(q3),
+D12 / D13 in {c2, s2} x {1, c3, s3} / {c3, s3}, D22 / D23 in {1, c3, s3}, V in {c2, s2} x
+{1, c3, s3}; 42 slots) -- P is marked KIND_ELBOW and the kernels evaluate only those terms;
+otherwise (KIND_GENERIC) the full basis (85 slots, about 40 % slower).  Both give the same bits
+for an elbow arm (the skipped terms are exact zeros); ``generic=True`` forces the full basis.
 
 Layout of ``P`` (1-D float64, length ``P_LEN`` = 112)
 -----------------------------------------------------
@@ -106,6 +106,8 @@ Euler (1 evaluation), explicit midpoint/Heun (2) and RK4 (4):
   Coriolis term at the old dq (1 evaluation): 2-3 J; explicit midpoint: 0.005-0.009 J;
   RK4: 1e-6 J at 4x the cost.
 """
+import inspect
+
 import numpy as np
 import numba
 from numba.core import cgutils, types
@@ -144,7 +146,7 @@ def _elbow_support():
     """Boolean mask over P of the coefficients the KIND_ELBOW kernel evaluates."""
     m = np.zeros(P_LEN, bool)
     d11 = np.zeros((5, 5), bool)
-    d11[0, :3] = d11[3, :] = d11[4, :] = True
+    d11[:3, :3] = d11[3, :] = d11[4, :] = True
     m[P_D11:P_D11 + 25] = d11.ravel()
     d12 = np.zeros((3, 5), bool)
     d12[1:, :3] = True
@@ -212,34 +214,38 @@ def plant_params(arm, friction=False, *, Fc=None, Fv=None, n_fit=512, n_check=25
     closed form does not reproduce ``inverse_dynamics`` to ``tol`` (relative to the torque
     scale) at ``n_check`` random states.
     """
-    if callable(arm) and not hasattr(arm, 'inverse_dynamics'):
+    if hasattr(arm, 'inverse_dynamics'):
+        if getattr(arm, 'n', 3) != 3:
+            raise ValueError('plant_params: a 3-joint arm is required, got n = %r' % arm.n)
+        try:
+            takes_friction = 'friction' in inspect.signature(arm.inverse_dynamics).parameters
+        except (TypeError, ValueError):
+            takes_friction = False
+        if takes_friction:
+            def idyn(q, dq, ddq):
+                return arm.inverse_dynamics(q, dq, ddq, friction=False)
+        else:
+            idyn = arm.inverse_dynamics
+        mass_matrix = getattr(arm, 'mass_matrix', None)
+        gravity_torque = getattr(arm, 'gravity_torque', None)
+        arm_Fc, arm_Fv = getattr(arm, 'Fc', None), getattr(arm, 'Fv', None)
+    elif callable(arm):
         idyn = arm
-
+        mass_matrix = gravity_torque = arm_Fc = arm_Fv = None
+    else:
+        raise ValueError('plant_params: expected an Arm or an inverse_dynamics callable, got %r'
+                         % (arm,))
+    if mass_matrix is None:
         def mass_matrix(q):
             z = np.zeros_like(q)
             g = idyn(q, z, z)
-            eye = np.eye(3)
-            cols = [idyn(q, z, np.broadcast_to(eye[j], q.shape)) - g for j in range(3)]
+            cols = [idyn(q, z, np.broadcast_to(e, q.shape)) - g for e in np.eye(3)]
             D = np.stack(cols, axis=-1)
             return 0.5 * (D + np.swapaxes(D, -1, -2))
-
+    if gravity_torque is None:
         def gravity_torque(q):
             z = np.zeros_like(q)
             return idyn(q, z, z)
-        arm_Fc = arm_Fv = None
-    else:
-        if getattr(arm, 'n', 3) != 3:
-            raise ValueError('plant_params: a 3-joint arm is required, got n = %r' % arm.n)
-
-        def idyn(q, dq, ddq):
-            return arm.inverse_dynamics(q, dq, ddq, friction=False)
-        mass_matrix = getattr(arm, 'mass_matrix', None)
-        gravity_torque = getattr(arm, 'gravity_torque', None)
-        if mass_matrix is None or gravity_torque is None:
-            return plant_params(idyn, friction, Fc=Fc if Fc is not None else arm.Fc,
-                                Fv=Fv if Fv is not None else arm.Fv, n_fit=n_fit,
-                                n_check=n_check, tol=tol, seed=seed, generic=generic)
-        arm_Fc, arm_Fv = getattr(arm, 'Fc', None), getattr(arm, 'Fv', None)
     if friction:
         Fc = arm_Fc if Fc is None else Fc
         Fv = arm_Fv if Fv is None else Fv
@@ -468,13 +474,16 @@ def _geometry_elbow(P, q1, q2, q3):
     """As ``_geometry_generic`` on the ELBOW_SUPPORT coefficients only (KIND_ELBOW)."""
     c2, s2, C2, S2, ms2, tC2, mtS2 = _basis(q2)
     c3, s3, C3, S3, ms3, tC3, mtS3 = _basis(q3)
-    # D11: rows 0 (cols 0-2), 3 and 4 (all cols)
+    # D11: rows 0, 1, 2 (cols 0-2; rows 1, 2 vanish when joint axes 1 and 2 intersect),
+    # rows 3 and 4 (all cols)
     z0, p0 = _row3(P, P_D11, c3, s3, ms3)
+    z1, p1 = _row3(P, P_D11 + 5, c3, s3, ms3)
+    z2, p2 = _row3(P, P_D11 + 10, c3, s3, ms3)
     z3, p3 = _row5(P, P_D11 + 15, c3, s3, C3, S3, ms3, tC3, mtS3)
     z4, p4 = _row5(P, P_D11 + 20, c3, s3, C3, S3, ms3, tC3, mtS3)
-    d11 = fma(S2, z4, fma(C2, z3, z0))
-    d11_2 = _dot2(mtS2, z3, tC2, z4)
-    d11_3 = fma(S2, p4, fma(C2, p3, p0))
+    d11 = fma(S2, z4, fma(C2, z3, fma(s2, z2, fma(c2, z1, z0))))
+    d11_2 = fma(tC2, z4, fma(mtS2, z3, _dot2(ms2, z1, c2, z2)))
+    d11_3 = fma(S2, p4, fma(C2, p3, fma(s2, p2, fma(c2, p1, p0))))
     # D12: rows 1, 2 (cols 0-2)
     z1, p1 = _row3(P, P_D12 + 5, c3, s3, ms3)
     z2, p2 = _row3(P, P_D12 + 10, c3, s3, ms3)

@@ -1,0 +1,115 @@
+"""fo_robot_sim.fastmath: branch-free sincos, fma, sign (against numpy / exact arithmetic)."""
+import re
+
+import numba
+import numpy as np
+import pytest
+
+from fo_robot_sim.fastmath import fma, sincos, sign, sin, cos
+
+
+@numba.njit(error_model='numpy')
+def _sincos_lanes(x, s, c):
+    for i in range(x.shape[0]):
+        a, b = sincos(x[i])
+        s[i] = a
+        c[i] = b
+
+
+@numba.njit(error_model='numpy')
+def _sincos_one(x):
+    return sincos(x)
+
+
+@numba.njit(error_model='numpy')
+def _fma(a, b, c):
+    return fma(a, b, c)
+
+
+@numba.njit(error_model='numpy')
+def _sign_lanes(x, out):
+    for i in range(x.shape[0]):
+        out[i] = sign(x[i])
+
+
+@numba.njit(error_model='numpy')
+def _sin_cos(x):
+    return sin(x), cos(x)
+
+
+def _eval(x):
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    _sincos_lanes(x, s, c)
+    return s, c
+
+
+@pytest.mark.parametrize('R', [1.0, 4.0, 10.0, 1e3, 1e5])
+def test_sincos_matches_numpy_to_1e_15(R):
+    x = np.random.default_rng(int(R)).uniform(-R, R, 400_000)
+    s, c = _eval(x)
+    assert np.abs(s - np.sin(x)).max() <= 1e-15
+    assert np.abs(c - np.cos(x)).max() <= 1e-15
+    # measured: 1.1e-16 (one half-ulp of 1) everywhere in this range
+    if R <= 1e3:
+        assert np.abs(s - np.sin(x)).max() <= 2.3e-16
+        assert np.abs(c - np.cos(x)).max() <= 2.3e-16
+
+
+def test_sincos_near_quadrant_boundaries_and_special_values():
+    k = np.arange(-700, 701)
+    base = k * (np.pi / 4)
+    x = np.concatenate([base, np.nextafter(base, np.inf), np.nextafter(base, -np.inf),
+                        base + 1e-9, base - 1e-9,
+                        [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-8, np.pi, -np.pi, 1e6, -1e6]])
+    s, c = _eval(x)
+    assert np.abs(s - np.sin(x)).max() <= 1e-15
+    assert np.abs(c - np.cos(x)).max() <= 1e-15
+    # tiny arguments: sin x = x exactly, cos x = 1 exactly
+    s, c = _eval(np.array([1e-300, -1e-300, 5e-324, 0.0]))
+    assert np.array_equal(s, [1e-300, -1e-300, 5e-324, 0.0])
+    assert np.array_equal(c, [1.0, 1.0, 1.0, 1.0])
+    s, c = _eval(np.array([np.nan, np.inf, -np.inf]))
+    assert np.all(np.isnan(s)) and np.all(np.isnan(c))
+
+
+def test_sincos_identity_and_scalar_helpers():
+    x = np.random.default_rng(3).uniform(-50, 50, 10_000)
+    s, c = _eval(x)
+    assert np.abs(s * s + c * c - 1.0).max() < 5e-16
+    for xi in x[:20]:
+        a, b = _sin_cos(xi)
+        assert abs(a - np.sin(xi)) <= 2.3e-16 and abs(b - np.cos(xi)) <= 2.3e-16
+
+
+def test_vector_lanes_equal_scalar_calls_bitwise():
+    x = np.random.default_rng(7).uniform(-1e3, 1e3, 1001)
+    s, c = _eval(x)
+    one = np.array([_sincos_one(v) for v in x])
+    assert np.array_equal(one[:, 0], s) and np.array_equal(one[:, 1], c)
+
+
+def test_fma_is_fused():
+    e = 2.0 ** -30
+    # (1 + e)(1 - e) - 1 = -e^2 exactly; the unfused product rounds to 1 and gives 0
+    assert _fma(1.0 + e, 1.0 - e, -1.0) == -(e * e)
+    assert (1.0 + e) * (1.0 - e) - 1.0 == 0.0
+    assert _fma(2.0, 3.0, 4.0) == 10.0
+    assert _fma(3, 4, 5) == 17.0                      # integers are cast
+    assert np.isnan(_fma(np.inf, 0.0, 1.0))
+
+
+def test_sign():
+    x = np.array([3.0, -2.0, 0.0, -0.0, 1e-320, -1e-320, np.inf, -np.inf, np.nan])
+    out = np.empty_like(x)
+    _sign_lanes(x, out)
+    assert np.array_equal(out[:8], [1, -1, 0, 0, 1, -1, 1, -1])
+    assert np.isnan(out[8])
+
+
+def test_sincos_loop_is_vectorised_without_libm_calls():
+    asm = _sincos_lanes.inspect_asm(_sincos_lanes.signatures[0])
+    assert not re.search(r'call\w*\s+\S*(sin|cos)\b', asm)
+    packed = re.findall(r'\tv(?:mul|add|sub|fmadd\w*|rndscale)pd\s+[^\n]*%[yz]mm', asm)
+    assert len(packed) > 20, 'expected packed AVX2/AVX-512 arithmetic in the lane loop'
