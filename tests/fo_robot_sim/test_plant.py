@@ -191,6 +191,8 @@ def test_header_and_structure(arm, P, Pf):
     assert P.dtype == np.float64 and P.shape == (P_LEN,)
     assert P[pl.H_MAGIC] == pl.P_MAGIC and P[pl.H_VERSION] == pl.P_VERSION
     assert P[pl.H_LEN] == P_LEN
+    assert tuple(P[pl.H_OFF_D:pl.H_OFF_FV + 1]) == (16, 58, 74, 27, 101, 104)
+    assert (pl.P_D11, pl.P_V, pl.P_FC, pl.P_FV) == (16, 74, 101, 104)
     assert P[pl.H_KIND] == KIND_ELBOW                 # the RX-60 is an elbow arm
     assert P[pl.H_RESID] < 1e-13
     assert P[pl.H_NNZ] == np.count_nonzero(P[pl.COEF_SLOTS])

@@ -37,7 +37,7 @@ Kernel kinds.  If every nonzero coefficient lies in ``ELBOW_SUPPORT`` -- the pat
 inertials: the RX-60, a PUMA; D11 in {1, c2, s2} x {1, c3, s3} + {cos 2q2, sin 2q2} x X(q3),
 D12 / D13 in {c2, s2} x {1, c3, s3} / {c3, s3}, D22 / D23 in {1, c3, s3}, V in {c2, s2} x
 {1, c3, s3}; 42 slots) -- P is marked KIND_ELBOW and the kernels evaluate only those terms;
-otherwise (KIND_GENERIC) the full basis (85 slots, about 40 % slower).  Both give the same bits
+otherwise (KIND_GENERIC) the full basis (85 slots, about 1.5x the time).  Both give the same bits
 for an elbow arm (the skipped terms are exact zeros); ``generic=True`` forces the full basis.
 
 Layout of ``P`` (1-D float64, length ``P_LEN`` = 112)
@@ -52,7 +52,9 @@ offset      length  content
 4           1       friction on (1.0) / off (0.0) (informational; Fc, Fv carry it)
 5           1       number of nonzero coefficients kept (informational)
 6           1       max relative residual of the fit and of the check (informational)
-7 .. 15     9       reserved (0)
+7 .. 12     6       offsets / counts, for readers of P: D block offset (16) and length (58),
+                    V offset (74) and length (27), Fc offset (101), Fv offset (104)
+13 .. 15    3       reserved (0)
 16          58      D coefficients: C11 (5x5), C12 (3x5), C13 (3x3), C22 (5), C23 (3), C33 (1),
                     each row-major [a, b] over X(q2)[a] X(q3)[b]   (offsets ``P_D11`` ...)
 74          27      V coefficients E[a, b, c], row-major over W(q1) W(q2) W(q3); E[0,0,0] = 0
@@ -96,7 +98,7 @@ Euler (1 evaluation), explicit midpoint/Heun (2) and RK4 (4):
 
 * closed-loop ITAE, stiff PID (Kp = 350, Ki = 0..350, Kd = 50..130) on the circle and
   figure-eight references: substeps 1 vs 2 differ by <= 0.002 % without friction and <= 0.05 %
-  with Table-2 friction (the Coulomb switch limits convergence); substeps 1 vs 32: <= 0.09 %.
+  with Table-2 friction (the Coulomb switch limits convergence); substeps 1 vs 32: < 0.1 %.
   Semi-implicit Euler: up to 0.72 % (1 vs 2) and 1.44 % (1 vs 32) -- fails the 0.5 % bound --
   its q update adds h^2 a instead of h^2/2 a.  Explicit midpoint (2 evaluations): <= 0.06 %.
 * free motion without friction, 10 s, energy from ``Arm.energy`` (T and V both ~55 J):
@@ -105,6 +107,16 @@ Euler (1 evaluation), explicit midpoint/Heun (2) and RK4 (4):
   symplectic for a configuration-dependent D in (q, dq) form); plain drift-kick-drift with the
   Coriolis term at the old dq (1 evaluation): 2-3 J; explicit midpoint: 0.005-0.009 J;
   RK4: 1e-6 J at 4x the cost.
+* open loop, 0.5 s with constant torque from a random state (|dq| reaching 28 rad/s) against
+  a tight RK45 of the RNEA model: state error 6e-4 (2e-5 relative), 1.5e-4 / 3.7e-5 with
+  substeps 2 / 4; 9e-6 with friction (slower motion).
+
+Speed (benchmarks/bench_plant.py, one thread on a shared 2-core Emerald Rapids VM, thread
+CPU time): plant_step 12-14 ns per lane-step at B = 8, 32, 256 when the machine is quiet
+(load ~1), 18-20 ns under load ~5 (elbow kind, friction on or off); forward_dynamics_kernel
+10-11 ns per lane; the generic basis ~1.4x.  A call costs ~7 ns besides the lanes; B = 8 is
+partly latency-bound (one chunk, one long dependency chain per call), wider calls overlap
+chunks.
 """
 import inspect
 
@@ -124,6 +136,7 @@ P_MAGIC = 300003.0
 P_VERSION = 1.0
 P_LEN = 112
 H_MAGIC, H_VERSION, H_LEN, H_KIND, H_FRICTION, H_NNZ, H_RESID = 0, 1, 2, 3, 4, 5, 6
+H_OFF_D, H_N_D, H_OFF_V, H_N_V, H_OFF_FC, H_OFF_FV = 7, 8, 9, 10, 11, 12
 KIND_GENERIC = 0.0
 KIND_ELBOW = 1.0
 P_D11 = 16                # 5 x 5
@@ -268,6 +281,8 @@ def plant_params(arm, friction=False, *, Fc=None, Fv=None, n_fit=512, n_check=25
         raise ValueError('plant_params: the model returned non-finite values')
     P = np.zeros(P_LEN)
     P[H_MAGIC], P[H_VERSION], P[H_LEN] = P_MAGIC, P_VERSION, P_LEN
+    P[H_OFF_D], P[H_N_D], P[H_OFF_V], P[H_N_V] = P_D11, P_V - P_D11, P_V, 27
+    P[H_OFF_FC], P[H_OFF_FV] = P_FC, P_FV
     dscale = np.abs(D).max()
     resid = 0.0
     nnz = 0
@@ -322,7 +337,8 @@ def check_params(P):
     """Raise ValueError unless P is a plant parameter array of this layout."""
     P = np.asarray(P)
     if (P.dtype != np.float64 or P.ndim != 1 or P.shape[0] != P_LEN or P[H_MAGIC] != P_MAGIC
-            or P[H_VERSION] != P_VERSION):
+            or P[H_VERSION] != P_VERSION or P[H_KIND] not in (KIND_GENERIC, KIND_ELBOW)
+            or tuple(P[H_OFF_D:H_OFF_FV + 1]) != (P_D11, P_V - P_D11, P_V, 27, P_FC, P_FV)):
         raise ValueError('P: not a plant_params() array (float64, length %d, magic %g)'
                          % (P_LEN, P_MAGIC))
     if not np.all(np.isfinite(P)):
