@@ -177,8 +177,8 @@ def evaluate_claims(data) -> List[Dict]:
                 u, p = ranksum_less(a, b)
                 claims.append({
                     'id': 'C4.%d' % (j + 1),
-                    'claim': 'Under friction, the MAE of joint %d is %.1f %% lower with TID-based '
-                             'controllers.' % (j + 1, quoted),
+                    'claim': 'Under friction, TID-based controllers lower the MAE of joint %d '
+                             '(paper: by %.1f %%).' % (j + 1, quoted),
                     'evidence': 'our median reduction %.1f %% (TID-based %s rad vs PID-based %s rad); '
                                 'one-sided rank-sum p=%.3g' % (red, _fmt(np.median(a), 6),
                                                                 _fmt(np.median(b), 6), p),
@@ -235,15 +235,16 @@ def table3(data):
 
 def table_tests(data):
     """J_ITAE and MAE per joint of the best gains in every test."""
-    header = ['test', 'controller', 'J_ITAE', 'MAE1 (rad)', 'MAE2 (rad)', 'MAE3 (rad)',
-              'RMS1 (N m)', 'RMS2 (N m)', 'RMS3 (N m)', 'diverged']
+    header = ['test', 'controller', 'cost (J_ITAE, or penalty if diverged)', 'J_ITAE', 'MAE1 (rad)',
+              'MAE2 (rad)', 'MAE3 (rad)', 'RMS1 (N m)', 'RMS2 (N m)', 'RMS3 (N m)', 'diverged']
     rows = []
     for test in TESTS:
         if test not in data.get('tests', {}):
             continue
         for c in _types(data):
             m = data['tests'][test][c]['metrics']
-            rows.append([test, c, m['itae']] + list(m['mae']) + list(m['rms']) + [bool(m.get('diverged', False))])
+            rows.append([test, c, m.get('cost', m['itae']), m['itae']] + list(m['mae']) + list(m['rms'])
+                        + [bool(m.get('diverged', False))])
     return header, rows
 
 
@@ -478,7 +479,8 @@ def build_report(data, out_dir) -> Dict[str, object]:
         ('Disturbance rejection (cf. Fig. 14)', ['tracking_disturbance.png'], []),
         ('Friction (cf. Figs. 15, 16)', ['tracking_friction.png'], []),
         ('Control torques (cf. Fig. 17) and Table 3: RMS torque', ['torques.png'], ['table3']),
-        ('All tests: J_ITAE, MAE and RMS of the best gains', ['mae_rms.png'], ['tests']),
+        ('All tests: J_ITAE, MAE and RMS of the best gains (a diverged episode\'s J_ITAE, MAE and RMS '
+         'cover only the part before it left the speed bound; its cost is the penalty)', ['mae_rms.png'], ['tests']),
     ]
     md = ['# fo-ros reproduction report', '', intro, '']
     ht = ['<!doctype html><html><head><meta charset="utf-8"><title>fo-ros reproduction report</title>',

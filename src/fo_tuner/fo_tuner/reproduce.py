@@ -153,6 +153,7 @@ def step_tests(args):
                 m['mae'] = list(g['mae'])
                 m['rms'] = list(g.get('rms', g.get('rms_torque')))
                 m['diverged'] = bool(g.get('diverged', False))
+                m['cost'] = float(g['cost'])
                 doc['parity'][test + '/' + ctype] = {
                     'itae_rel': _rel(m['itae'], engine_m['itae']), 'mae_rel': _rel(m['mae'], engine_m['mae'])}
                 doc['bags'][test + '/' + ctype] = str(Path(args.bags) / name)
