@@ -107,7 +107,7 @@ def _protocol(jobs):
     from fo_tuner import cli
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        rc = cli.main(["--out", os.path.join(d, "res"), "--jobs", str(jobs), "--quiet"])
+        rc = cli.main(["--out", os.path.join(d, "res"), "--jobs", str(jobs), "--quiet", "--no-ros"])
         wall = time.perf_counter() - t0
     return rc, wall
 

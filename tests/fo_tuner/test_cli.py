@@ -14,8 +14,9 @@ import pytest
 from fo_controllers.laws import candidate_bounds
 from fo_tuner import cli
 
+# --no-ros: these tests are of the engine-side CLI (the graph side: tests/ros/test_tune_graph.py)
 SMALL = ["--runs", "2", "--iterations", "3", "--population", "8", "--controllers", "PID,FOPTID",
-         "--duration", "1"]
+         "--duration", "1", "--no-ros"]
 FILES = ("results.json", "table1.csv", "runs.csv", "convergence.csv")
 
 
@@ -95,7 +96,7 @@ def test_end_to_end_writes_every_file(reference, capsys):
 
 def test_progress_bar_without_tty(tmp_path, capsys):
     out = tmp_path / "p"
-    assert cli.main(["--runs", "1", "--iterations", "4", "--population", "8", "--controllers",
+    assert cli.main(["--no-ros", "--runs", "1", "--iterations", "4", "--population", "8", "--controllers",
                      "PID", "--duration", "0.5", "--out", str(out), "--jobs", "1"]) == 0
     err = capsys.readouterr().err
     assert "PID run 0" in err and "[#####" in err and "best" in err and "\r" not in err
@@ -105,7 +106,7 @@ def test_seeds_are_deterministic_and_independent_of_the_selection(reference, tmp
     ref = _load(reference)["controllers"]
     # the same run alone (other types and runs not tuned) gives the same numbers
     out = tmp_path / "one"
-    assert cli.main(["--runs", "1", "--iterations", "3", "--population", "8", "--controllers",
+    assert cli.main(["--no-ros", "--runs", "1", "--iterations", "3", "--population", "8", "--controllers",
                      "PID", "--duration", "1", "--out", str(out), "--jobs", "1", "--quiet"]) == 0
     assert _load(out)["controllers"]["PID"]["runs"][0] == ref["PID"]["runs"][0]
     # another root seed gives other numbers

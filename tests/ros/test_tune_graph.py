@@ -1,4 +1,4 @@
-"""``fo-tune --evaluator graph --replay``: candidates evaluated through the live ROS 2 graph give
+"""``fo-tune`` (default: replay + progress topic) and ``fo-tune --evaluator graph``: candidates evaluated through the live ROS 2 graph give
 exactly the engine's tuning result; the best candidate is replayed and recorded; progress is
 published on /fo_tuner/progress (received here over DDS by another process)."""
 import json
@@ -46,9 +46,10 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path):
                           daemon=True)
     th.start()
     try:
-        engine = _tune(tmp_path / 'engine', [], env)
-        graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--replay', '--bags', str(tmp_path / 'bags')],
-                      env)
+        engine = _tune(tmp_path / 'engine', ['--no-ros'], env)
+        # the default: engine tuning with progress on /fo_tuner/progress and a recorded replay
+        default = _tune(tmp_path / 'default', ['--bags', str(tmp_path / 'bags0')], env)
+        graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--bags', str(tmp_path / 'bags')], env)
         time.sleep(0.5)
     finally:
         stop.set()
@@ -56,6 +57,9 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path):
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+    assert 'replay' not in engine
+    assert default['controllers']['PID']['best'] == engine['controllers']['PID']['best']
+    assert default['replay']['PID']['equals_engine']
     e, g = engine['controllers']['PID'], graph['controllers']['PID']
     assert g['best']['x'] == e['best']['x']
     assert g['best']['cost'] == e['best']['cost']

@@ -145,12 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--evaluator", choices=("engine", "graph"), default="engine",
                    help="evaluate candidates by the fast engine, or one by one through the live "
                         "ROS 2 graph in lockstep (bit-identical, far slower; implies --jobs 1)")
-    p.add_argument("--replay", action="store_true",
-                   help="replay the best candidate of each type through the ROS 2 graph and "
-                        "record it to <bags>/tune_<type>/")
-    p.add_argument("--bags", default="bags", help="folder of the --replay bags")
-    p.add_argument("--publish-progress", action="store_true",
-                   help="publish progress on /fo_tuner/progress (on with --evaluator graph)")
+    p.add_argument("--no-replay", dest="replay", action="store_false",
+                   help="do not replay the best candidate of each type through the ROS 2 graph "
+                        "(by default it is replayed in lockstep and recorded to <bags>/tune_<type>/)")
+    p.add_argument("--bags", default="bags", help="folder of the replay bags")
+    p.add_argument("--no-ros", action="store_true",
+                   help="engine only: no ROS 2 graph, no replay, no progress topic")
     return p
 
 
@@ -579,7 +579,10 @@ def main(argv=None) -> int:
     from . import results as res
     n_runs = len(settings["controllers"]) * settings["runs"]
     progress = Progress(n_runs, enabled=not args.quiet)
-    if args.publish_progress or args.evaluator == "graph":
+    if args.no_ros and args.evaluator == "graph":
+        sys.stderr.write("fo-tune: --evaluator graph needs the ROS 2 graph (drop --no-ros)\n")
+        return 2
+    if not args.no_ros:      # the /fo_tuner node: progress on /fo_tuner/progress
         progress = _ros_progress(progress)
     if not args.quiet:
         per = settings["population"] * (settings["iterations"] + 1)
@@ -597,7 +600,7 @@ def main(argv=None) -> int:
         return 2
     wall = time.perf_counter() - t0
     results = res.collect(settings, records, wall)
-    if args.replay:
+    if args.replay and not args.no_ros:
         results["replay"] = replay_best(settings, results, args.bags, quiet=args.quiet)
     res.write_outputs(out, results)
     sys.stdout.write(res.format_tables(results))

@@ -74,7 +74,8 @@ def step_tune(args):
 
     argv = ['--controllers', args.controllers, '--runs', str(args.runs), '--iterations', str(args.iterations),
             '--population', str(args.population), '--seed', str(args.seed), '--optimizer', args.optimizer,
-            '--out', str(Path(args.out) / 'tuning'), '--jobs', str(args.jobs)]
+            '--out', str(Path(args.out) / 'tuning'), '--jobs', str(args.jobs),
+            '--no-ros']   # the tests step replays the best gains through the graph itself
     if args.duration is not None:
         argv += ['--duration', str(args.duration)]
     if args.quiet:
