@@ -95,8 +95,8 @@ import math
 import numba
 import numpy as np
 from numba.core import compiler as _numba_compiler
-from numba.core import types as _numba_types
-from numba.extending import intrinsic as _intrinsic
+
+from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
 
 from .oustaloup import check_band, fractional_sections
 
@@ -334,21 +334,6 @@ class _NoAliasCompiler(_numba_compiler.Compiler):
 
 _PIPELINE = _NoAliasCompiler if hasattr(_numba_compiler.Flags, 'noalias') else _numba_compiler.Compiler
 _U1 = np.uint64(1)
-
-
-@_intrinsic
-def _prefer_512(typingctx):
-    """Ask LLVM for 512-bit vectors in the enclosing function (``"prefer-vector-width"="512"``;
-    by default LLVM uses 256-bit vectors on AVX-512 CPUs).  At B = 8 a lane loop is then one
-    zmm iteration (measured ~20 % faster for FOPTID/FOPID; neutral at B = 32).  A no-op where
-    AVX-512 is absent or if llvmlite refuses the attribute; per-lane arithmetic is unchanged."""
-    def codegen(context, builder, sig, args):
-        try:
-            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
-        except Exception:   # pragma: no cover - future llvmlite
-            pass
-        return context.get_dummy_value()
-    return _numba_types.none(), codegen
 
 
 @numba.njit(cache=True, error_model='numpy', pipeline_class=_PIPELINE)

@@ -30,7 +30,7 @@ import numba
 from numba.core import types
 from numba.extending import intrinsic
 
-__all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'SINCOS_MAX_ARG']
+__all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -115,3 +115,18 @@ def cos(x):
 def sign(x):
     """np.sign for a float: 1.0, -1.0, 0.0 (NaN for NaN); LLVM lowers it to selects."""
     return np.sign(x)
+
+
+@intrinsic
+def prefer_512(typingctx):
+    """Ask LLVM for 512-bit vectors in the enclosing njit function (string attribute
+    ``"prefer-vector-width"="512"``; by default LLVM uses 256-bit vectors on AVX-512 CPUs).
+    Call it first thing in a kernel. A no-op where AVX-512 is absent or if llvmlite refuses the
+    attribute; per-lane arithmetic is unchanged either way. (Used by the plant and control kernels.)"""
+    def codegen(context, builder, sig, args):
+        try:
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except Exception:   # pragma: no cover - future llvmlite
+            pass
+        return context.get_dummy_value()
+    return types.none(), codegen

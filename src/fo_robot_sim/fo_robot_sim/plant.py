@@ -125,7 +125,7 @@ import numba
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from .fastmath import fma, sincos, sign
+from .fastmath import fma, prefer_512 as _prefer_512, sincos, sign
 
 __all__ = ['plant_params', 'check_params', 'plant_step', 'forward_dynamics_kernel',
            'dynamics_terms_kernel', 'coriolis_jacobian_kernel', 'closed_form_terms', 'Plant',
@@ -347,20 +347,6 @@ def check_params(P):
 
 
 # ------------------------------------------------------------------------------ njit core
-@intrinsic
-def _prefer_512(typingctx):
-    """Ask LLVM for 512-bit vectors in the enclosing function (string attribute
-    ``"prefer-vector-width"="512"``; by default LLVM uses 256-bit vectors on AVX-512 CPUs).
-    A no-op where AVX-512 is absent or if llvmlite refuses the attribute."""
-    def codegen(context, builder, sig, args):
-        try:
-            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
-        except Exception:   # pragma: no cover - future llvmlite
-            pass
-        return context.get_dummy_value()
-    return types.none(), codegen
-
-
 @intrinsic
 def _stack_f64(typingctx, n):
     """Pointer to ``n`` (a literal int) float64 slots on the stack (entry-block alloca)."""
