@@ -88,9 +88,18 @@ def test_graph_matches_engine_and_bags_exist(job):
     assert len(tests['parity']) == len(TYPES) * len(TESTS)
     for key, p in tests['parity'].items():
         assert p['itae_rel'] < 1e-9 and p['mae_rel'] < 1e-9, (key, p)
+    from fo_robot_sim.bag import load_metadata
+    need = {'/joint_states', '/fo_reference/joint_reference', '/effort_controller/commands',
+            '/fo_disturbance/torque', '/fo_controller/tracking_error', '/fo_controller/parameter_changes',
+            '/parameter_events', '/fo_tuner/progress', '/clock'}
     for key, bag in tests['bags'].items():
         assert (Path(bag) / 'metadata.yaml').is_file(), key
         assert list(Path(bag).glob('*.mcap')), key
+        meta = load_metadata(bag)
+        info = meta.get('rosbag2_bagfile_information', meta)
+        counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+        missing = [t for t in need if counts.get(t, 0) == 0]
+        assert not missing, (key, missing, counts)
 
 
 def test_steps_alone_and_same_seed_same_numbers(job, tmp_path):

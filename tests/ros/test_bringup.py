@@ -95,8 +95,11 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path):
         if topic == '/joint_states':
             stamps.append(decode_stamp(bytes(data)))
             times.append(t)
+    # (/parameter_events is not required here: nothing changes a parameter in this run, and the
+    # nodes' start-up events can precede the recorder's subscription; the reproduce test checks
+    # that recorded parameter changes reach the bags)
     for topic in ('/joint_states', '/clock', '/fo_controller/command_stamped',
-                  '/fo_reference/joint_reference', '/parameter_events', '/fo_sim/status'):
+                  '/fo_reference/joint_reference', '/fo_sim/status'):
         assert counts.get(topic, 0) > 0, (topic, counts)
     s = np.array(sorted(stamps))
     assert s.size > 100 and np.all(np.diff(s) == 1_000_000)   # consecutive 1 ms sim steps
