@@ -274,7 +274,7 @@ def test_jacobian_dot_matches_finite_differences():
 
 def test_agrees_with_model_arm():
     """The shipped Arm (data/rx60.yaml) has the same geometry and the same frames."""
-    model = pytest.importorskip('fo_robot_sim.model')
+    from fo_robot_sim import model
     arm = model.Arm.rx60()
     np.testing.assert_allclose(arm.dh, RX60_DH, atol=1e-15)
     np.testing.assert_allclose(arm.tool, RX60_TOOL, atol=1e-15)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-pin = pytest.importorskip('pinocchio')
+import pinocchio as pin  # an independent rigid-body library (test dependency, never skipped)
 
 from fo_robot_sim import Arm  # noqa: E402
 from fo_robot_sim.model import DEFAULT_YAML, rx60_surrogate_links  # noqa: E402

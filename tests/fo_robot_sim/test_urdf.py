@@ -79,7 +79,7 @@ def _random_arm(seed):
 
 @pytest.mark.parametrize('which', ['rx60', 'random1', 'random2'])
 def test_urdf_dynamics_and_frames_in_pinocchio(arm, which):
-    pin = pytest.importorskip('pinocchio')
+    import pinocchio as pin
     a = arm if which == 'rx60' else _random_arm(int(which[-1]))
     model = pin.buildModelFromXML(a.urdf())
     model.gravity.linear = np.asarray(a.gravity)
