@@ -102,7 +102,11 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path):
                   '/fo_reference/joint_reference', '/fo_sim/status'):
         assert counts.get(topic, 0) > 0, (topic, counts)
     s = np.array(sorted(stamps))
-    assert s.size > 100 and np.all(np.diff(s) == 1_000_000)   # consecutive 1 ms sim steps
+    # consecutive 1 ms sim steps; the one documented repeat is the first state, re-sent when the
+    # first command takes over 1 s (a controller still loading its kernels on a cold machine)
+    u = np.unique(s)
+    assert u.size > 100 and u[0] == 0 and np.all(np.diff(u) == 1_000_000)
+    assert s.size - u.size <= 1 and np.all(s[:s.size - u.size + 1] == 0)
     assert np.array_equal(np.sort(np.array(times)), s)        # log time = sim time
 
 
@@ -119,9 +123,14 @@ def test_paced_mode_runs_at_the_real_time_factor(ros_domain, tmp_path):
     factor the loaded 2-core CI machine cannot follow, the commands arrive late and the stiff
     default gains make the arm diverge -- a missed deadline, not a bug -- so test at 1x.)"""
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    # soft PD gains: paced mode does not wait for the controller, and on a loaded 2-core machine
+    # commands can lag by several ms, which the stiff default gains do not tolerate
+    params = tmp_path / 'soft.yaml'
+    params.write_text('fo_controller:\n  ros__parameters:\n    controller_type: PID\n'
+                      '    Kp: [60.0, 60.0, 30.0]\n    Ki: [0.0, 0.0, 0.0]\n    Kd: [5.0, 5.0, 2.0]\n')
     r = subprocess.run([sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced',
                         '--real-time-factor', '1', '--duration', '2', '--no-disturbance-node',
-                        '--log-dir', str(tmp_path / 'logs')],
+                        '--params', str(params), '--log-dir', str(tmp_path / 'logs')],
                        env=env, capture_output=True, text=True, timeout=240)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
