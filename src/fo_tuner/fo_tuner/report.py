@@ -259,6 +259,15 @@ def _plt():
     return plt
 
 
+def _finish(plt, fig, path, suptitle=None, dpi=100):
+    """Common ending of every figure: optional overall title, tight layout, PNG, close."""
+    if suptitle:
+        fig.suptitle(suptitle)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def fig_convergence(data, path):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -274,9 +283,7 @@ def fig_convergence(data, path):
     ax.set_title('GWO-PSO convergence of J_ITAE (band: min..max over runs)')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(plt, fig, path, dpi=110)
 
 
 def fig_itae_bars(data, path):
@@ -300,9 +307,7 @@ def fig_itae_bars(data, path):
     ax.set_title('J_ITAE after tuning (cf. paper Fig. 10)')
     ax.legend()
     ax.grid(True, axis='y', alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(plt, fig, path, dpi=110)
 
 
 def _series(data, test):
@@ -335,10 +340,7 @@ def fig_joint_tracking(data, test, path):
     axes[0, 0].legend(fontsize=8, ncol=2)
     axes[0, 0].set_title('joint tracking')
     axes[0, 1].set_title('tracking error')
-    fig.suptitle('Joint tracking and error, %s' % TEST_TITLES[test])
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, path, 'Joint tracking and error, %s' % TEST_TITLES[test], dpi=100)
 
 
 def fig_task_space(data, test, path):
@@ -361,10 +363,7 @@ def fig_task_space(data, test, path):
         axes[k].set_aspect('equal', adjustable='datalim')
         axes[k].grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle('Wrist-centre path in task space, desired vs actual, %s' % TEST_TITLES[test])
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, path, 'Wrist-centre path in task space, desired vs actual, %s' % TEST_TITLES[test], dpi=100)
 
 
 def fig_torques(data, path):
@@ -384,10 +383,7 @@ def fig_torques(data, path):
         axes[0, k].set_title(TEST_TITLES[test])
         axes[2, k].set_xlabel('time (s)')
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle('Control torques of the tuned controllers (cf. paper Fig. 17)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, path, 'Control torques of the tuned controllers (cf. paper Fig. 17)', dpi=100)
 
 
 def fig_mae_rms(data, path):
@@ -409,10 +405,7 @@ def fig_mae_rms(data, path):
         axes[0, k].set_ylabel('MAE (rad)')
         axes[1, k].set_ylabel('RMS torque (N m)')
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle('MAE per joint and RMS control torque (cf. paper Figs. 13, 16)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, path, 'MAE per joint and RMS control torque (cf. paper Figs. 13, 16)', dpi=100)
 
 
 # ------------------------------------------------------------------------------------------------
