@@ -51,6 +51,10 @@ def test_1khz_joint_states_and_clock(sess):
     want = np.arange(2000, dtype=np.int64) * 1_000_000
     for stamps in (js, clk):
         got = np.array(stamps, dtype=np.int64)
+        # the simulator's one documented repeat: state 0 re-sent when the first command has not
+        # come within resend_timeout (a DDS discovery race at the start); nothing else repeats
+        if got.size == 2001 and got[0] == got[1] == 0:
+            got = got[1:]
         assert got.size == 2000, f'{got.size} messages'
         assert np.array_equal(got, want)              # exactly 1 ms apart, in order, none missing
     print(f"graph episode: {r['real_time_factor']:.2f}x real time")
