@@ -100,7 +100,11 @@ def test_channels_equal_fractional_operator():
     for vec, order in cases:
         u = run_law(ControlLaw('FOPTID', np.tile(vec, (3, 1))), e, de)
         y = FractionalOperator(order, DT).run(e)
-        np.testing.assert_allclose(u, y, rtol=1e-12, atol=1e-15)
+        # the law sums the sections in parallel form, the operator runs them as a cascade: the
+        # same transfer function; measured <= 9e-14 of the output's scale (the double integral,
+        # whose states grow like 1/(1 - c) for the poles near 1), allowed 1e-12
+        np.testing.assert_allclose(u, y, rtol=1e-12, atol=1e-12 * np.abs(y).max())
+        assert np.abs(u - y).max() > 0.0 or order == -2.0     # two realisations, not one
 
 
 def test_derivative_orders_one_and_two_use_the_measured_velocity():
@@ -114,7 +118,8 @@ def test_derivative_orders_one_and_two_use_the_measured_velocity():
     np.testing.assert_allclose(u2, 2.0 * dde, rtol=1e-13)
     # mu in (1, 2): s^(mu-1) of de
     u3 = run_law(ControlLaw('FOPID', np.tile([0, 0, 1.0, 1, 1.25], (3, 1))), e, de)
-    np.testing.assert_allclose(u3, FractionalOperator(0.25, DT).run(de), rtol=1e-12, atol=1e-15)
+    y3 = FractionalOperator(0.25, DT).run(de)       # parallel form vs cascade (see above)
+    np.testing.assert_allclose(u3, y3, rtol=1e-12, atol=1e-12 * np.abs(y3).max())
 
 
 def steady_phasor(t, y, w):
@@ -172,6 +177,24 @@ def test_batch_of_eight_equals_eight_single_lanes_bit_for_bit():
             np.testing.assert_array_equal(law1.state[..., 0], law8.state[..., b])
 
 
+@pytest.mark.parametrize('N', [5, 3])
+def test_fast_path_equals_general_path_bit_for_bit(N):
+    """B = 8 with N = 5 runs the unrolled fast path, B = 16 (two copies of the 8 lanes) the
+    general one; N = 3 runs the general path at both widths: same bits either way."""
+    T = 200
+    for ct in CONTROLLER_TYPES:
+        params = random_params(ct, 8)
+        e, de = signals(T, 8)
+        law8 = ControlLaw(ct, params, N=N)
+        law16 = ControlLaw(ct, np.concatenate([params, params]), N=N)
+        u8 = run_law(law8, e, de)
+        u16 = run_law(law16, np.concatenate([e, e], axis=1), np.concatenate([de, de], axis=1))
+        np.testing.assert_array_equal(u16[:, :8], u8)
+        np.testing.assert_array_equal(u16[:, 8:], u8)
+        np.testing.assert_array_equal(law16.state[..., :8], law8.state)
+        assert np.abs(u8).max() > 0
+
+
 def test_layouts_and_header():
     M = 11
     expect = {'PID': (0, 0, 0), 'FOPID': (M, 0, M), 'PTID': (0, M, 0), 'FOPTID': (M, M, M)}
@@ -179,12 +202,13 @@ def test_layouts_and_header():
         law = ControlLaw(ct, random_params(ct, 6))
         nI, nT, nD = expect[ct]
         nsec = nI + nT + nD
-        assert law.coef.shape == (3, 20 + 2 * nsec, 6) and law.state.shape == (3, 6 + nsec, 6)
+        assert law.coef.shape == (3, 23 + 2 * nsec, 6) and law.state.shape == (3, 6 + nsec, 6)
         for a in (law.coef, law.state):
             assert a.dtype == np.float64 and a.flags.c_contiguous
         h = law.coef[:, :10, :]
         assert np.all(h == h[0:1, :, 0:1])                         # uniform header
-        assert tuple(h[0, 1:8, 0]) == (20 + 2 * nsec, 6 + nsec, nI, nT, nD, 20, 6)
+        assert h[0, 0, 0] == 3                                     # layout version
+        assert tuple(h[0, 1:8, 0]) == (23 + 2 * nsec, 6 + nsec, nI, nT, nD, 23, 6)
         assert h[0, 8, 0] == DT and h[0, 9, 0] == CONTROLLER_TYPES.index(ct)
         assert law.state.shape == new_state(law.coef).shape
     # both parameter spellings give the same coefficients

@@ -14,7 +14,7 @@ import pytest
 import scipy.signal as ss
 
 from fo_controllers import oustaloup_zpk
-from fo_controllers.oustaloup import (cascade_response, check_band, discrete_sos,
+from fo_controllers.oustaloup import (cascade_response, check_band, discrete_sos, parallel_sections,
                                       fractional_sections, oustaloup_frequencies, split_order,
                                       tustin_sections)
 
@@ -177,3 +177,40 @@ def test_band_validation_with_dt():
             check_band(5, WB, WH, dt)
     with pytest.raises(ValueError, match=r'\[0, 1\)'):
         fractional_sections(1.0, 1e-3)
+
+
+@pytest.mark.parametrize('f', [1e-3, 0.25, 0.5, 0.9, 1.0 - 1.0 / 300])
+def test_parallel_form_equals_scipy_cascade_response(f):
+    """parallel_sections = the Tustin cascade as a partial-fraction sum: frequency response
+    against scipy's sosfreqz of discrete_sos, and time response against lfilter."""
+    dt = 1e-3
+    g, r0, c, r = parallel_sections(f, dt)
+    assert np.all(r < 0) or np.all(r > 0)              # interlaced zeros/poles: no cancellation
+    assert np.all(np.abs(c) < 1)                       # stable terms
+    w = np.logspace(-3, math.log10(math.pi / dt), 400) * dt      # rad/sample
+    zi = np.exp(-1j * w)
+    h_par = g * (r0 + (r[:, None] / (1.0 - c[:, None] * zi[None])).sum(axis=0))
+    _, h_ref = ss.sosfreqz(discrete_sos(f, dt), worN=w)
+    # both sides evaluate 1 - c e^-jw with c ~ 1 - 1e-5 at the lowest w: ~5 digits lost there
+    assert np.max(np.abs(h_par - h_ref) / np.abs(h_ref)) < 1e-10
+    x = np.random.default_rng(3).standard_normal(5000)
+    v = np.zeros_like(c)
+    y = np.empty_like(x)
+    for n in range(x.size):
+        v = c * v + x[n]
+        y[n] = g * (r0 * x[n] + np.dot(r, v))
+    y_ref = ss.sosfilt(discrete_sos(f, dt), x)
+    assert np.max(np.abs(y - y_ref)) < 1e-12 * np.max(np.abs(y_ref))
+
+
+def test_parallel_form_identity_and_arrays():
+    g, r0, c, r = parallel_sections(0.0, 1e-3)
+    assert (g, r0) == (1.0, 1.0) and not c.any() and not r.any()
+    f = np.array([0.0, 0.3, 0.7])
+    G, R0, C, Rk = parallel_sections(f, 1e-3, N=3)
+    assert G.shape == R0.shape == (3,) and C.shape == Rk.shape == (7, 3)
+    for i, fi in enumerate(f):
+        gi, r0i, ci, ri = parallel_sections(fi, 1e-3, N=3)
+        assert G[i] == gi and R0[i] == r0i
+        np.testing.assert_array_equal(C[:, i], ci)
+        np.testing.assert_array_equal(Rk[:, i], ri)

@@ -33,7 +33,18 @@ Integrator states, rectangular (as :class:`~fo_controllers.operator.FractionalOp
 All per-lane choices are float weights in ``coef``; the kernel has no per-lane branches.  The
 number of Oustaloup sections per channel is uniform across lanes and set by the controller type
 (``PID``: none at all, ``PTID``: tilt only, ``FOPID``: integral and derivative, ``FOPTID``: all
-three); a lane whose order happens to be an integer uses exact identity sections (d = a = 0).
+three); a lane whose order happens to be an integer uses exact identity terms (r0 = 1,
+c = r = 0).
+
+Realisation of s^f (f in (0, 1)): Oustaloup + Tustin (:mod:`fo_controllers.oustaloup`), the
+2N+1 first-order sections summed in parallel form (:func:`~fo_controllers.oustaloup.parallel_sections`)::
+
+    y = G (r0 x + sum_k r_k v_k),   v_k[n] = c_k v_k[n-1] + x[n]
+
+two fused multiply-adds per section (the cascade's transposed direct form II needs four
+operations, and the kernel is bound by floating-point throughput).  It is the same transfer
+function as the cascade (to ~2e-15 relative, tested), whose independent numpy/numba
+implementation in :class:`~fo_controllers.operator.FractionalOperator` the tests compare it with.
 
 Coefficient layout ``coef``: float64 ``(3, NC, B)``, lanes last, C-contiguous
 -------------------------------------------------------------------------------
@@ -59,32 +70,36 @@ Per-lane rows::
                               C_DV = 18  v_1  (on de)
                               C_DA = 19  v_2  (on the backward difference of de)
 
+    C_RI = 20  r0 of the integral channel (direct term of the parallel form; 1 if absent)
+    C_RT = 21  r0 of the tilt channel
+    C_RD = 22  r0 of the derivative channel
+
 (``G_x`` = Oustaloup/Tustin gain ``wh^f prod b0_k`` of that channel, 1 for f = 0.)  Then, from
-row ``C_SEC = 20``, two rows per section ``(d_k, a_k)``: the nI integral sections, then the nT
-tilt sections, then the nD derivative sections.  ``NC = 20 + 2 (nI + nT + nD)``.
+row ``C_SEC = 23``, two rows per section ``(c_k, r_k)``: the nI integral sections, then the nT
+tilt sections, then the nD derivative sections.  ``NC = 23 + 2 (nI + nT + nD)``.
 
 State layout ``state``: float64 ``(3, NS, B)``, lanes last, C-contiguous
 -------------------------------------------------------------------------
 ::
 
-    S_I1 = 0   I1            S_YT  = 3   tilt channel input (I1) of the last step
-    S_I2 = 1   I2            S_YD  = 4   derivative channel input of the last step
-    S_DP = 2   de[n-1]       S_ACC = 5   partial sum Kp e + Ki(..) + Kt(..) of the last step
-    S_SEC = 6.. one TDF-II state per section, same order as in coef.  NS = 6 + nI + nT + nD.
+    S_I1 = 0   I1            S_XI = 3   (integral channel input, then) partial sum
+    S_I2 = 1   I2                        Kp e + Ki(..) + Kt(..) of the last step
+    S_DP = 2   de[n-1]       S_XT = 4   tilt channel input (I1) of the last step
+                             S_XD = 5   derivative channel input of the last step
+    S_SEC = 6.. one state v_k per section, same order as in coef.  NS = 6 + nI + nT + nD.
 
-Rows S_YT, S_YD, S_ACC are the kernel's scratch: they carry no information into the next step.
+Rows S_XI, S_XT, S_XD are the kernel's scratch: they carry no information into the next step.
 Zero state = zero initial conditions.  ``LAYOUT_VERSION`` (header row 0) is bumped whenever this
 layout changes.
 
 Kernel notes
 ------------
-* The cascades run on ``u``: the integral channel's signal goes through its sections in
-  ``u[j]``, then ``u[j]`` is folded into ``S_ACC`` and reloaded with the next channel's input.
-  ``u`` therefore must not overlap ``e``, ``de``, ``coef`` or ``state``.
-* The kernel is compiled with ``noalias`` array arguments (:class:`_NoAliasCompiler`): otherwise
-  LLVM has to guard each lane loop with run-time overlap checks and runs B = 8 (the tuner's
-  chunk size) in scalar code, about 2x slower.  No fastmath: results are bit for bit the same for
-  any B, and equal to the plain numpy arithmetic of :mod:`fo_controllers.oustaloup`.
+* Two paths, bit for bit the same (:func:`control_step`): an unrolled fast path for B = 8 lanes
+  (the tuner's chunks) and the default N = 5, and a general one.  In the general path the
+  channel sums run in ``u``, so ``u`` must not overlap ``e``, ``de``, ``coef`` or ``state``.
+* Compiled with ``noalias`` array arguments and without NRT refcounting
+  (:data:`fo_robot_sim.fastmath.NOALIAS_PIPELINE`).  No fastmath: the only fused operations are
+  explicit ``fma`` calls, so results are bit for bit the same for any B.
 * Numba's on-disk cache of a *caller* (an engine that calls ``control_step``) does not notice
   edits to this file; such callers must key their cache on this file too.
 """
@@ -94,11 +109,12 @@ import math
 
 import numba
 import numpy as np
-from numba.core import compiler as _numba_compiler
 
+from fo_robot_sim.fastmath import NOALIAS_PIPELINE as _NOALIAS_PIPELINE
+from fo_robot_sim.fastmath import fma as _fma
 from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
 
-from .oustaloup import check_band, fractional_sections
+from .oustaloup import check_band, parallel_sections
 
 __all__ = [
     'CONTROLLER_TYPES', 'param_names', 'bounds', 'candidate_bounds', 'n_params',
@@ -119,16 +135,17 @@ _BOUNDS = {'Kp': (0.0, GAIN_MAX), 'Ki': (0.0, GAIN_MAX), 'Kd': (0.0, GAIN_MAX),
            'Kt': (0.0, GAIN_MAX), 'lam': (0.0, 2.0), 'mu': (0.0, 2.0), 'n': (1.0, 300.0)}
 N_JOINTS = 3
 
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 # header rows
 H_VERSION, H_NC, H_NS, H_NI, H_NT, H_ND, H_CSEC, H_SSEC, H_DT, H_TYPE = range(10)
 # per-lane rows
 C_KP, C_GI, C_GT, C_GD = 10, 11, 12, 13
 C_IE, C_I1, C_I2 = 14, 15, 16
 C_DE, C_DV, C_DA = 17, 18, 19
-C_SEC = 20
+C_RI, C_RT, C_RD = 20, 21, 22
+C_SEC = 23
 # state rows
-S_I1, S_I2, S_DP, S_YT, S_YD, S_ACC = range(6)
+S_I1, S_I2, S_DP, S_XI, S_XT, S_XD = range(6)
 S_SEC = 6
 
 
@@ -278,9 +295,9 @@ def pack_coef(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2, out=None):
     mD, fD = _split(mu)            # derivative: s^mu = s^mD s^fD, mD in {0, 1, 2}
     fT = 1.0 - 1.0 / n             # tilt: s^(-1/n) = s^-1 s^(1 - 1/n)
     fT = np.where(fT >= 1.0, 0.0, fT)
-    gI, dI, aI = fractional_sections(fI, dt, N, wb, wh)
-    gT, dT, aT = fractional_sections(fT, dt, N, wb, wh)
-    gD, dD, aD = fractional_sections(fD, dt, N, wb, wh)
+    gI, rI, cI, kI = parallel_sections(fI, dt, N, wb, wh)
+    gT, rT, cT, kT = parallel_sections(fT, dt, N, wb, wh)
+    gD, rD, cD, kD = parallel_sections(fD, dt, N, wb, wh)
 
     coef[:, H_VERSION, :] = LAYOUT_VERSION
     coef[:, H_NC, :] = NC
@@ -303,37 +320,150 @@ def pack_coef(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2, out=None):
     coef[:, C_DE, :] = (mD == 0.0)
     coef[:, C_DV, :] = (mD == 1.0)
     coef[:, C_DA, :] = (mD == 2.0)
+    coef[:, C_RI, :] = rI if nI else 1.0
+    coef[:, C_RT, :] = rT if nT else 1.0
+    coef[:, C_RD, :] = rD if nD else 1.0
     r = C_SEC
-    for cnt, d, a in ((nI, dI, aI), (nT, dT, aT), (nD, dD, aD)):
+    for cnt, c, k_ in ((nI, cI, kI), (nT, cT, kT), (nD, cD, kD)):
         for k in range(cnt):
-            coef[:, r, :] = d[k]
-            coef[:, r + 1, :] = a[k]
+            coef[:, r, :] = c[k]
+            coef[:, r + 1, :] = k_[k]
             r += 2
     return coef
 
 
 # ----------------------------------------------------------------------------- kernel
-class _NoAliasCompiler(_numba_compiler.Compiler):
-    """Numba's default pipeline with ``noalias`` on the kernel's array arguments.
-
-    Without it LLVM must assume that ``coef``, ``state`` and ``u`` may overlap, guards every lane
-    loop with run-time overlap checks and, for short loops (B < 16), falls back to scalar code;
-    with it the lane loops are vectorised at the tuner's B = 8 (FOPTID measured 146 -> 69 ns per
-    candidate-step in an A/B run, 2 shared vCPUs).  Contract
-    for callers: within one call, ``u`` must not overlap ``e``, ``de``, ``coef`` or ``state``,
-    and ``state`` must not overlap ``coef`` (``e`` and ``de`` are only read and may share
-    memory).  Arithmetic is unchanged (no fastmath): results are bit for bit those of the
-    default pipeline.
-    """
-
-    def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
-        flags = flags.copy()
-        flags.noalias = True
-        super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
-
-
-_PIPELINE = _NoAliasCompiler if hasattr(_numba_compiler.Flags, 'noalias') else _numba_compiler.Compiler
+# Kernel pipeline (fo_robot_sim.fastmath): ``noalias`` array arguments, so LLVM vectorises the
+# lane loops without run-time overlap checks, and no NRT refcounting (an atomic incref/decref
+# pair per array argument, ~70 ns a call).  Contract for callers: within one call, ``u`` must
+# not overlap ``e``, ``de``, ``coef`` or ``state``, and ``state`` must not overlap ``coef``
+# (``e`` and ``de`` are only read and may share memory).  No fastmath: the only fused operations
+# are the explicit ``fma`` calls, so results are bit for bit the same for any B and either path.
+_PIPELINE = _NOALIAS_PIPELINE
 _U1 = np.uint64(1)
+
+#: Sections per channel of the unrolled fast path (2N + 1 for the default N = 5).
+FAST_SECTIONS = 11
+#: Lanes of the fast path: exactly one 512-bit vector of float64.
+FAST_LANES = 8
+
+
+@numba.njit(inline='always')
+def _inputs(e, de, coef, state, j, b, dt):
+    """Integer parts of one lane (module doc): updates I1, I2, de[n-1]; returns the channel
+    inputs ``(x_I, x_T, x_D)``."""
+    x = e[j, b]
+    a1 = state[j, S_I1, b] + x * dt              # I1 = s^-1 e (rectangular)
+    a2 = state[j, S_I2, b] + a1 * dt             # I2 = s^-2 e
+    state[j, S_I1, b] = a1
+    state[j, S_I2, b] = a2
+    # integral input, s^(-lam) = s^m s^f with m = 0, -1, -2: one-hot weights on e, I1, I2
+    xI = coef[j, C_IE, b] * x + coef[j, C_I1, b] * a1 + coef[j, C_I2, b] * a2
+    v = de[j, b]
+    acc = (v - state[j, S_DP, b]) / dt           # backward difference of de (mu = 2)
+    state[j, S_DP, b] = v
+    # derivative input, s^mu = s^m s^f with m = 0, 1, 2: one-hot weights on e, de, dde
+    xD = coef[j, C_DE, b] * x + coef[j, C_DV, b] * v + coef[j, C_DA, b] * acc
+    return xI, a1, xD                            # tilt input I1: s^(-1/n) = s^-1 s^(1-1/n)
+
+
+@numba.njit(inline='always')
+def _terms_fast(x, y, coef, state, j, cr, sr, b):
+    """FAST_SECTIONS first-order terms of one channel on one lane, ``y`` starting at r0 x.
+    Literal trip count: LLVM unrolls it, so the lane loop around it is innermost."""
+    for k in range(FAST_SECTIONS):
+        kk = numba.uint64(k)
+        v = _fma(coef[j, cr + kk + kk, b], state[j, sr + kk, b], x)       # v = c v + x
+        state[j, sr + kk, b] = v
+        y = _fma(coef[j, cr + kk + kk + _U1, b], v, y)                   # y += r v
+    return y
+
+
+@numba.njit(inline='always')
+def _fast_pass(e, de, coef, state, u, hasI, hasT, hasD):
+    """:func:`control_step` in one lane loop, for B = FAST_LANES and channels of 0 or
+    FAST_SECTIONS sections; ``hasI/hasT/hasD`` are literals at every call site.
+
+    The operations of the general path in the same order (bit for bit the same outputs and
+    states), but each lane's channel signals stay in registers instead of passing through
+    ``u`` and the scratch rows.  The literal lane count makes every row distance a compile-time
+    constant, so LLVM vectorises the loop without run-time overlap checks (with B a run-time
+    value it gives up: too many checks)."""
+    dt = coef[0, H_DT, 0]
+    cI = numba.uint64(C_SEC)
+    sI = numba.uint64(S_SEC)
+    cT = cI + numba.uint64(2 * FAST_SECTIONS) if hasI else cI
+    sT = sI + numba.uint64(FAST_SECTIONS) if hasI else sI
+    cD = cT + numba.uint64(2 * FAST_SECTIONS) if hasT else cT
+    sD = sT + numba.uint64(FAST_SECTIONS) if hasT else sT
+    for j in range(3):
+        for b in range(FAST_LANES):
+            xI, xT, xD = _inputs(e, de, coef, state, j, b, dt)
+            yI = coef[j, C_RI, b] * xI
+            yT = coef[j, C_RT, b] * xT
+            yD = coef[j, C_RD, b] * xD
+            if hasI:
+                yI = _terms_fast(xI, yI, coef, state, j, cI, sI, b)
+            if hasT:
+                yT = _terms_fast(xT, yT, coef, state, j, cT, sT, b)
+            if hasD:
+                yD = _terms_fast(xD, yD, coef, state, j, cD, sD, b)
+            # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
+            acc = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * yI
+            acc = acc + coef[j, C_GT, b] * yT
+            state[j, S_XI, b] = acc
+            state[j, S_XT, b] = xT
+            state[j, S_XD, b] = xD
+            u[j, b] = acc + coef[j, C_GD, b] * yD
+
+
+@numba.njit(inline='always')
+def _general_pass(e, de, coef, state, u, nI, nT, nD):
+    """:func:`control_step` for any B and section counts: lane loops over a run-time B, the
+    channel inputs in the scratch rows, the channel sums in ``u``."""
+    B = e.shape[1]
+    cr = numba.uint64(coef[0, H_CSEC, 0])
+    sr = numba.uint64(coef[0, H_SSEC, 0])
+    dt = coef[0, H_DT, 0]
+    for j in range(3):
+        for b in range(B):
+            xI, xT, xD = _inputs(e, de, coef, state, j, b, dt)
+            state[j, S_XI, b] = xI
+            state[j, S_XT, b] = xT
+            state[j, S_XD, b] = xD
+            u[j, b] = coef[j, C_RI, b] * xI
+    # channel 0: integral s^fI, 1: tilt s^fT, 2: derivative s^fD; the channel sum runs in u
+    for ch in range(3):
+        cnt = nI if ch == 0 else (nT if ch == 1 else nD)
+        xr = numba.uint64(S_XI + ch)
+        for k in range(cnt):
+            ca = cr + _U1
+            for b in range(B):                   # v = c v + x;  y += r v  (three joints)
+                v0 = _fma(coef[0, cr, b], state[0, sr, b], state[0, xr, b])
+                v1 = _fma(coef[1, cr, b], state[1, sr, b], state[1, xr, b])
+                v2 = _fma(coef[2, cr, b], state[2, sr, b], state[2, xr, b])
+                state[0, sr, b] = v0
+                state[1, sr, b] = v1
+                state[2, sr, b] = v2
+                u[0, b] = _fma(coef[0, ca, b], v0, u[0, b])
+                u[1, b] = _fma(coef[1, ca, b], v1, u[1, b])
+                u[2, b] = _fma(coef[2, ca, b], v2, u[2, b])
+            cr = ca + _U1
+            sr = sr + _U1
+        # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
+        # (Eqs. 16-18 are special cases); then start the next channel's sum in u
+        for j in range(3):
+            if ch == 0:
+                for b in range(B):
+                    state[j, S_XI, b] = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * u[j, b]
+                    u[j, b] = coef[j, C_RT, b] * state[j, S_XT, b]
+            elif ch == 1:
+                for b in range(B):
+                    state[j, S_XI, b] = state[j, S_XI, b] + coef[j, C_GT, b] * u[j, b]
+                    u[j, b] = coef[j, C_RD, b] * state[j, S_XD, b]
+            else:
+                for b in range(B):
+                    u[j, b] = state[j, S_XI, b] + coef[j, C_GD, b] * u[j, b]
 
 
 @numba.njit(cache=True, error_model='numpy', pipeline_class=_PIPELINE)
@@ -341,76 +471,45 @@ def control_step(e, de, coef, state, u):
     """One controller step for all joints and lanes: ``u`` (3, B) from ``e``, ``de`` (3, B).
 
     ``e = q_ref - q``, ``de = dq_ref - dq``; ``coef`` (3, NC, B) from :func:`pack_coef`, ``state``
-    (3, NS, B) updated in place; ``u`` is written and also carries the channel signal through
-    the cascades, so it must not overlap the inputs (see :class:`_NoAliasCompiler`).
+    (3, NS, B) updated in place; ``u`` is written (and carries the channel sums in the general
+    path), so it must not overlap the inputs (see ``_PIPELINE``).
 
     Lanes last, lane loop innermost, no per-lane branches (only branches uniform over lanes:
-    section counts and the channel index), no allocation, no array views (no reference
-    counting).  Section counts, offsets and dt come from the coef header.  Each section loop
-    advances the same section of all three joints (three independent dependency chains per
-    iteration).  Row indices computed at run time are unsigned, so numba emits no
-    negative-index wrap-around and LLVM can hoist the address arithmetic and overlap checks;
-    512-bit vectors are requested (:func:`_prefer_512`).
+    section counts and the channel index), no allocation, no array views.  Section counts,
+    offsets and dt come from the coef header.  Two paths, bit for bit the same:
+
+    * fast (:func:`_fast_pass`): B = FAST_LANES = 8 (the tuner's chunks) and every channel of 0
+      or FAST_SECTIONS = 11 sections (the default N = 5): one vectorised lane loop per joint
+      with all signals in registers;
+    * general (:func:`_general_pass`): any B and N; each section loop advances the same section
+      of all three joints (three independent chains per iteration).
+
+    Row indices computed at run time are unsigned, so numba emits no negative-index wrap-around
+    and LLVM can hoist the address arithmetic; 512-bit vectors are requested
+    (:func:`_prefer_512`).
     """
     _prefer_512()
     B = e.shape[1]
     nI = int(coef[0, H_NI, 0])
     nT = int(coef[0, H_NT, 0])
     nD = int(coef[0, H_ND, 0])
-    cr = numba.uint64(coef[0, H_CSEC, 0])
-    sr = numba.uint64(coef[0, H_SSEC, 0])
-    dt = coef[0, H_DT, 0]
-    for j in range(3):
-        for b in range(B):
-            x = e[j, b]
-            a1 = state[j, S_I1, b] + x * dt              # I1 = s^-1 e (rectangular)
-            a2 = state[j, S_I2, b] + a1 * dt             # I2 = s^-2 e
-            state[j, S_I1, b] = a1
-            state[j, S_I2, b] = a2
-            state[j, S_YT, b] = a1                       # tilt input: s^(-1/n) = s^-1 s^(1-1/n)
-            # integral input, s^(-lam) = s^m s^f with m = 0, -1, -2: one-hot weights on e, I1, I2
-            u[j, b] = coef[j, C_IE, b] * x + coef[j, C_I1, b] * a1 + coef[j, C_I2, b] * a2
-            v = de[j, b]
-            acc = (v - state[j, S_DP, b]) / dt           # backward difference of de (mu = 2)
-            state[j, S_DP, b] = v
-            # derivative input, s^mu = s^m s^f with m = 0, 1, 2: one-hot weights on e, de, dde
-            state[j, S_YD, b] = (coef[j, C_DE, b] * x + coef[j, C_DV, b] * v
-                                 + coef[j, C_DA, b] * acc)
-    # channel 0: integral s^fI, 1: tilt s^fT, 2: derivative s^fD; the signal runs in u
-    for ch in range(3):
-        cnt = nI if ch == 0 else (nT if ch == 1 else nD)
-        for k in range(cnt):
-            # normalised TDF-II section: y = x + s; s = d x - a y
-            ca = cr + _U1
-            for b in range(B):
-                x0 = u[0, b]
-                x1 = u[1, b]
-                x2 = u[2, b]
-                y0 = x0 + state[0, sr, b]
-                y1 = x1 + state[1, sr, b]
-                y2 = x2 + state[2, sr, b]
-                state[0, sr, b] = coef[0, cr, b] * x0 - coef[0, ca, b] * y0
-                state[1, sr, b] = coef[1, cr, b] * x1 - coef[1, ca, b] * y1
-                state[2, sr, b] = coef[2, cr, b] * x2 - coef[2, ca, b] * y2
-                u[0, b] = y0
-                u[1, b] = y1
-                u[2, b] = y2
-            cr = ca + _U1
-            sr = sr + _U1
-        # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
-        # (Eqs. 16-18 are special cases); then load the next channel's input into u
-        for j in range(3):
-            if ch == 0:
-                for b in range(B):
-                    state[j, S_ACC, b] = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * u[j, b]
-                    u[j, b] = state[j, S_YT, b]
-            elif ch == 1:
-                for b in range(B):
-                    state[j, S_ACC, b] = state[j, S_ACC, b] + coef[j, C_GT, b] * u[j, b]
-                    u[j, b] = state[j, S_YD, b]
-            else:
-                for b in range(B):
-                    u[j, b] = state[j, S_ACC, b] + coef[j, C_GD, b] * u[j, b]
+    F = FAST_SECTIONS
+    # (one exit only, no early return: numba would keep refcount traffic on some paths)
+    fast = (B == FAST_LANES and de.shape[1] == FAST_LANES and coef.shape[2] == FAST_LANES
+            and state.shape[2] == FAST_LANES and u.shape[1] == FAST_LANES
+            and int(coef[0, H_CSEC, 0]) == C_SEC and int(coef[0, H_SSEC, 0]) == S_SEC
+            and (nI == 0 or nI == F) and (nT == 0 or nT == F) and nD == nI)
+    if fast:
+        if nI == F and nT == F:
+            _fast_pass(e, de, coef, state, u, True, True, True)       # FOPTID
+        elif nI == F:
+            _fast_pass(e, de, coef, state, u, True, False, True)      # FOPID
+        elif nT == F:
+            _fast_pass(e, de, coef, state, u, False, True, False)     # PTID
+        else:
+            _fast_pass(e, de, coef, state, u, False, False, False)    # PID
+    else:
+        _general_pass(e, de, coef, state, u, nI, nT, nD)
 
 
 # ----------------------------------------------------------------------------- wrapper

@@ -63,6 +63,7 @@ import numbers
 import numpy as np
 
 __all__ = [
+    'parallel_sections',
     'split_order',
     'oustaloup_frequencies',
     'oustaloup_zpk',
@@ -226,6 +227,52 @@ def fractional_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     if fa.ndim == 0:
         return float(gain), d, a
     return gain, d, a
+
+
+def parallel_sections(f, dt, N=5, wb=1e-2, wh=1e2):
+    """The discrete cascade of :func:`fractional_sections` as a sum of first-order terms.
+
+    Returns ``(gain, r0, c, r)`` with::
+
+        prod_k (1 + d_k z^-1)/(1 + a_k z^-1) = r0 + sum_k r_k / (1 - c_k z^-1),   c_k = -a_k
+
+    (the same ``gain``, so ``H(z) = gain (r0 + sum ...)``).  Run as ``v_k = x + c_k v_k``,
+    ``y = r0 x + sum r_k v_k`` it needs two fused multiply-adds per section instead of the
+    cascade's four operations, and its terms are independent (no chain through the sections).
+
+    The residues are computed from the corner frequencies, not from ``d`` and ``a``:
+    ``1 - a_k/a_i = 2C (wp_i - wp_k) / ((wp_k + C)(wp_i - C))`` with ``C = 2/dt``, and likewise
+    for the zeros, so closely spaced discrete poles near 1 (the band's low end: ``1 - c ~ 1e-5``)
+    cost no precision.  Oustaloup's zeros and poles interlace on the real axis, so all residues
+    have one sign and the sum does not cancel.  Where ``f == 0``: ``r0 = 1``, ``c = r = 0`` (an
+    exact identity, bit for bit).  ``f`` may be an array (shapes as in :func:`fractional_sections`).
+    """
+    gain = fractional_sections(f, dt, N, wb, wh)[0]
+    fa = np.asarray(f, dtype=np.float64)
+    N, wb, wh, dt = check_band(N, wb, wh, dt)
+    wz, wp = oustaloup_frequencies(fa, N, wb, wh)
+    _, d, a = tustin_sections(wz, wp, dt)           # unmasked (f = 0 masked below)
+    C = 2.0 / dt
+    M = wp.shape[0]
+    r0 = np.ones(fa.shape)
+    for k in range(M):
+        r0 = r0 * (d[k] / a[k])
+    c = -a
+    r = np.empty_like(wp)
+    for i in range(M):
+        ri = 2.0 * C / (wp[i] - C)
+        for k in range(M):
+            ri = ri * ((wp[i] - wz[k]) / (wz[k] + C))
+            if k != i:
+                ri = ri / ((wp[i] - wp[k]) / (wp[k] + C))
+        r[i] = ri
+    ident = fa == 0.0
+    r0 = np.where(ident, 1.0, r0)
+    c = np.where(ident, 0.0, c)
+    r = np.where(ident, 0.0, r)
+    if fa.ndim == 0:
+        return float(gain), float(r0), c, r
+    return gain, r0, c, r
 
 
 def discrete_sos(f, dt, N=5, wb=1e-2, wh=1e2):

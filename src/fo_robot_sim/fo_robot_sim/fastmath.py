@@ -27,10 +27,12 @@ register or alone (B = 1 and B = 8 agree bit for bit).
 """
 import numpy as np
 import numba
-from numba.core import types
+from numba.core import cgutils, types
+from numba.core import compiler as _numba_compiler
 from numba.extending import intrinsic
 
-__all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG']
+__all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG',
+           'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -130,3 +132,63 @@ def prefer_512(typingctx):
             pass
         return context.get_dummy_value()
     return types.none(), codegen
+
+
+# ----------------------------------------------------------------------------- pointers
+@intrinsic
+def stack_f64(typingctx, n):
+    """Pointer to ``n`` (a literal int) float64 slots on the stack (entry-block alloca)."""
+    if not isinstance(n, types.IntegerLiteral):
+        return None
+    size = n.literal_value
+
+    def codegen(context, builder, sig, args):
+        return cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
+    return types.CPointer(types.float64)(n), codegen
+
+
+@intrinsic
+def data_ptr(typingctx, arr):
+    """``arr.data`` as a float64 pointer.  The kernels check shapes and C-contiguity first,
+    then hand pointers and sizes to the ``*_ptr`` workers: with no array variables there,
+    numba keeps no NRT incref/decref pairs (atomics, ~80 ns a call) around the loops, and
+    ``p[i * B + l]`` is a plain contiguous access (``arr[i, c0 + l]`` is lowered with a
+    negative-index select that LLVM vectorises as gathers/scatters)."""
+    if not (isinstance(arr, types.Array) and arr.dtype == types.float64):
+        return None
+    sig = types.CPointer(types.float64)(arr)
+
+    def codegen(context, builder, sig, args):
+        return context.make_array(sig.args[0])(context, builder, args[0]).data
+    return sig, codegen
+
+
+
+# ----------------------------------------------------------------------------- pipelines
+class _NoAliasCompiler(_numba_compiler.Compiler):
+    """Numba's default pipeline with ``noalias`` array arguments and no NRT refcounting, for
+    per-step kernels that take arrays, allocate nothing and call no other jitted function that
+    does (numba compiles their callees with the same flags).
+
+    * ``noalias``: otherwise LLVM must assume that the arrays overlap, guards every lane loop
+      with run-time overlap checks and, for short loops, falls back to scalar code.  Contract
+      for callers: within one call, an array the kernel writes overlaps no other argument.
+    * no NRT: numba increfs every array argument on entry and decrefs it on exit, and its
+      pruning pass keeps the pairs in kernels with loops.  Each is an atomic (``lock xadd``)
+      that also drains the out-of-order window: about 70 ns per call of a five-array kernel,
+      paid every 1 ms step of every 8-lane chunk of the tuner.  Borrowing the arguments is safe
+      because such a kernel creates, keeps and returns no arrays.
+
+    Arithmetic is unchanged (no fastmath): results are bit for bit those of the default
+    pipeline."""
+
+    def __init__(self, typingctx, targetctx, library, args, return_type, flags, locals):
+        flags = flags.copy()
+        flags.nrt = False
+        flags.noalias = True
+        super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
+
+
+#: ``pipeline_class`` of the per-step kernels (numba's default where these flags are missing).
+NOALIAS_PIPELINE = (_NoAliasCompiler if all(hasattr(_numba_compiler.Flags, f) for f in ('nrt', 'noalias'))
+                    else _numba_compiler.Compiler)

@@ -122,12 +122,12 @@ import inspect
 
 import numpy as np
 import numba
-from numba.core import cgutils, types
-from numba.extending import intrinsic
 
-from .fastmath import fma, prefer_512 as _prefer_512, sincos, sign
 
-__all__ = ['plant_params', 'check_params', 'plant_step', 'forward_dynamics_kernel',
+from .fastmath import data_ptr as _data_ptr, fma, prefer_512 as _prefer_512, sincos, sign
+from .fastmath import stack_f64 as _stack_f64
+
+__all__ = ['plant_params', 'check_params', 'plant_step', 'plant_step_ptr', 'forward_dynamics_kernel',
            'dynamics_terms_kernel', 'coriolis_jacobian_kernel', 'closed_form_terms', 'Plant',
            'P_LEN', 'P_MAGIC', 'P_VERSION', 'KIND_GENERIC', 'KIND_ELBOW', 'LANES']
 
@@ -347,34 +347,6 @@ def check_params(P):
 
 
 # ------------------------------------------------------------------------------ njit core
-@intrinsic
-def _stack_f64(typingctx, n):
-    """Pointer to ``n`` (a literal int) float64 slots on the stack (entry-block alloca)."""
-    if not isinstance(n, types.IntegerLiteral):
-        return None
-    size = n.literal_value
-
-    def codegen(context, builder, sig, args):
-        return cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
-    return types.CPointer(types.float64)(n), codegen
-
-
-@intrinsic
-def _data_ptr(typingctx, arr):
-    """``arr.data`` as a float64 pointer.  The kernels check shapes and C-contiguity first,
-    then hand pointers and sizes to the ``*_ptr`` workers: with no array variables there,
-    numba keeps no NRT incref/decref pairs (atomics, ~80 ns a call) around the loops, and
-    ``p[i * B + l]`` is a plain contiguous access (``arr[i, c0 + l]`` is lowered with a
-    negative-index select that LLVM vectorises as gathers/scatters)."""
-    if not (isinstance(arr, types.Array) and arr.dtype == types.float64):
-        return None
-    sig = types.CPointer(types.float64)(arr)
-
-    def codegen(context, builder, sig, args):
-        return context.make_array(sig.args[0])(context, builder, args[0]).data
-    return sig, codegen
-
-
 @numba.njit(inline='always', error_model='numpy')
 def _row5(P, o, c, s, C, S, ms, tC, mtS):
     """z = P[o:o+5] . X(x), zp = P[o:o+5] . X'(x) with X' = (0, -s, c, -2S, 2C)."""
@@ -710,7 +682,10 @@ def forward_dynamics_kernel(q, dq, tau, P, ddq):
 
 
 @numba.njit(cache=True, error_model='numpy')
-def _plant_step_ptr(q, dq, tau, P, B, dt, substeps):
+def plant_step_ptr(q, dq, tau, P, B, dt, substeps):
+    """The worker of :func:`plant_step`, unchecked: float64 pointers to the (3, B) C-contiguous
+    rows of q, dq, tau and to P.  For compiled callers that checked their buffers once (the
+    tuner's engine, per 1 ms step: pointers carry no NRT refcount, arrays would)."""
     _prefer_512()
     h = dt / substeps
     S = numba.carray(_stack_f64(_S_SIZE), (9, LANES))
@@ -763,7 +738,7 @@ def plant_step(q, dq, tau, P, dt, substeps):
     if _bad_args(P, q, dq, tau) | (substeps < 1) or P[H_MAGIC] != P_MAGIC:
         raise ValueError('plant_step: q, dq, tau must be C-contiguous (3, B) float64 arrays, '
                          'P a plant_params() array and substeps >= 1')
-    _plant_step_ptr(_data_ptr(q), _data_ptr(dq), _data_ptr(tau), _data_ptr(P), B, dt,
+    plant_step_ptr(_data_ptr(q), _data_ptr(dq), _data_ptr(tau), _data_ptr(P), B, dt,
                     substeps)
 
 

@@ -46,7 +46,8 @@ from typing import Optional
 import numba
 import numpy as np
 from fo_controllers.laws import control_step
-from fo_robot_sim.plant import plant_step
+from fo_robot_sim.fastmath import data_ptr
+from fo_robot_sim.plant import check_params, plant_step, plant_step_ptr
 
 from . import metrics as _m
 
@@ -397,49 +398,60 @@ def _engine(coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dq
     B = coef.shape[2]
     nchunk = (B + lanes - 1) // lanes
     for c in numba.prange(nchunk):
-        _run_chunk(c * lanes, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
-                   substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+        if lanes == _L:
+            _run_chunk8(c * lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
+                        substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+        else:
+            _run_chunk(c * lanes, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
+                       substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+    """A chunk of any width ``lanes`` (see :func:`_chunk_body`)."""
+    _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
+                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _run_chunk8(b0, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
+                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+    """A chunk of exactly LANES = 8 lanes: the width is a literal, so every lane loop is one
+    512-bit vector and ``control_step`` takes its unrolled fast path."""
+    _chunk_body(b0, _L, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
+                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+
+
+# Groups of a chunk's work buffer wk (NG, 3, W): positions, velocities, errors, torques,
+# the metric sums (G_S0 .. G_S0 + NSUMS - 1) and one group of per-lane rows (alive, samples).
+G_Q, G_DQ, G_E, G_DE, G_U, G_TAU, G_S0 = 0, 1, 2, 3, 4, 5, 6
+G_LANE = G_S0 + _NSUMS
+NG = G_LANE + 1
+
+
+@numba.njit(inline="always")
+def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
+                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
     """Lanes b0 .. b0+W-1 of the swarm over the whole episode (see :func:`_engine`).
 
     The chunk copies its lanes into contiguous buffers (lanes past B are padded with copies of
-    lane B-1) and runs the whole time loop on them. The per-chunk vectors are flat (3*W,)
-    buffers, index j*W + l, handed to the kernels as (3, W) views: flat loops are what LLVM
-    vectorises here. W is a run-time value on purpose: a compile-time 8 lets LLVM fully unroll
-    the kernels' lane loops, which then stay scalar."""
+    lane B-1) and runs the whole time loop on them. All per-lane vectors of the chunk live in one
+    work buffer ``wk`` (NG, 3, W) (groups ``G_*``) and the kernels get (3, W) views of it: one
+    base pointer with constant row distances, so LLVM proves the lane loops free of overlaps
+    (separate allocations would need run-time checks, too many to vectorise)."""
     B = coef.shape[2]
     NC = coef.shape[1]
     NSt = state0.shape[1]
     N = qref.shape[0]
-    _L = lanes
-    M = 3 * _L
-    cf = np.empty((3, NC, _L))
-    st = np.empty((3, NSt, _L))
-    qf = np.empty(M)
-    dqf = np.empty(M)
-    ef = np.empty(M)
-    def_ = np.empty(M)
-    uf = np.zeros(M)
-    tauf = np.empty(M)
-    q = qf.reshape((3, _L))
-    dq = dqf.reshape((3, _L))
-    e = ef.reshape((3, _L))
-    de = def_.reshape((3, _L))
-    u = uf.reshape((3, _L))
-    tau = tauf.reshape((3, _L))
-    a0 = np.zeros(M)
-    a1 = np.zeros(M)
-    a2 = np.zeros(M)
-    a3 = np.zeros(M)
-    a4 = np.zeros(M)
-    alive = np.ones(_L)
-    nd = np.zeros(_L)
-    for l in range(_L):
-        src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
+    L = lanes
+    cf = np.empty((3, NC, L))
+    st = np.empty((3, NSt, L))
+    wk = np.zeros((NG, 3, L))
+    for l in range(L):
+        wk[G_LANE, 0, l] = 1.0
+    for l in range(L):
+        src = min(b0 + l, B - 1)
         fin = True
         for j in range(3):
             for m in range(NC):
@@ -450,77 +462,77 @@ def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt
                 v = state0[j, m, src]
                 st[j, m, l] = v
                 fin = fin and abs(v) < _INF
-            qf[j * _L + l] = q0[j]
-            dqf[j * _L + l] = dq0[j]
+            wk[G_Q, j, l] = q0[j]
+            wk[G_DQ, j, l] = dq0[j]
         if not fin:
-            alive[l] = 0.0
+            wk[G_LANE, 0, l] = 0.0
+    q = wk[G_Q]
+    dq = wk[G_DQ]
+    e = wk[G_E]
+    de = wk[G_DE]
+    u = wk[G_U]
+    pq, pdq, ptau, pP = data_ptr(q), data_ptr(dq), data_ptr(wk[G_TAU]), data_ptr(P)
+    l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
     for k in range(N):
         tk = tgrid[k]
         for j in range(3):
             qr = qref[k, j]
             dqr = dqref[k, j]
-            for l in range(_L):
-                i = j * _L + l
-                ef[i] = qr - qf[i]
-                def_[i] = dqr - dqf[i]
+            for l in range(L):
+                wk[G_E, j, l] = qr - wk[G_Q, j, l]
+                wk[G_DE, j, l] = dqr - wk[G_DQ, j, l]
         control_step(e, de, cf, st, u)
-        for l in range(_L):
-            okl = (abs(uf[l]) < _INF) & (abs(uf[_L + l]) < _INF) & (abs(uf[2 * _L + l]) < _INF)
-            a = alive[l] if okl else 0.0
-            alive[l] = a
-            nd[l] += a
-        for j in range(3):
-            o = j * _L
-            for l in range(_L):
-                i = o + l
-                ok = alive[l] > 0.0
-                ev = ef[i]
+        d0, d1, d2 = dist[k, 0], dist[k, 1], dist[k, 2]
+        for l in range(L):
+            u0 = wk[G_U, 0, l]
+            u1 = wk[G_U, 1, l]
+            u2 = wk[G_U, 2, l]
+            okl = (abs(u0) < _INF) & (abs(u1) < _INF) & (abs(u2) < _INF)
+            a = wk[G_LANE, 0, l] if okl else 0.0
+            wk[G_LANE, 0, l] = a
+            wk[G_LANE, 1, l] += a
+            ok = a > 0.0
+            for j in range(3):
+                ev = wk[G_E, j, l]
                 ae = abs(ev)
                 e2 = ev * ev
-                uu = uf[i]
-                a0[i] += (tk * ae) if ok else 0.0
-                a1[i] += ae if ok else 0.0
-                a2[i] += e2 if ok else 0.0
-                a3[i] += (tk * e2) if ok else 0.0
-                a4[i] += (uu * uu) if ok else 0.0
-        for j in range(3):
-            dk = dist[k, j]
-            for l in range(_L):
-                i = j * _L + l
-                tauf[i] = uf[i] + dk
+                uu = wk[G_U, j, l]
+                wk[G_S0, j, l] += (tk * ae) if ok else 0.0
+                wk[G_S0 + 1, j, l] += ae if ok else 0.0
+                wk[G_S0 + 2, j, l] += e2 if ok else 0.0
+                wk[G_S0 + 3, j, l] += (tk * e2) if ok else 0.0
+                wk[G_S0 + 4, j, l] += (uu * uu) if ok else 0.0
+            wk[G_TAU, 0, l] = u0 + d0
+            wk[G_TAU, 1, l] = u1 + d1
+            wk[G_TAU, 2, l] = u2 + d2
         if record:
             for j in range(3):
-                for l in range(_L):
+                for l in range(L):
                     b = b0 + l
                     if b < B:
-                        rec_q[k, j, b] = qf[j * _L + l]
-                        rec_dq[k, j, b] = dqf[j * _L + l]
-                        rec_u[k, j, b] = uf[j * _L + l]
-        plant_step(q, dq, tau, P, dt, substeps)
-        nalive = 0                        # an integer count: an FP sum would not vectorise
-        l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
-        for l in range(_L):
-            okl = ((abs(qf[l]) < _INF) & (abs(qf[_L + l]) < _INF) & (abs(qf[2 * _L + l]) < _INF)
-                   & (abs(dqf[l]) <= l0) & (abs(dqf[_L + l]) <= l1)
-                   & (abs(dqf[2 * _L + l]) <= l2))
-            a = alive[l] if okl else 0.0
-            alive[l] = a
+                        rec_q[k, j, b] = wk[G_Q, j, l]
+                        rec_dq[k, j, b] = wk[G_DQ, j, l]
+                        rec_u[k, j, b] = wk[G_U, j, l]
+        plant_step_ptr(pq, pdq, ptau, pP, L, dt, substeps)   # plant_step, checked once
+        nalive = 0
+        for l in range(L):
+            okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
+                   & (abs(wk[G_Q, 2, l]) < _INF)
+                   & (abs(wk[G_DQ, 0, l]) <= l0) & (abs(wk[G_DQ, 1, l]) <= l1)
+                   & (abs(wk[G_DQ, 2, l]) <= l2))
+            a = wk[G_LANE, 0, l] if okl else 0.0
+            wk[G_LANE, 0, l] = a
             nalive += 1 if a > 0.0 else 0
         if nalive == 0:
-            break                         # whole chunk diverged: nothing left to run
-    for l in range(_L):
+            break
+    for l in range(L):
         b = b0 + l
         if b < B:
             for j in range(3):
-                i = j * _L + l
-                sums_out[0, j, b] = a0[i]
-                sums_out[1, j, b] = a1[i]
-                sums_out[2, j, b] = a2[i]
-                sums_out[3, j, b] = a3[i]
-                sums_out[4, j, b] = a4[i]
-            nd_out[b] = nd[l]
-            alive_out[b] = alive[l]
-
+                for s in range(_NSUMS):
+                    sums_out[s, j, b] = wk[G_S0 + s, j, l]
+            nd_out[b] = wk[G_LANE, 1, l]
+            alive_out[b] = wk[G_LANE, 0, l]
 
 
 
@@ -556,7 +568,7 @@ def _engine_fn():
         try:
             cache = eng._cache
             stamp_file = os.path.join(cache._cache_path, "episode_engine.deps")
-            caches = (cache, _run_chunk._cache)
+            caches = (cache, _run_chunk._cache, _run_chunk8._cache)
             stamp = _deps_stamp()
             old = None
             if os.path.exists(stamp_file):
@@ -597,6 +609,9 @@ def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None):
         raise ValueError("lanes must be >= 1")
     coef = np.ascontiguousarray(coef, dtype=np.float64)
     state = np.ascontiguousarray(state, dtype=np.float64)
+    check_params(data.P)      # the engine calls the plant's unchecked worker
+    if int(data.spec.substeps) < 1:
+        raise ValueError("substeps must be >= 1")
     B = coef.shape[2]
     N = data.n_steps
     sums = np.zeros((_m.NSUMS, 3, B))
@@ -605,9 +620,11 @@ def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None):
     shape = (N, 3, B) if record else (1, 1, 1)
     rq, rdq, ru = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     if B > 0:
-        eng(coef, state, data.q0, data.dq0, data.qref, data.dqref, data.dist, data.t, data.P,
-            float(data.spec.dt), int(data.spec.substeps), data.dq_limit,
-            sums, nd, alive, rq, rdq, ru, bool(record), int(lanes))
+        # dynamic scheduling, one chunk at a time: chunks whose lanes all diverge end early
+        with numba.parallel_chunksize(1):
+            eng(coef, state, data.q0, data.dq0, data.qref, data.dqref, data.dist, data.t, data.P,
+                float(data.spec.dt), int(data.spec.substeps), data.dq_limit,
+                sums, nd, alive, rq, rdq, ru, bool(record), int(lanes))
     return sums, nd, alive, ((rq, rdq, ru) if record else None)
 
 
