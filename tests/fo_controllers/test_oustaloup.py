@@ -209,6 +209,7 @@ def test_parallel_form_identity_and_arrays():
     f = np.array([0.0, 0.3, 0.7])
     G, R0, C, Rk = parallel_sections(f, 1e-3, N=3)
     assert G.shape == R0.shape == (3,) and C.shape == Rk.shape == (7, 3)
+    np.testing.assert_array_equal(G, fractional_sections(f, 1e-3, N=3)[0])     # same gain
     for i, fi in enumerate(f):
         gi, r0i, ci, ri = parallel_sections(fi, 1e-3, N=3)
         assert G[i] == gi and R0[i] == r0i

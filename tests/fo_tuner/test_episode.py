@@ -65,7 +65,7 @@ def test_chunk_width_does_not_change_results():
         got = ep.evaluate_arrays(data, coef, state, lanes=w)
         for a, b in zip(got[:3], ref[:3]):
             np.testing.assert_array_equal(a, b)
-    assert ep.chunk_lanes(30, 2) == 16 and ep.chunk_lanes(30, 1) == 32 and ep.chunk_lanes(1, 2) == 8
+    assert ep.chunk_lanes(30, 2) == ep.chunk_lanes(30, 1) == ep.chunk_lanes(1, 2) == ep.LANES == 8
 
 
 def test_recorded_series_reproduce_the_metrics():

@@ -247,25 +247,29 @@ def parallel_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     have one sign and the sum does not cancel.  Where ``f == 0``: ``r0 = 1``, ``c = r = 0`` (an
     exact identity, bit for bit).  ``f`` may be an array (shapes as in :func:`fractional_sections`).
     """
-    gain = fractional_sections(f, dt, N, wb, wh)[0]
     fa = np.asarray(f, dtype=np.float64)
+    if not np.all(np.isfinite(fa)) or np.any(fa < 0.0) or np.any(fa >= 1.0):
+        raise ValueError(f'fractional part f must lie in [0, 1), got {f!r}')
     N, wb, wh, dt = check_band(N, wb, wh, dt)
     wz, wp = oustaloup_frequencies(fa, N, wb, wh)
-    _, d, a = tustin_sections(wz, wp, dt)           # unmasked (f = 0 masked below)
+    b0, d, a = tustin_sections(wz, wp, dt)          # unmasked (f = 0 masked below)
+    gain = wh ** fa
+    for k in range(b0.shape[0]):          # as fractional_sections: the same gain bit for bit
+        gain = gain * b0[k]
     C = 2.0 / dt
     M = wp.shape[0]
     r0 = np.ones(fa.shape)
     for k in range(M):
         r0 = r0 * (d[k] / a[k])
     c = -a
-    r = np.empty_like(wp)
-    for i in range(M):
-        ri = 2.0 * C / (wp[i] - C)
-        for k in range(M):
-            ri = ri * ((wp[i] - wz[k]) / (wz[k] + C))
-            if k != i:
-                ri = ri / ((wp[i] - wp[k]) / (wp[k] + C))
-        r[i] = ri
+    # r_i for all i at once, k in a fixed order (identical for scalars and arrays); the k = i
+    # factor of the pole product is replaced by an exact 1
+    r = 2.0 * C / (wp - C)
+    diag = np.eye(M, dtype=bool).reshape((M, M) + (1,) * fa.ndim)
+    for k in range(M):
+        r = r * ((wp - wz[k]) / (wz[k] + C))
+        r = r / np.where(diag[k], 1.0, (wp - wp[k]) / (wp[k] + C))
+    gain = np.where(fa == 0.0, 1.0, gain)
     ident = fa == 0.0
     r0 = np.where(ident, 1.0, r0)
     c = np.where(ident, 0.0, c)

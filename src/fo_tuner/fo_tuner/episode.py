@@ -24,10 +24,13 @@ Both paths run the very same njit kernels on lanes-last buffers, so they agree b
 * :func:`run_episode`: a Python loop over time calling ``control_step`` and ``plant_step`` once per
   step for the whole batch (any B), metrics accumulated with numpy in the same order;
 * :func:`evaluate`: one njit call (``parallel=True``) for a whole swarm; ``prange`` over chunks of
-  W candidates (W a multiple of ``LANES = 8``, by default 8..32 from :func:`chunk_lanes`; a
+  W candidates (by default W = ``LANES = 8`` from :func:`chunk_lanes`; any W >= 1 as a
   run-time argument); each chunk copies its coefficients, controller state and plant state into
-  contiguous ``(..., W)`` buffers and runs the full time loop on them. One compiled signature
-  serves every controller type and chunk width (the arrays differ only in size), ``cache=True``.
+  contiguous ``(..., W)`` buffers and runs the full time loop on them. W = 8 runs a copy of the
+  chunk loop specialised to that literal width (each lane loop one 512-bit vector, and
+  ``control_step`` takes its unrolled fast path); other widths the general copy. One compiled
+  signature serves every controller type and chunk width (the arrays differ only in size),
+  ``cache=True``; chunks are scheduled dynamically (``numba.parallel_chunksize(1)``).
   Lanes are independent: a candidate's bits depend neither on B, W, nor its batch-mates.
 
 Threads: ``evaluate`` uses numba's thread pool; call ``numba.set_num_threads`` (the tuner CLI does
@@ -55,14 +58,12 @@ __all__ = [
     "LANES", "EpisodeSpec", "EpisodeData", "EpisodeResult", "episode_data",
     "validate_params", "controller_arrays", "run_episode", "evaluate", "evaluate_arrays",
     "make_objective", "default_speed_limits", "warmup", "engine_cached", "chunk_lanes",
-    "result_from_sums", "MAX_LANES",
+    "result_from_sums",
 ]
 
 #: Granule of the engine's chunk width (8 doubles = one AVX-512 register): chunks hold a
 #: multiple of LANES candidates.
 LANES = 8
-#: Widest chunk the default policy picks (see :func:`chunk_lanes`).
-MAX_LANES = 32
 
 #: Nominal joint speed limits of the RX-60 (spec §1), used when the Arm does not expose them.
 RX60_SPEED_LIMITS = np.deg2rad([287.0, 287.0, 319.0])
@@ -588,14 +589,12 @@ def _engine_fn():
 
 
 def chunk_lanes(B, threads=None) -> int:
-    """Default chunk width for a batch of B: B split over the numba threads, rounded up to a
-    multiple of LANES, within [LANES, MAX_LANES]. (Measured: LLVM vectorises the kernels' lane
-    loops only from trip counts of about 16; 16-32 lanes per chunk run 20-50 % faster than 8.)
+    """Default chunk width: LANES = 8 for any batch. An 8-lane chunk is one 512-bit vector per
+    lane loop, its whole state (FOPTID: ~24 KB) stays in L1, and it is the width of the
+    control kernel's unrolled fast path; the threads take chunks one at a time. (Measured,
+    ``benchmarks/bench_engine.py --lanes 8,16,32``: FOPTID 2,400 / 850 / 990 episodes/s.)
     Results do not depend on it."""
-    threads = numba.get_num_threads() if threads is None else int(threads)
-    per = -(-int(B) // max(1, threads))
-    w = -(-per // LANES) * LANES
-    return int(min(MAX_LANES, max(LANES, w)))
+    return LANES
 
 
 def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None):
