@@ -685,38 +685,31 @@ def forward_dynamics_kernel(q, dq, tau, P, ddq):
 def plant_step_ptr(q, dq, tau, P, B, dt, substeps):
     """The worker of :func:`plant_step`, unchecked: float64 pointers to the (3, B) C-contiguous
     rows of q, dq, tau and to P.  For compiled callers that checked their buffers once (the
-    tuner's engine, per 1 ms step: pointers carry no NRT refcount, arrays would)."""
+    tuner's engine, per 1 ms step: pointers carry no NRT refcount, arrays would).
+
+    One 8-lane chunk and one substep (the engine's case) run without any loop around the lane
+    loop: otherwise LLVM hoists ~100 broadcasts of P out of the (here one-trip) loops and
+    spills them, ~200 instructions a call; without a loop it folds them into the arithmetic as
+    broadcast memory operands.  Same operations either way."""
     _prefer_512()
     h = dt / substeps
     S = numba.carray(_stack_f64(_S_SIZE), (9, LANES))
     R = numba.carray(_stack_f64(_R_SIZE), (6, LANES))
     elbow = P[H_KIND] == KIND_ELBOW
+    if B == LANES and substeps == 1:
+        _load_chunk(S, q, dq, tau, LANES, 0, LANES)
+        _substep(P, S, R, h, elbow)
+        for i in range(3):
+            for l in range(LANES):
+                q[i * LANES + l] = R[i, l]
+            for l in range(LANES):
+                dq[i * LANES + l] = R[3 + i, l]
+        return
     for c0 in range(0, B, LANES):
         n = min(LANES, B - c0)
         _load_chunk(S, q, dq, tau, B, c0, n)
         for _ in range(substeps):
-            if elbow:
-                for l in range(LANES):
-                    x1, x2, x3, v1, v2, v3 = _step_lane(
-                        P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
-                        S[6, l], S[7, l], S[8, l], h, KIND_ELBOW)
-                    R[0, l] = x1
-                    R[1, l] = x2
-                    R[2, l] = x3
-                    R[3, l] = v1
-                    R[4, l] = v2
-                    R[5, l] = v3
-            else:
-                for l in range(LANES):
-                    x1, x2, x3, v1, v2, v3 = _step_lane(
-                        P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
-                        S[6, l], S[7, l], S[8, l], h, KIND_GENERIC)
-                    R[0, l] = x1
-                    R[1, l] = x2
-                    R[2, l] = x3
-                    R[3, l] = v1
-                    R[4, l] = v2
-                    R[5, l] = v3
+            _substep(P, S, R, h, elbow)
             for i in range(6):
                 for l in range(LANES):
                     S[i, l] = R[i, l]
@@ -726,6 +719,33 @@ def plant_step_ptr(q, dq, tau, P, B, dt, substeps):
                 q[o + l] = S[i, l]
             for l in range(n):
                 dq[o + l] = S[3 + i, l]
+
+
+@numba.njit(inline='always', error_model='numpy')
+def _substep(P, S, R, h, elbow):
+    """One substep of the LANES lanes in S (q, dq, tau rows) into R (q, dq rows)."""
+    if elbow:
+        for l in range(LANES):
+            x1, x2, x3, v1, v2, v3 = _step_lane(
+                P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
+                S[6, l], S[7, l], S[8, l], h, KIND_ELBOW)
+            R[0, l] = x1
+            R[1, l] = x2
+            R[2, l] = x3
+            R[3, l] = v1
+            R[4, l] = v2
+            R[5, l] = v3
+    else:
+        for l in range(LANES):
+            x1, x2, x3, v1, v2, v3 = _step_lane(
+                P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
+                S[6, l], S[7, l], S[8, l], h, KIND_GENERIC)
+            R[0, l] = x1
+            R[1, l] = x2
+            R[2, l] = x3
+            R[3, l] = v1
+            R[4, l] = v2
+            R[5, l] = v3
 
 
 @numba.njit(cache=True, error_model='numpy')
