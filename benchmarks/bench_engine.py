@@ -9,7 +9,8 @@ Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) o
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
 tuning's swarm) over the full tuning episode (circle, 12 s at 1 ms = 12,000 steps), numba
 threads = ``--threads`` (default: all cores). Episodes/s = batch / wall time (best of
-``--repeat``); ``--lanes 8,16,32`` sweeps the chunk width.
+``--repeat``); ``--lanes 8,16,32`` sweeps the chunk width. The "10 s" column runs the same swarm
+on the first 10 s of the episode (the issue states its 3,000/s target for 10 s episodes).
 
 solve_ivp reference (per candidate, no numba in the loop): the same discrete controller
 (``ControlLaw.step``, batch of one) every 1 ms, and per step one ``scipy.integrate.solve_ivp``
@@ -43,9 +44,9 @@ def _swarm(ctype, batch, seed=0):
     return np.clip(g * rng.uniform(0.8, 1.2, (batch, g.size)), lo, hi)
 
 
-def _engine_rate(ctype, batch, repeat, seed=0, lanes=None):
+def _engine_rate(ctype, batch, repeat, seed=0, lanes=None, duration=None):
     from fo_tuner.episode import EpisodeSpec, controller_arrays, episode_data, evaluate_arrays
-    spec = EpisodeSpec()
+    spec = EpisodeSpec(duration=duration)
     data = episode_data(spec)
     X = _swarm(ctype, batch, seed)
     coef, state = controller_arrays(spec, ctype, X)
@@ -150,16 +151,19 @@ def main(argv=None):
     print(f"\nepisode: circle, 12 s at 1 ms; engine batch {a.batch} candidates near the default gains; "
           f"solve_ivp: per-step RK45 with the torque held, on {a.ivp_seconds:g} s scaled to 12 s")
     print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
-          f"{'solve_ivp eps/s':>16} {'ratio':>10} {'ITAE ivp / engine (window)':>28}")
+          f"{'10 s eps/s':>11} {'solve_ivp eps/s':>16} {'ratio':>10} "
+          f"{'ITAE ivp / engine (window)':>28}")
     for c in types:
         rate, rate_cpu, n, div = _engine_rate(c, a.batch, a.repeat)
+        # the issue's target is stated for 10 s episodes: the same swarm on the first 10 s
+        rate10 = _engine_rate(c, a.batch, a.repeat, duration=10.0)[0]
         if a.no_ivp:
-            print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d}")
+            print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {rate10:11.0f}")
             continue
         g = np.asarray(DEFAULT_GAINS[c], dtype=np.float64).reshape(-1)
         ivp, itae_ivp, itae_eng = _ivp_rate(c, a.ivp_seconds, g)
-        print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {ivp:16.4f} {rate / ivp:10.3g} "
-              f"{itae_ivp:13.6g} / {itae_eng:<13.6g}")
+        print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {rate10:11.0f} {ivp:16.4f} "
+              f"{rate / ivp:10.3g} {itae_ivp:13.6g} / {itae_eng:<13.6g}")
         sys.stdout.flush()
     if a.protocol:
         rc, wall = _protocol(a.jobs)

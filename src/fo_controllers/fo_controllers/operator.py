@@ -13,8 +13,10 @@
    :mod:`fo_controllers.oustaloup`); skipped when ``f == 0``;
 3. the gain ``wh^f prod b0_k``.
 
-These are the same conventions (and the same arithmetic) the control laws of
-:mod:`fo_controllers.laws` use: integral channel = rectangular integrators then ``s^f``.
+These are the same conventions the control laws of :mod:`fo_controllers.laws` use (integral
+channel = rectangular integrators then ``s^f``); the laws sum the same sections in parallel form
+(:func:`~fo_controllers.oustaloup.parallel_sections`), this operator runs them as the cascade:
+two realisations of one transfer function, which the tests compare.
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ def _operator_run(x, ist, sst, d, a, gain, m, dt, out):
     """Run ``x`` (T, L) through the operator, lanes last; ``ist`` (|m|, L) integer-part states,
     ``sst`` (M, L) cascade states, both updated in place; ``out`` (T, L).  The branches on ``m``
     and ``M`` are the same for every lane.  Same arithmetic as
-    :func:`fo_controllers.oustaloup.cascade_step` and the control kernel (no FMA, no fastmath).
+    :func:`fo_controllers.oustaloup.cascade_step` (no FMA, no fastmath).
     """
     T = x.shape[0]
     L = x.shape[1]

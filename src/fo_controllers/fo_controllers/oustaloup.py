@@ -32,7 +32,8 @@ satisfies ``|a_k| < 1``: the discrete sections are stable and minimum phase.  Wi
 Nyquist rate is pi/dt ~ 3142 rad/s, so the band (<= 100 rad/s) sits far below it and the
 frequency warping ``(2/dt) tan(w dt/2)`` is < 0.1 % at wh.  The ``b0_k`` are folded into one
 gain ``G = K prod b0_k``; the normalised sections are run as a cascade in transposed direct form
-II with one state per section (see :func:`cascade_step`)::
+II with one state per section (see :func:`cascade_step`; the control laws use the equivalent
+parallel form of :func:`parallel_sections`)::
 
     y   = x + s_k
     s_k = d_k x - a_k y          (then x <- y for the next section)
@@ -206,10 +207,9 @@ def fractional_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     ``d``, ``a``: arrays of 2N+1 normalised TDF-II section coefficients (see module doc), ``gain
     = wh^f prod b0_k``.  ``f`` may be an array (shape S): then ``gain`` has shape S and ``d``,
     ``a`` shape ``(2N+1, *S)``.  Where ``f == 0`` the sections are exact identities (d = a = 0)
-    and the gain is exactly 1, so callers that need a uniform section count across lanes (the
-    control kernel) can use them unchanged.  One implementation serves the scalar
-    :class:`~fo_controllers.operator.FractionalOperator` and the vectorised coefficient packing
-    of :mod:`fo_controllers.laws`, so both give the same numbers bit for bit.
+    and the gain is exactly 1, so callers that need a uniform section count across lanes can
+    use them unchanged.  It serves the :class:`~fo_controllers.operator.FractionalOperator`;
+    :func:`parallel_sections` (the control laws) computes the same gain bit for bit.
     """
     fa = np.asarray(f, dtype=np.float64)
     if not np.all(np.isfinite(fa)) or np.any(fa < 0.0) or np.any(fa >= 1.0):
@@ -301,8 +301,8 @@ def cascade_step(x, s, d, a):
 
     ``x``: input samples (array, any shape S), ``s``: states (M, *S), ``d``, ``a``: (M,) or
     broadcastable to (M, *S).  Returns the cascade output (gain not applied).  Arithmetic (one
-    add, two multiplies, one subtract per section, no FMA) matches the njit kernel in
-    :mod:`fo_controllers.laws` bit for bit.
+    add, two multiplies, one subtract per section, no FMA) matches the njit kernel of
+    :class:`~fo_controllers.operator.FractionalOperator` bit for bit.
     """
     y = x
     for k in range(s.shape[0]):
