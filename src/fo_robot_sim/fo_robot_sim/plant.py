@@ -725,27 +725,25 @@ def plant_step_ptr(q, dq, tau, P, B, dt, substeps):
 def _substep(P, S, R, h, elbow):
     """One substep of the LANES lanes in S (q, dq, tau rows) into R (q, dq rows)."""
     if elbow:
-        for l in range(LANES):
-            x1, x2, x3, v1, v2, v3 = _step_lane(
-                P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
-                S[6, l], S[7, l], S[8, l], h, KIND_ELBOW)
-            R[0, l] = x1
-            R[1, l] = x2
-            R[2, l] = x3
-            R[3, l] = v1
-            R[4, l] = v2
-            R[5, l] = v3
+        _substep_kind(P, S, R, h, KIND_ELBOW)
     else:
-        for l in range(LANES):
-            x1, x2, x3, v1, v2, v3 = _step_lane(
-                P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
-                S[6, l], S[7, l], S[8, l], h, KIND_GENERIC)
-            R[0, l] = x1
-            R[1, l] = x2
-            R[2, l] = x3
-            R[3, l] = v1
-            R[4, l] = v2
-            R[5, l] = v3
+        _substep_kind(P, S, R, h, KIND_GENERIC)
+
+
+@numba.njit(inline='always', error_model='numpy')
+def _substep_kind(P, S, R, h, kind):
+    """:func:`_substep` for one geometry kind, a constant at both call sites (so the lane loop
+    has no branch on it)."""
+    for l in range(LANES):
+        x1, x2, x3, v1, v2, v3 = _step_lane(
+            P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
+            S[6, l], S[7, l], S[8, l], h, kind)
+        R[0, l] = x1
+        R[1, l] = x2
+        R[2, l] = x3
+        R[3, l] = v1
+        R[4, l] = v2
+        R[5, l] = v3
 
 
 @numba.njit(cache=True, error_model='numpy')
