@@ -295,9 +295,10 @@ def pack_coef(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2, out=None):
     mD, fD = _split(mu)            # derivative: s^mu = s^mD s^fD, mD in {0, 1, 2}
     fT = 1.0 - 1.0 / n             # tilt: s^(-1/n) = s^-1 s^(1 - 1/n)
     fT = np.where(fT >= 1.0, 0.0, fT)
-    gI, rI, cI, kI = parallel_sections(fI, dt, N, wb, wh)
-    gT, rT, cT, kT = parallel_sections(fT, dt, N, wb, wh)
-    gD, rD, cD, kD = parallel_sections(fD, dt, N, wb, wh)
+    none = (1.0, 1.0, None, None)              # a channel without sections: gain 1, r0 = 1
+    gI, rI, cI, kI = parallel_sections(fI, dt, N, wb, wh) if nI else none
+    gT, rT, cT, kT = parallel_sections(fT, dt, N, wb, wh) if nT else none
+    gD, rD, cD, kD = parallel_sections(fD, dt, N, wb, wh) if nD else none
 
     coef[:, H_VERSION, :] = LAYOUT_VERSION
     coef[:, H_NC, :] = NC
