@@ -45,33 +45,50 @@ class CheckpointMismatch(RuntimeError):
     """An output folder holds files of a tuning made with different settings."""
 
 
-def to_jsonable(obj: Any) -> Any:
-    """numpy arrays -> lists, numpy scalars -> Python, non-finite floats -> {"__float__": ...}."""
+def to_jsonable(obj: Any, typed_arrays: bool = False) -> Any:
+    """JSON-native data that round-trips exactly: numpy scalars -> Python, non-finite floats ->
+    ``{"__float__": "inf"}`` (strict JSON), numpy arrays -> lists, or with ``typed_arrays``
+    ``{"__ndarray__": [...], "dtype": ..., "shape": [...]}`` (non-finite elements as the strings
+    ``'inf'``, ``'-inf'``, ``'nan'``; the optimisers' state format).  Dicts already in that form
+    pass through."""
     if isinstance(obj, dict):
-        if "__ndarray__" in obj:            # already encoded by fo_tuner.optimizers
+        if "__ndarray__" in obj:
             return obj
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v, typed_arrays) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
+        return [to_jsonable(v, typed_arrays) for v in obj]
     if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
+        if not typed_arrays:
+            return to_jsonable(obj.tolist())
+        data = obj.ravel().tolist()
+        if obj.dtype.kind == "f":
+            for i in np.flatnonzero(~np.isfinite(obj.ravel())):
+                data[i] = repr(float(data[i]))
+        return {"__ndarray__": data, "dtype": obj.dtype.str, "shape": list(obj.shape)}
     if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
+        return to_jsonable(obj.item(), typed_arrays)
     if isinstance(obj, float) and not np.isfinite(obj):
         return {"__float__": repr(obj)}
     return obj
 
 
-def from_jsonable(obj: Any) -> Any:
-    """Inverse of :func:`to_jsonable` for the float markers (arrays stay lists)."""
+def from_jsonable(obj: Any, typed_arrays: bool = False) -> Any:
+    """Inverse of :func:`to_jsonable`: float markers -> floats; typed arrays -> numpy arrays with
+    ``typed_arrays``, else left as they are (plain lists stay lists either way)."""
     if isinstance(obj, dict):
         if "__float__" in obj and len(obj) == 1:
             return float(obj["__float__"])
         if "__ndarray__" in obj:
-            return obj
-        return {k: from_jsonable(v) for k, v in obj.items()}
+            if not typed_arrays:
+                return obj
+            dt = np.dtype(obj["dtype"])
+            data = obj["__ndarray__"]
+            if dt.kind == "f":
+                data = [float(v) if isinstance(v, str) else v for v in data]
+            return np.array(data, dtype=dt).reshape(obj["shape"])
+        return {k: from_jsonable(v, typed_arrays) for k, v in obj.items()}
     if isinstance(obj, list):
-        return [from_jsonable(v) for v in obj]
+        return [from_jsonable(v, typed_arrays) for v in obj]
     return obj
 
 
@@ -81,7 +98,7 @@ def dumps(obj: Any, indent=None) -> str:
 
 def atomic_write_text(path, text: str, durable: bool = True) -> None:
     """Write ``text`` to ``path`` atomically (temporary file + os.replace); ``durable`` adds an
-    fsync of the data before the rename."""
+    fsync of the data before the rename and of the folder after it."""
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
@@ -99,6 +116,15 @@ def atomic_write_text(path, text: str, durable: bool = True) -> None:
         except OSError:
             pass
         raise
+    if durable:
+        try:  # make the rename durable
+            dfd = os.open(d, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError:
+            pass
 
 
 def atomic_write_json(path, obj: Any, indent=None, durable: bool = True) -> None:

@@ -81,11 +81,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
 
 import numpy as np
+
+from .checkpoint import atomic_write_text, from_jsonable, to_jsonable
 
 __all__ = [
     "OPTIMIZERS", "Optimizer", "GWO", "PSO", "GWOPSO", "make_optimizer", "minimize",
@@ -98,41 +99,14 @@ N_LEADERS = 3
 
 # ----------------------------------------------------------------------------- JSON encoding
 def _encode(obj: Any) -> Any:
-    """Recursively turn numpy arrays/scalars into JSON-native, exactly round-tripping data."""
-    if isinstance(obj, np.ndarray):
-        data = obj.ravel().tolist()
-        if obj.dtype.kind == "f":
-            bad = np.flatnonzero(~np.isfinite(obj.ravel()))
-            for i in bad:
-                data[i] = repr(float(data[i]))  # 'inf', '-inf', 'nan'
-        return {"__ndarray__": data, "dtype": obj.dtype.str, "shape": list(obj.shape)}
-    if isinstance(obj, dict):
-        return {str(k): _encode(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_encode(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _encode(obj.item())
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return {"__float__": repr(obj)}
-    return obj
+    """Recursively turn numpy arrays/scalars into JSON-native, exactly round-tripping data
+    (typed arrays, :func:`fo_tuner.checkpoint.to_jsonable`)."""
+    return to_jsonable(obj, typed_arrays=True)
 
 
 def _decode(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        if "__ndarray__" in obj:
-            dt = np.dtype(obj["dtype"])
-            data = obj["__ndarray__"]
-            if dt.kind == "f":
-                data = [float(v) if isinstance(v, str) else v for v in data]
-            return np.array(data, dtype=dt).reshape(obj["shape"])
-        if "__float__" in obj and len(obj) == 1:
-            return float(obj["__float__"])
-        return {k: _decode(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_decode(v) for v in obj]
-    if isinstance(obj, np.ndarray):  # tolerate raw arrays (e.g. a state that went through npz)
-        return obj
-    return obj
+    """Inverse of :func:`_encode` (raw arrays, e.g. from npz, pass through)."""
+    return from_jsonable(obj, typed_arrays=True)
 
 
 def dumps_state(state: dict) -> str:
@@ -146,29 +120,7 @@ def loads_state(text: str) -> dict:
 
 def save_state(path: str | os.PathLike, state: dict) -> None:
     """Write ``state`` as JSON atomically: a reader (or a resumed run) sees the old or the new file."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-" + os.path.basename(path) + ".", dir=d)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(dumps_state(state))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    try:  # make the rename durable
-        dfd = os.open(d, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    atomic_write_text(path, dumps_state(state), durable=True)
 
 
 def load_state(path: str | os.PathLike) -> dict:
