@@ -334,12 +334,7 @@ def call_service(ex, node, srv_type, name, request=None, timeout=10.0):
     """Synchronous service call through ``ex``; returns the response or raises TimeoutError."""
     cli = node.create_client(srv_type, name)
     try:
-        if not ex.spin_until(cli.service_is_ready, timeout):
-            raise TimeoutError(f'service {name} not available')
-        fut = cli.call_async(request if request is not None else srv_type.Request())
-        if not ex.spin_until(fut.done, timeout):
-            raise TimeoutError(f'service {name} did not answer')
-        return fut.result()
+        return ex.call(cli, request if request is not None else srv_type.Request(), timeout)
     finally:
         node.destroy_client(cli)
 

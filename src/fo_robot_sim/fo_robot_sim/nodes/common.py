@@ -297,6 +297,18 @@ class FastExecutor:
                         ran += 1
         return ran
 
+    def call(self, client, request, timeout_sec: float, error=TimeoutError):
+        """Synchronous service call on ``client`` (a client of a node on this executor): wait for
+        the service, send ``request``, spin until the answer; returns the response or raises
+        ``error`` (an exception class) naming the service."""
+        name = client.srv_name
+        if not self.spin_until(client.service_is_ready, timeout_sec):
+            raise error(f'service {name} is not available')
+        fut = client.call_async(request)
+        if not self.spin_until(fut.done, timeout_sec):
+            raise error(f'service {name} did not answer within {timeout_sec:g} s')
+        return fut.result()
+
     def spin_until(self, pred: Callable[[], bool], timeout_sec: Optional[float] = None,
                    poll_sec: float = IDLE_WAIT_S) -> bool:
         """Spin until ``pred()`` is true (True) or the timeout / a stop request (False)."""

@@ -100,13 +100,9 @@ class TunerNode(Node):
         return c
 
     def call(self, ex, srv_type, name, request=None, timeout=30.0):
-        cli = self.client(srv_type, name)
-        if not ex.spin_until(cli.service_is_ready, timeout):
-            raise GraphError(f'service {name} is not available')
-        fut = cli.call_async(request if request is not None else srv_type.Request())
-        if not ex.spin_until(fut.done, timeout):
-            raise GraphError(f'service {name} did not answer within {timeout} s')
-        return fut.result()
+        return ex.call(self.client(srv_type, name),
+                       request if request is not None else srv_type.Request(), timeout,
+                       error=GraphError)
 
     def graph_up(self, ex, timeout=0.0) -> bool:
         cli = self.client(SetBool, '/fo_sim/run')
