@@ -495,7 +495,6 @@ def control_step(e, de, coef, state, u):
     nT = int(coef[0, H_NT, 0])
     nD = int(coef[0, H_ND, 0])
     F = FAST_SECTIONS
-    # (one exit only, no early return: numba would keep refcount traffic on some paths)
     fast = (B == FAST_LANES and de.shape[1] == FAST_LANES and coef.shape[2] == FAST_LANES
             and state.shape[2] == FAST_LANES and u.shape[1] == FAST_LANES
             and int(coef[0, H_CSEC, 0]) == C_SEC and int(coef[0, H_SSEC, 0]) == S_SEC

@@ -163,7 +163,6 @@ def data_ptr(typingctx, arr):
     return sig, codegen
 
 
-
 # ----------------------------------------------------------------------------- pipelines
 class _NoAliasCompiler(_numba_compiler.Compiler):
     """Numba's default pipeline with ``noalias`` array arguments and no NRT refcounting, for

@@ -61,8 +61,7 @@ __all__ = [
     "result_from_sums",
 ]
 
-#: Granule of the engine's chunk width (8 doubles = one AVX-512 register): chunks hold a
-#: multiple of LANES candidates.
+#: The engine's default chunk width (8 doubles = one AVX-512 register; see :func:`chunk_lanes`).
 LANES = 8
 
 #: Nominal joint speed limits of the RX-60 (spec §1), used when the Arm does not expose them.
@@ -452,7 +451,7 @@ def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, d
     for l in range(L):
         wk[G_LANE, 0, l] = 1.0
     for l in range(L):
-        src = min(b0 + l, B - 1)
+        src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
         fin = True
         for j in range(3):
             for m in range(NC):
