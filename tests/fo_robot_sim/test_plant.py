@@ -284,9 +284,10 @@ def test_elbow_and_generic_kernels_give_identical_bits(arm, P):
     assert np.array_equal(sa[0], sb[0]) and np.array_equal(sa[1], sb[1])
 
 
-@pytest.mark.parametrize('friction', [False, True])
-def test_lane_count_does_not_change_bits(arm, friction):
-    p = Plant(arm, friction=friction, substeps=2)
+@pytest.mark.parametrize('friction, substeps', [(False, 2), (True, 2), (False, 1), (True, 1)])
+def test_lane_count_does_not_change_bits(arm, friction, substeps):
+    # B = 8 with one substep is the worker's loop-free path, every other case its chunk loop
+    p = Plant(arm, friction=friction, substeps=substeps)
     q, dq, tau = _states(29, 6, ddqmax=80.0)
     for B in (1, 8, 13, 29):                   # partial chunks, several chunks
         outs = [p.step(q[i:i + B], dq[i:i + B], tau[i:i + B]) for i in range(0, 29, B)]
