@@ -35,7 +35,8 @@ other stamps are ignored (older) or kept (newer, for the disturbance). Determini
 kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``resend_timeout`` s
 the current state is published again -- only until the first command of a run has arrived
 (a discovery race at the start; later, reliable delivery loses nothing and a stall is only
-waited out). The controller answers a repeated stamp with its cached command, it does not step
+waited out). The first state of a run itself waits until a controller is on the graph and a
+/joint_states subscription is matched (at most ``resend_timeout`` s), so the race is rare. The controller answers a repeated stamp with its cached command, it does not step
 twice.
 
 ``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
@@ -148,6 +149,7 @@ class SimulatorNode(Node):
         self._dist = {}            # k -> (3,) disturbance
         self._latest_cmd = None    # paced
         self._last_pub_wall = time.monotonic()
+        self._await_peer = None    # lockstep: monotonic time since the first state waits
         self._wait_dist = False
         self._steps_since_beat = 0
         self._beat_wall = time.monotonic()
@@ -341,10 +343,11 @@ class SimulatorNode(Node):
         self._paced_t0 = None
         self._publish_status('running')
         if not (self.done or self.diverged):
-            self._publish_state()
+            self._publish_first()
 
     def _stop(self):
         self.running = False
+        self._await_peer = None
         self._publish_status('stopped')
 
     # ------------------------------------------------------------------ services
@@ -355,7 +358,7 @@ class SimulatorNode(Node):
         self._publish_status('reset')
         if self.running:
             self._paced_t0 = None
-            self._publish_state()
+            self._publish_first()
         resp.success = True
         resp.message = json_dumps(self.status())
         return resp
@@ -395,6 +398,23 @@ class SimulatorNode(Node):
             self._publish_status(None, steps_per_s=rate, real_time_factor_measured=rate * self.dt)
 
     # ------------------------------------------------------------------ stepping
+    def _peer_matched(self) -> bool:
+        """A controller is on the graph (a publisher of stamped commands) and a subscription of
+        /joint_states is matched to ours."""
+        return (self.pub_js.get_subscription_count() > 0
+                and self.count_publishers(TOPIC_COMMAND_STAMPED) > 0)
+
+    def _publish_first(self):
+        """Publish the first state of a run; in lockstep, once the controller is matched (the
+        loop waits for it up to ``resend_timeout``, then publishes anyway), so that state 0 is
+        not lost to a discovery race and re-sent."""
+        resend = float(self.get_parameter('resend_timeout').value)
+        if self.mode != 'lockstep' or resend <= 0 or self._peer_matched():
+            self._await_peer = None
+            self._publish_state()
+        else:
+            self._await_peer = time.monotonic()
+
     def _publish_state(self):
         t0 = time.perf_counter()
         ns = self.k * self.dt_ns
@@ -536,6 +556,12 @@ class SimulatorNode(Node):
                 continue
             if self.mode == 'lockstep':
                 ex.spin_once(IDLE_WAIT_S)
+                if self._await_peer is not None:
+                    if self._peer_matched() or time.monotonic() - self._await_peer > resend:
+                        self._await_peer = None
+                        self._update_dist_sync()
+                        self._publish_state()
+                    continue
                 if (self.running and not (self.done or self.diverged) and resend > 0
                         and not self._answered and time.monotonic() - self._last_pub_wall > resend):
                     self._update_dist_sync()
