@@ -36,8 +36,8 @@ kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``rese
 the current state is published again -- only until the first command of a run has arrived
 (a discovery race at the start; later, reliable delivery loses nothing and a stall is only
 waited out). The first state of a run itself waits until a controller is on the graph and a
-/joint_states subscription is matched (at most ``resend_timeout`` s), so the race is rare. The controller answers a repeated stamp with its cached command, it does not step
-twice.
+/joint_states subscription is matched (at most ``resend_timeout`` s), so the race is rare.
+The controller answers a repeated stamp with its cached command, it does not step twice.
 
 ``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
 received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
