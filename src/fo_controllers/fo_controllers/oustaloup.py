@@ -201,6 +201,22 @@ def tustin_sections(wz, wp, dt):
     return b0, d, a
 
 
+def _tustin_terms(f, dt, N, wb, wh):
+    """Validated ``f`` (array), corner frequencies, Tustin ``d``, ``a`` and the gain
+    ``wh^f prod b0_k`` (explicit order: identical for scalars and arrays), f = 0 not yet masked;
+    and the checked ``dt``.  Shared by :func:`fractional_sections` and :func:`parallel_sections`."""
+    fa = np.asarray(f, dtype=np.float64)
+    if not np.all(np.isfinite(fa)) or np.any(fa < 0.0) or np.any(fa >= 1.0):
+        raise ValueError(f'fractional part f must lie in [0, 1), got {f!r}')
+    N, wb, wh, dt = check_band(N, wb, wh, dt)
+    wz, wp = oustaloup_frequencies(fa, N, wb, wh)
+    b0, d, a = tustin_sections(wz, wp, dt)
+    gain = wh ** fa
+    for k in range(b0.shape[0]):
+        gain = gain * b0[k]
+    return fa, wz, wp, d, a, gain, dt
+
+
 def fractional_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     """Discrete Tustin cascade for ``s^f``, ``f`` in [0, 1): returns ``(gain, d, a)``.
 
@@ -211,15 +227,7 @@ def fractional_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     use them unchanged.  It serves the :class:`~fo_controllers.operator.FractionalOperator`;
     :func:`parallel_sections` (the control laws) computes the same gain bit for bit.
     """
-    fa = np.asarray(f, dtype=np.float64)
-    if not np.all(np.isfinite(fa)) or np.any(fa < 0.0) or np.any(fa >= 1.0):
-        raise ValueError(f'fractional part f must lie in [0, 1), got {f!r}')
-    N, wb, wh, dt = check_band(N, wb, wh, dt)
-    wz, wp = oustaloup_frequencies(fa, N, wb, wh)
-    b0, d, a = tustin_sections(wz, wp, dt)
-    gain = wh ** fa
-    for k in range(b0.shape[0]):          # explicit order: identical for scalars and arrays
-        gain = gain * b0[k]
+    fa, wz, wp, d, a, gain, dt = _tustin_terms(f, dt, N, wb, wh)
     ident = fa == 0.0
     d = np.where(ident, 0.0, d)
     a = np.where(ident, 0.0, a)
@@ -247,15 +255,7 @@ def parallel_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     have one sign and the sum does not cancel.  Where ``f == 0``: ``r0 = 1``, ``c = r = 0`` (an
     exact identity, bit for bit).  ``f`` may be an array (shapes as in :func:`fractional_sections`).
     """
-    fa = np.asarray(f, dtype=np.float64)
-    if not np.all(np.isfinite(fa)) or np.any(fa < 0.0) or np.any(fa >= 1.0):
-        raise ValueError(f'fractional part f must lie in [0, 1), got {f!r}')
-    N, wb, wh, dt = check_band(N, wb, wh, dt)
-    wz, wp = oustaloup_frequencies(fa, N, wb, wh)
-    b0, d, a = tustin_sections(wz, wp, dt)          # unmasked (f = 0 masked below)
-    gain = wh ** fa
-    for k in range(b0.shape[0]):          # as fractional_sections: the same gain bit for bit
-        gain = gain * b0[k]
+    fa, wz, wp, d, a, gain, dt = _tustin_terms(f, dt, N, wb, wh)   # unmasked, f = 0 below
     C = 2.0 / dt
     M = wp.shape[0]
     r0 = np.ones(fa.shape)
