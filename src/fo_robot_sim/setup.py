@@ -28,7 +28,8 @@ setup(
     package_data={package_name: ['data/*', 'data/**/*']},
     include_package_data=True,
     data_files=data_files,
-    install_requires=['setuptools'],
+    # runtime dependencies (pip); under colcon the same come from package.xml / rosdep
+    install_requires=['numpy>=1.26', 'numba>=0.60', 'PyYAML>=6', 'mcap>=1.2', 'mcap-ros2-support>=0.5', 'ros-jazzy-rclpy>=7.1', 'ros-jazzy-rmw-fastrtps-cpp>=8.4', 'ros-jazzy-common-interfaces>=5.3'],
     zip_safe=False,
     maintainer='fo-ros developers',
     maintainer_email='fo-ros@example.org',
@@ -43,6 +44,7 @@ setup(
             'disturbance = fo_robot_sim.nodes.disturbance:main',
             'bringup = fo_robot_sim.bringup:main',
             'fo-bringup = fo_robot_sim.bringup:main',
+            'fo-bag = fo_robot_sim.bag_cli:main',
         ],
     },
 )

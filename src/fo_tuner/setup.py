@@ -28,7 +28,8 @@ setup(
     package_data={package_name: ['data/*', 'data/**/*']},
     include_package_data=True,
     data_files=data_files,
-    install_requires=['setuptools'],
+    # runtime dependencies (pip); under colcon the same come from package.xml / rosdep
+    install_requires=['fo_robot_sim', 'fo_controllers', 'numpy>=1.26', 'scipy>=1.13', 'numba>=0.60', 'matplotlib>=3.8', 'PyYAML>=6', 'ros-jazzy-rclpy>=7.1', 'ros-jazzy-common-interfaces>=5.3'],
     zip_safe=False,
     maintainer='fo-ros developers',
     maintainer_email='fo-ros@example.org',
