@@ -63,3 +63,68 @@ def test_dataclass():
     assert Disturbance.from_dict(custom.as_dict()) == custom
     assert Disturbance.from_dict({}) == Disturbance()
     assert Disturbance.from_dict({'enabled': False}).enabled is False
+
+
+# --- the resistible variant: Eq. 31's shape with its peak at a fraction of the rated torque ------
+from fo_robot_sim.disturbance import RATED_TORQUE, eq31, eq31_amplitude, peak_from_scale  # noqa: E402
+
+
+def test_eq31_as_printed_is_the_paper_series():
+    t = np.arange(12000) * 1e-3
+    np.testing.assert_array_equal(eq31(t), disturbance_torque(t))
+    np.testing.assert_array_equal(eq31(t, None), disturbance_torque(t))
+
+
+def test_eq31_peak_scales_each_joint_to_its_maximum():
+    peak = np.array([63.0, 35.5, 19.0])
+    np.testing.assert_allclose(eq31(2.5 * math.pi, peak), peak, rtol=1e-14)    # sin t = 1
+    t = np.arange(12000) * 1e-3
+    d = eq31(t, peak)
+    assert np.all(d <= peak * (1 + 1e-15)) and np.all(d >= 0)
+    np.testing.assert_allclose(d.max(axis=0), peak, rtol=1e-6)                 # sampled max
+    assert np.all(d[t < 2] == 0)
+    # same shape: each joint's series is the printed one times peak_j / (2 A_j)
+    np.testing.assert_allclose(d, disturbance_torque(t) * (peak / np.array([500.0, 700.0, 900.0])),
+                               rtol=1e-12, atol=1e-12)
+    # a joint with peak 0 gets no disturbance
+    assert np.all(eq31(t, [0.0, 1.0, 1.0])[:, 0] == 0)
+
+
+def test_peak_from_scale():
+    assert RATED_TORQUE == (126.0, 71.0, 38.0)
+    np.testing.assert_allclose(peak_from_scale(0.5), [63.0, 35.5, 19.0])
+    np.testing.assert_allclose(peak_from_scale(1.0, rated=[1, 2, 3]), [1, 2, 3])
+    assert peak_from_scale(None) is None and peak_from_scale(0) is None
+    for bad in (-0.1, float('nan'), float('inf')):
+        with pytest.raises(ValueError):
+            peak_from_scale(bad)
+    with pytest.raises(ValueError):
+        peak_from_scale(0.5, rated=[1, 2])
+    with pytest.raises(ValueError):
+        eq31_amplitude([1.0, float('nan'), 1.0])
+    with pytest.raises(ValueError):
+        eq31_amplitude([1.0, -1.0, 1.0])
+
+
+def test_node_peak_fraction_gives_eq31_bits():
+    """/fo_disturbance's samples (one node in its own rclpy context, no graph): peak_fraction 0 is
+    the printed series, > 0 the scaled one, bit for bit as fo_robot_sim.disturbance.eq31."""
+    rclpy = pytest.importorskip('rclpy')
+    from rclpy.parameter import Parameter
+
+    from fo_robot_sim.nodes.disturbance import DisturbanceNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = DisturbanceNode(context=ctx)
+        ks = np.array([0, 1999, 2000, 4095, 4096, 7854, 11999])
+        t = np.arange(12000) * node.dt
+        np.testing.assert_array_equal([node.sample(int(k)) for k in ks], eq31(t)[ks])
+        r = node.set_parameters([Parameter('peak_fraction', value=0.5)])
+        assert r[0].successful
+        np.testing.assert_array_equal([node.sample(int(k)) for k in ks],
+                                      eq31(t, peak_from_scale(0.5))[ks])
+        assert not node.set_parameters([Parameter('peak_fraction', value=-1.0)])[0].successful
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -12,7 +12,11 @@ blocks ``t = arange(k0, k1) * dt`` (the same bits as the vectorised call of ``fo
 
 Parameters: ``enabled`` (true), ``amplitude`` ([250, 350, 450] N m), ``offset`` (same),
 ``t_start`` (2.0 s), ``omega`` (1.0 rad/s), ``dt`` (1e-3), ``lookahead`` (250),
-``clock_topic``. Changes apply to samples not yet published (change them while the simulator
+``clock_topic``, ``peak_fraction`` (0.0) and ``rated_torque`` ([126, 71, 38] N m).
+``peak_fraction`` 0 = Eq. 31 as printed (``amplitude``/``offset`` as given); > 0 = the resistible
+variant: Eq. 31's shape with amplitude = offset = peak_fraction x rated_torque / 2, so joint j's
+series peaks at peak_fraction x rated_torque[j] (``fo_robot_sim.disturbance.eq31`` with
+``peak_from_scale(peak_fraction, rated_torque)``; ``amplitude`` and ``offset`` are then ignored). Changes apply to samples not yet published (change them while the simulator
 is stopped for a clean episode).
 """
 from __future__ import annotations
@@ -36,12 +40,14 @@ class DisturbanceNode(Node):
     def __init__(self, **kw):
         super().__init__('fo_disturbance', **kw)
         from fo_robot_sim.disturbance import (EQ31_AMPLITUDE, EQ31_OFFSET, EQ31_OMEGA,
-                                              EQ31_T_START)
+                                              EQ31_T_START, RATED_TORQUE)
         self.declare_parameter('enabled', True)
         self.declare_parameter('amplitude', list(EQ31_AMPLITUDE))
         self.declare_parameter('offset', list(EQ31_OFFSET))
         self.declare_parameter('t_start', float(EQ31_T_START))
         self.declare_parameter('omega', float(EQ31_OMEGA))
+        self.declare_parameter('peak_fraction', 0.0)
+        self.declare_parameter('rated_torque', list(RATED_TORQUE))
         self.declare_parameter('dt', 1e-3)
         self.declare_parameter('lookahead', 250)
         self.declare_parameter('clock_topic', TOPIC_SIM_TICK)
@@ -63,7 +69,13 @@ class DisturbanceNode(Node):
             return override[n] if n in override else self.get_parameter(n).value
         cfg = {'enabled': bool(g('enabled')), 'amplitude': [float(x) for x in g('amplitude')],
                'offset': [float(x) for x in g('offset')], 't_start': float(g('t_start')),
-               'omega': float(g('omega'))}
+               'omega': float(g('omega')), 'peak_fraction': float(g('peak_fraction')),
+               'rated_torque': [float(x) for x in g('rated_torque')]}
+        from fo_robot_sim.disturbance import eq31_amplitude, peak_from_scale
+        peak = peak_from_scale(cfg['peak_fraction'], cfg['rated_torque'])   # ValueError if bad
+        if peak is not None:   # Eq. 31's shape, peak = fraction x rated torque (A = peak / 2)
+            a = eq31_amplitude(peak).tolist()
+            cfg['amplitude'], cfg['offset'] = a, list(a)
         for key in ('amplitude', 'offset'):
             if len(cfg[key]) != 3 or not all(math.isfinite(x) for x in cfg[key]):
                 raise ValueError(f'{key} needs 3 finite values')
