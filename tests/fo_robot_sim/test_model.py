@@ -399,3 +399,143 @@ def test_to_dict_round_trip(arm):
                 'Fc', 'Fv', 'gravity'):
         np.testing.assert_allclose(getattr(b, key), getattr(arm, key), rtol=1e-15, atol=1e-17)
     assert b.joint_names == arm.joint_names and b.name == arm.name
+
+
+# ---------------------------------------------------------------- armature and perturbation
+def _pin_with_armature(a):
+    """pinocchio model of ``a``'s URDF with ``model.armature`` set explicitly (URDF has none)."""
+    from fo_robot_sim.urdf import armature_from_urdf
+    text = a.urdf()
+    model = pin.buildModelFromXML(text)
+    model.gravity.linear = np.asarray(a.gravity)
+    np.testing.assert_array_equal(model.armature, 0.0)          # pinocchio does not read it
+    model.armature = armature_from_urdf(text, a.joint_names)    # carried by the transmissions
+    np.testing.assert_array_equal(model.armature, a.armature)
+    return model, model.createData()
+
+
+def _check_against_pinocchio(a, n=40, seed=20):
+    model, data = _pin_with_armature(a)
+    q, dq, ddq = random_states(a, n, seed=seed)
+    tau = a.inverse_dynamics(q, dq, ddq)
+    D = a.mass_matrix(q)
+    tq = np.random.default_rng(seed + 1).uniform(-100, 100, (n, 3))
+    acc = a.forward_dynamics(q, dq, tq)
+    for k in range(n):
+        assert rel_err(tau[k], pin.rnea(model, data, q[k], dq[k], ddq[k])) < 1e-9
+        M = pin.crba(model, data, q[k])
+        assert rel_err(D[k], np.triu(M) + np.triu(M, 1).T) < 1e-9
+        assert rel_err(acc[k], pin.aba(model, data, q[k], dq[k], tq[k])) < 1e-9
+
+
+def test_armature_matches_pinocchio():
+    """data/rx60_armature.yaml: rnea, crba, aba against pinocchio with model.armature set."""
+    from fo_robot_sim.model import TX40_ARMATURE
+    a = Arm.rx60(armature=True)
+    np.testing.assert_array_equal(a.armature, TX40_ARMATURE)
+    np.testing.assert_array_equal(Arm.rx60().armature, 0.0)      # the paper-protocol default
+    base = Arm.rx60()
+    q = random_states(a, 10, seed=21)[0]
+    np.testing.assert_allclose(a.mass_matrix(q) - base.mass_matrix(q),
+                               np.broadcast_to(np.diag(TX40_ARMATURE), (10, 3, 3)), atol=1e-14)
+    _check_against_pinocchio(a)
+    # the armature file is rx60.yaml plus the armature: nothing else differs
+    b = base.perturbed(armature=TX40_ARMATURE)
+    for key in ('dh', 'tool', 'mass', 'com', 'inertia', 'q_min', 'q_max', 'dq_max', 'tau_max',
+                'Fc', 'Fv', 'gravity', 'armature'):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+
+
+def test_rated_torque(arm):
+    np.testing.assert_array_equal(arm.rated_torque, [126.0, 71.0, 38.0])   # spec TX60 table
+    assert arm.rated_torque is arm.tau_max
+
+
+def _perturbed_reference_urdf(arm, ms, js, payload):
+    """The perturbation written independently: the URDF text of the nominal arm with each
+    <inertial> edited by hand (mass x ms, inertia x js) and the payload as a fixed child link
+    of link_3 at the wrist centre (pinocchio lumps it itself)."""
+    import xml.etree.ElementTree as ET
+    root = ET.fromstring(arm.urdf(visuals=False))
+    for i, link in enumerate(root.findall('link')[1:4]):
+        inertial = link.find('inertial')
+        m = inertial.find('mass')
+        m.set('value', repr(float(m.get('value')) * ms[i]))
+        it = inertial.find('inertia')
+        for key in it.keys():
+            it.set(key, repr(float(it.get(key)) * js[i]))
+    ET.SubElement(root, 'link', name='payload').append(ET.fromstring(
+        '<inertial><origin xyz="0 0 0"/><mass value="%r"/><inertia ixx="0" ixy="0" ixz="0" '
+        'iyy="0" iyz="0" izz="0"/></inertial>' % payload))
+    j = ET.SubElement(root, 'joint', name='payload_joint', type='fixed')
+    ET.SubElement(j, 'parent', link='wrist_centre')
+    ET.SubElement(j, 'child', link='payload')
+    return ET.tostring(root, encoding='unicode')
+
+
+def test_perturbed_matches_pinocchio_on_perturbed_urdf(arm):
+    ms, js, payload = (1.2, 0.85, 0.9), (0.8, 1.15, 1.1), 2.5
+    Ia = (0.2, 0.3, 0.05)
+    a = arm.perturbed(mass_scale=ms, inertia_scale=js, payload=payload, friction_scale=1.7,
+                      armature=Ia)
+    assert a.mass[2] == pytest.approx(arm.mass[2] * 0.9 + 2.5)
+    np.testing.assert_allclose(a.Fc, arm.Fc * 1.7)
+    np.testing.assert_allclose(a.Fv, arm.Fv * 1.7)
+    np.testing.assert_array_equal(a.armature, Ia)
+    np.testing.assert_array_equal(a.dh, arm.dh)
+    # independent reference: hand-edited nominal URDF + payload link, armature set explicitly
+    model = pin.buildModelFromXML(_perturbed_reference_urdf(arm, ms, js, payload))
+    model.gravity.linear = np.asarray(arm.gravity)
+    model.armature = np.asarray(Ia)
+    data = model.createData()
+    q, dq, ddq = random_states(arm, 40, seed=22)
+    tau = a.inverse_dynamics(q, dq, ddq)
+    for k in range(40):
+        assert rel_err(tau[k], pin.rnea(model, data, q[k], dq[k], ddq[k])) < 1e-9
+        M = pin.crba(model, data, q[k])
+        assert rel_err(a.mass_matrix(q[k]), np.triu(M) + np.triu(M, 1).T) < 1e-9
+    _check_against_pinocchio(a, n=10)          # and its own URDF export carries it all
+    # the scaled-only and identity cases
+    np.testing.assert_array_equal(arm.perturbed().inverse_dynamics(q, dq, ddq),
+                                  arm.inverse_dynamics(q, dq, ddq))
+    b = arm.perturbed(mass_scale=2.0, inertia_scale=2.0)    # everything x2 -> torques x2
+    np.testing.assert_allclose(b.inverse_dynamics(q, dq, ddq),
+                               2 * arm.inverse_dynamics(q, dq, ddq), rtol=1e-12, atol=1e-10)
+    # the round trip through the YAML layout keeps the armature
+    c = Arm.from_dict(a.to_dict())
+    np.testing.assert_array_equal(c.armature, a.armature)
+
+
+def test_plant_params_fits_perturbed_arms(arm):
+    """The closed-form plant fits any perturbed arm (armature included) to round-off."""
+    from fo_robot_sim.plant import H_RESID, KIND_ELBOW, H_KIND, closed_form_terms, plant_params
+    rng = np.random.default_rng(23)
+    for _ in range(3):
+        a = arm.perturbed(mass_scale=rng.uniform(0.8, 1.2, 3), inertia_scale=rng.uniform(0.8, 1.2, 3),
+                          payload=rng.uniform(0, 2.5), friction_scale=rng.uniform(0, 2),
+                          armature=rng.uniform(0, 0.4, 3))
+        P = plant_params(a, friction=True)        # raises if the residual check fails
+        assert P[H_RESID] < 1e-12 and P[H_KIND] == KIND_ELBOW
+        q, dq, ddq = random_states(a, 20, seed=24)
+        D, c, g = closed_form_terms(P, q, dq)
+        np.testing.assert_allclose(np.einsum('nij,nj->ni', D, ddq) + c + g + a.friction_torque(dq),
+                                   a.inverse_dynamics(q, dq, ddq, friction=True),
+                                   rtol=0, atol=1e-10 * 200)
+
+
+@pytest.mark.parametrize('kw,match', [
+    (dict(mass_scale=-1.0), 'mass_scale'), (dict(inertia_scale=(1, 2)), 'inertia_scale'),
+    (dict(payload=-0.1), 'payload'), (dict(payload='x'), 'payload'),
+    (dict(friction_scale=np.nan), 'friction_scale'), (dict(armature=(0, -1, 0)), 'armature')])
+def test_perturbed_bad_input(arm, kw, match):
+    with pytest.raises(ValueError, match=match):
+        arm.perturbed(**kw)
+
+
+def test_bad_armature_yaml(tmp_path):
+    text = GOOD.replace('Fc: 0.5, Fv: 5.5}', 'Fc: 0.5, Fv: 5.5, armature: -0.1}')
+    with pytest.raises(ValueError, match=r'armature\[0\]: must be >= 0'):
+        _load(tmp_path, text)
+    text = GOOD.replace('Fc: 0.5, Fv: 5.5}', 'Fc: 0.5, Fv: 5.5, armature: heavy}')
+    with pytest.raises(ValueError, match=r'joints\[0\]\.armature: expected a number'):
+        _load(tmp_path, text)

@@ -120,3 +120,22 @@ def test_cli_yaml_and_output(tmp_path, capsys):
     p.write_text(text.replace('mass: 4.29177', 'mass: heavy'))
     assert urdf_main(['--yaml', str(p)]) == 2
     assert 'links[1].mass' in capsys.readouterr().err
+
+
+def test_urdf_carries_armature(arm):
+    """Armature rides on Drake-style transmissions (rotor_inertia x gear_ratio^2); the default
+    zero-armature description has none."""
+    from fo_robot_sim.urdf import DRAKE_NS, armature_from_urdf
+    assert '<transmission' not in arm.urdf() and 'drake' not in arm.urdf()
+    np.testing.assert_array_equal(armature_from_urdf(arm.urdf(), arm.joint_names), 0.0)
+    a = Arm.rx60(armature=True)
+    root = ET.fromstring(a.urdf())
+    trs = root.findall('transmission')
+    assert [t.find('joint').get('name') for t in trs] == list(a.joint_names)
+    ri = [float(t.find('actuator/{%s}rotor_inertia' % DRAKE_NS).get('value')) for t in trs]
+    np.testing.assert_array_equal(ri, a.armature)
+    np.testing.assert_array_equal(armature_from_urdf(a.urdf(), a.joint_names), a.armature)
+    # a gear ratio in someone else's file is reflected squared; a joint without one reads 0
+    text = a.urdf().replace('<drake:gear_ratio value="1"/>', '<drake:gear_ratio value="2"/>', 1)
+    np.testing.assert_allclose(armature_from_urdf(text, list(a.joint_names) + ['other']),
+                               [4 * 0.362, 0.362, 0.0988, 0.0])

@@ -16,7 +16,11 @@ Conventions
 
 Dynamics (paper Eqs. 1-3): ``tau = D(q) ddq + C(q, dq) + G(q) + tau_f(dq)`` with
 ``tau_f = Fc sign(dq) + Fv dq``. ``inverse_dynamics`` is the recursive Newton-Euler algorithm;
-``mass_matrix`` is built from unit-acceleration RNEA passes; ``coriolis_matrix`` is the
+the per-joint ``armature`` (reflected rotor inertia, kg m^2; pinocchio's and MuJoCo's
+``armature``) adds ``armature_i ddq_i`` to joint i's torque inside the RNEA, i.e. it is added to
+D(q)'s diagonal everywhere (inverse and forward dynamics, mass matrix, kinetic energy; the
+rotors' gyroscopic coupling is neglected, as in pinocchio). ``mass_matrix`` is built from
+unit-acceleration RNEA passes; ``coriolis_matrix`` is the
 Christoffel-symbol matrix built from ``dmass_dq`` (exact complex-step derivatives of the RNEA mass
 matrix), so that ``dD/dt - 2 C`` is skew-symmetric.
 
@@ -36,9 +40,16 @@ not available. The default model is therefore a documented surrogate:
   own rotational inertia neglected) rigidly lumped into link 3; then re-expressed in the D-H
   frames by ``rx60_surrogate_links`` (the function that produced the YAML numbers);
 * friction: paper Table 2 (Fc = 0.5, 1.5, 2.5 N m; Fv = 5.5, 1.5, 3.5 N m s/rad);
-* tau_max: the TX60 URDF effort ratings (126, 71, 38 N m). Informational only (URDF ``effort``);
-  the model never clips torques, and the paper's protocol applies no saturation (its Table 3 RMS
-  torques exceed these ratings).
+* tau_max (= ``Arm.rated_torque``): the TX60 rated torques (126, 71, 38 N m; spec TX60 table,
+  URDF ``effort``). Informational only: the model never clips torques, and the paper's protocol
+  applies no saturation (its Table 3 RMS torques exceed these ratings); the scaled disturbance
+  test uses them as its reference.
+* armature: zero in ``data/rx60.yaml`` (the paper's Eqs. 1-3 have no rotor term, and every tuned
+  figure of the paper protocol refers to that plant); ``data/rx60_armature.yaml``
+  (``Arm.rx60(armature=True)``) is the same arm with the reflected rotor inertias identified on
+  the same-family Staubli TX40 (figaroh-examples, ``TX40_ARMATURE`` = 0.362, 0.362, 0.0988
+  kg m^2), used by the robustness checks. ``Arm.perturbed`` makes sampled variants of an arm
+  (link masses, inertias, payload, friction, armature).
 
 A user with identified parameters writes them into a YAML file of the same layout and loads it
 with ``Arm.from_yaml``.
@@ -50,10 +61,16 @@ import os
 
 import numpy as np
 
-__all__ = ['Arm', 'DEFAULT_YAML', 'TX60_INERTIALS', 'rx60_surrogate_links',
-           'lump_inertials', 'dh_transform']
+__all__ = ['Arm', 'DEFAULT_YAML', 'ARMATURE_YAML', 'TX40_ARMATURE', 'TX60_INERTIALS',
+           'rx60_surrogate_links', 'lump_inertials', 'dh_transform']
 
 DEFAULT_YAML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'rx60.yaml')
+ARMATURE_YAML = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
+                             'rx60_armature.yaml')
+
+# Reflected rotor inertias (kg m^2, joints 1-3) identified on the Staubli TX40 (same family as the
+# RX-60/TX60): thanhndv212/figaroh-examples, examples/staubli_tx40/config/TX40_config.yaml, ``Ia``.
+TX40_ARMATURE = (0.362, 0.362, 0.0988)
 
 # TX60 CAD inertials (ros-industrial/staubli_experimental, staubli_tx60_support/urdf/
 # tx60_macro.xacro, commit 12c677d), each in its own URDF link frame (all joint rpy = 0, so at
@@ -236,13 +253,14 @@ class Arm:
     Attributes (read-only numpy arrays): ``n``, ``name``, ``joint_names``, ``link_names``,
     ``tool_name``, ``dh`` (n, 4) [alpha_prev, a_prev, d, theta_offset] rad/m, ``tool`` (3,)
     [alpha_prev, a_prev, d], ``q_min``, ``q_max`` (rad), ``dq_max`` (rad/s), ``tau_max`` (N m,
-    informational), ``Fc`` (N m), ``Fv`` (N m s/rad), ``gravity`` (3,) m/s^2, ``mass`` (n,),
-    ``com`` (n, 3), ``inertia`` (n, 3, 3).
+    rated torque, informational; also ``rated_torque``), ``Fc`` (N m), ``Fv`` (N m s/rad),
+    ``armature`` (n,) kg m^2 (reflected rotor inertia, default 0), ``gravity`` (3,) m/s^2,
+    ``mass`` (n,), ``com`` (n, 3), ``inertia`` (n, 3, 3).
     """
 
     def __init__(self, *, dh, tool, mass, com, inertia, q_min, q_max, dq_max, tau_max, Fc, Fv,
                  gravity=(0.0, 0.0, -9.81), joint_names=None, link_names=None,
-                 tool_name='wrist_centre', name='arm'):
+                 tool_name='wrist_centre', name='arm', armature=None):
         dh = self._const(dh, 'dh', ndim=2)
         n = dh.shape[0]
         if dh.shape != (n, 4) or n < 1:
@@ -260,6 +278,8 @@ class Arm:
         self.tau_max = self._const(tau_max, 'tau_max', shape=(n,))
         self.Fc = self._const(Fc, 'Fc', shape=(n,))
         self.Fv = self._const(Fv, 'Fv', shape=(n,))
+        self.armature = self._const(np.zeros(n) if armature is None else armature, 'armature',
+                                    shape=(n,))
         self.gravity = self._const(gravity, 'gravity', shape=(3,))
         for i in range(n):
             if self.mass[i] < 0.0:
@@ -274,7 +294,7 @@ class Arm:
             for key in ('dq_max', 'tau_max'):
                 if not getattr(self, key)[i] > 0.0:
                     raise ValueError('%s[%d]: must be > 0' % (key, i))
-            for key in ('Fc', 'Fv'):
+            for key in ('Fc', 'Fv', 'armature'):
                 if getattr(self, key)[i] < 0.0:
                     raise ValueError('%s[%d]: must be >= 0' % (key, i))
         if self.mass.sum() <= 0.0:
@@ -296,6 +316,8 @@ class Arm:
         self._mass_l = self.mass.tolist()
         self._com_l = self.com.tolist()
         self._inertia_l = self.inertia.tolist()
+        self._arm_l = self.armature.tolist()
+        self._has_armature = bool(np.any(self.armature != 0.0))
         self._T_tool = dh_transform(self.tool[0], self.tool[1], self.tool[2], 0.0)
 
     @staticmethod
@@ -324,7 +346,7 @@ class Arm:
         if not isinstance(joints, list) or not joints:
             raise ValueError('%s: joints: expected a non-empty list' % source)
         n = len(joints)
-        rows, lim, names = [], {k: [] for k in _JOINT_KEYS[4:]}, []
+        rows, lim, names, armature = [], {k: [] for k in _JOINT_KEYS[4:]}, [], []
         for i, j in enumerate(joints):
             where = '%s: joints[%d]' % (source, i)
             names.append(str(_get(j, 'name', where)))
@@ -333,6 +355,8 @@ class Arm:
                          v['theta_offset_deg'] * deg])
             for k in _JOINT_KEYS[4:]:
                 lim[k].append(v[k])
+            # optional: reflected rotor inertia (kg m^2), 0 when absent
+            armature.append(_number(j.get('armature', 0.0), where + '.armature'))
         tool_d = _get(data, 'tool', source)
         where = '%s: tool' % source
         tool = [_number(_get(tool_d, 'alpha_prev_deg', where), where + '.alpha_prev_deg') * deg,
@@ -358,7 +382,7 @@ class Arm:
                        dq_max=np.multiply(lim['dq_max_deg_s'], deg),
                        tau_max=lim['tau_max'], Fc=lim['Fc'], Fv=lim['Fv'], gravity=gravity,
                        joint_names=names, link_names=lnames, tool_name=tool_name,
-                       name=data.get('name', 'arm'))
+                       name=data.get('name', 'arm'), armature=armature)
         except ValueError as exc:
             raise ValueError('%s: %s' % (source, exc)) from None
 
@@ -377,9 +401,71 @@ class Arm:
         return cls.from_dict(data, source=path)
 
     @classmethod
-    def rx60(cls):
-        """The default RX-60 surrogate (data/rx60.yaml)."""
-        return cls.from_yaml(DEFAULT_YAML)
+    def rx60(cls, armature=False):
+        """The default RX-60 surrogate (data/rx60.yaml, zero armature); ``armature=True``: the
+        same arm with the TX40 reflected rotor inertias (data/rx60_armature.yaml)."""
+        return cls.from_yaml(ARMATURE_YAML if armature else DEFAULT_YAML)
+
+    @property
+    def rated_torque(self):
+        """Rated joint torques (N m), = ``tau_max`` (RX-60 surrogate: TX60's 126, 71, 38)."""
+        return self.tau_max
+
+    def _kwargs(self):
+        return dict(dh=self.dh, tool=self.tool, mass=self.mass, com=self.com,
+                    inertia=self.inertia, q_min=self.q_min, q_max=self.q_max,
+                    dq_max=self.dq_max, tau_max=self.tau_max, Fc=self.Fc, Fv=self.Fv,
+                    gravity=self.gravity, joint_names=self.joint_names,
+                    link_names=self.link_names, tool_name=self.tool_name, name=self.name,
+                    armature=self.armature)
+
+    def perturbed(self, mass_scale=1.0, inertia_scale=1.0, payload=0.0, friction_scale=1.0,
+                  armature=None, name=None):
+        """A new Arm with perturbed dynamic parameters (kinematics and limits unchanged).
+
+        mass_scale (scalar or (n,)): multiplies each link's mass, its COM kept. inertia_scale
+        (scalar or (n,)): multiplies each link's rotational inertia about its COM. payload (kg,
+        >= 0): a point mass at the wrist centre (tool frame origin), rigidly lumped into the last
+        link after the scaling (parallel-axis theorem). friction_scale (scalar or (n,), >= 0):
+        multiplies Fc and Fv (paper Table 2). armature ((n,) kg m^2 or None): replaces the
+        arm's armature (None keeps it). Bad values raise ValueError naming the argument.
+        """
+        n = self.n
+
+        def vec(x, where, lo=0.0):
+            try:
+                a = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
+            except (TypeError, ValueError):
+                raise ValueError('perturbed: %s: expected a number or %d numbers, got %r'
+                                 % (where, n, x)) from None
+            if not np.all(np.isfinite(a)) or np.any(a < lo):
+                raise ValueError('perturbed: %s: expected finite values >= %g, got %r'
+                                 % (where, lo, x))
+            return a
+
+        ms, js, fs = (vec(mass_scale, 'mass_scale'), vec(inertia_scale, 'inertia_scale'),
+                      vec(friction_scale, 'friction_scale'))
+        try:
+            payload = float(payload)
+        except (TypeError, ValueError):
+            raise ValueError('perturbed: payload: expected a number, got %r' % (payload,)) \
+                from None
+        if not (math.isfinite(payload) and payload >= 0.0):
+            raise ValueError('perturbed: payload: expected a finite mass >= 0, got %r' % payload)
+        mass = self.mass * ms
+        com = self.com.copy()
+        inertia = self.inertia * js[:, None, None]
+        if payload > 0.0:
+            wrist = self._T_tool[:3, 3]          # wrist centre in the last link's frame
+            m, c, i = lump_inertials([(mass[-1], com[-1], inertia[-1]),
+                                      (payload, wrist, np.zeros((3, 3)))])
+            mass[-1], com[-1], inertia[-1] = m, c, 0.5 * (i + i.T)
+        kw = self._kwargs()
+        kw.update(mass=mass, com=com, inertia=inertia, Fc=self.Fc * fs, Fv=self.Fv * fs,
+                  name=self.name if name is None else name)
+        if armature is not None:
+            kw['armature'] = vec(armature, 'armature')
+        return Arm(**kw)
 
     def to_dict(self):
         """The YAML layout of this arm (degrees), inverse of ``from_dict``."""
@@ -394,7 +480,8 @@ class Arm:
                            'q_max_deg': float(self.q_max[i] * deg),
                            'dq_max_deg_s': float(self.dq_max[i] * deg),
                            'tau_max': float(self.tau_max[i]),
-                           'Fc': float(self.Fc[i]), 'Fv': float(self.Fv[i])})
+                           'Fc': float(self.Fc[i]), 'Fv': float(self.Fv[i]),
+                           'armature': float(self.armature[i])})
         links = [{'name': self.link_names[i], 'mass': float(self.mass[i]),
                   'com': [float(x) for x in self.com[i]],
                   'inertia': [float(x) for x in inertia_matrix_to6(self.inertia[i])]}
@@ -505,6 +592,8 @@ class Arm:
                 n_i = add(N[i], nr, cross(c, F[i]), cross(P[i + 1], fr))
             f, nm = f_i, n_i
             tau[i] = n_i[2]
+            if self._has_armature:
+                tau[i] = tau[i] + self._arm_l[i] * ddqs[i]   # reflected rotor inertia
         if shape == ():
             return np.array(tau, dtype=dtype)
         out = np.empty(shape + (n,), dtype)

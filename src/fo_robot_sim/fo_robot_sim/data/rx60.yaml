@@ -8,11 +8,14 @@
 #   RX-60), d4 = 0.31 (wrist centre). The offsets -90 (joint 2) and +90 (joint 3) make q = 0 the
 #   upright arm (Staubli's zero, as in the TX60 URDF); at q1 = 0, z1 = +z, z2 = z3 = +y (world).
 # Limits: RX-60 manual (range +-160, +-127.5, +-134.5 deg; nominal speed 287, 287, 319 deg/s).
-# tau_max: TX60 URDF effort ratings (126, 71, 38 N m); informational (URDF <limit effort>), NOT a
-#   saturation: the model never clips and the paper's protocol applies none (its Table 3 RMS
+# tau_max: rated torques (Arm.rated_torque), the TX60's 126, 71, 38 N m (spec TX60 table, TX60
+#   URDF effort ratings); informational (URDF <limit effort>), NOT a saturation: the model never clips and the paper's protocol applies none (its Table 3 RMS
 #   torques exceed these values).
 # Friction (paper Eq. 3, Table 2): tau_f = Fc sign(dq) + Fv dq; Fc in N m, Fv in N m s/rad.
 #   Off while tuning; the Arm methods take friction=True to include it.
+# armature (optional per joint, kg m^2, default 0): reflected rotor inertia, added to D(q)'s
+#   diagonal. Zero here (the paper's Eqs. 1-3 have no rotor term; the paper protocol's tuned
+#   figures refer to this plant); rx60_armature.yaml is this arm with the TX40 values.
 #
 # Inertials (links): expressed in each link's D-H frame: com = centre of mass in frame i,
 #   inertia = [ixx, iyy, izz, ixy, ixz, iyz] about the COM with frame-i axes (URDF convention).
