@@ -351,6 +351,15 @@ def test_recover_file_cut_at_any_offset(tmp_path):
     assert sum(counts) == 800
     data_end = max(c.chunk_start_offset + c.chunk_length + c.message_index_length
                    for c in chunks)
+    # where each topic's top-level Channel record ends (written the moment it is registered)
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel
+    channel_end = {}
+    with open(src / 'full_0.mcap', 'rb') as fh:
+        for r in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(r, Channel) and r.topic not in channel_end:
+                channel_end[r.topic] = fh.tell()
+    assert set(channel_end) == {'/joint_states', '/effort_controller/commands'}
     for cut in (40, chunks[0].chunk_start_offset + 10, chunks[3].chunk_start_offset + 700,
                 chunks[7].chunk_start_offset + chunks[7].chunk_length, data_end - 3, data_end):
         d = tmp_path / f'cut{cut}'
@@ -365,8 +374,10 @@ def test_recover_file_cut_at_any_offset(tmp_path):
         with AnyReader([d]) as reader:
             assert sum(1 for _ in reader.messages()) == expect
             if cut > chunks[0].chunk_start_offset:     # channel records precede chunk 1
+                # every topic registered before the cut, with or without messages
                 assert {c.topic for c in reader.connections} == {
-                    '/joint_states', '/effort_controller/commands'}
+                    t for t, end in channel_end.items() if end <= cut}
+                assert len(reader.connections) >= 1
         assert sorted(p.name for p in d.iterdir()) == sorted(['metadata.yaml', f'cut{cut}_0.mcap'])
 
 

@@ -16,14 +16,23 @@ Layout written by :class:`BagWriter`::
 * Channels: ``message_encoding = cdr``, metadata ``offered_qos_profiles`` (a YAML string, the
   rosbag2 v9 form with ``keep_last``/``reliable``/... names) and ``topic_type_hash`` (RIHS01 from
   the installed ``<Type>.json`` type description, empty if unknown).
+* The MCAP itself (records, chunks, message/chunk indexes, statistics, summary, CRCs, footer)
+  is written by the mcap library's ``mcap.writer.Writer``; Schema and Channel records are also
+  written top-level the moment a topic is registered (so a killed run still names its topics).
+  What no library does is kept here: the rosbag2 ``metadata.yaml``, the QoS channel metadata,
+  the ros2msg schemas with full definitions, exact CDR lengths, Ctrl-C/SIGTERM finalisation.
 * Chunks close every ``chunk_size`` bytes **and** at least every ``flush_interval_s`` seconds of
   wall time (checked on each write and by a small background thread), and the file stream is
   flushed to the OS each time: a process killed with SIGKILL leaves a file that is complete up to
-  its last chunk; :func:`recover` turns it into a valid bag again.
+  its last chunk; :func:`recover` (command line: ``fo-bag recover bags/<name>``) reads it with
+  mcap's ``StreamReader`` up to the last complete chunk and writes a valid bag again.
 * At close: a ``rosbag2`` metadata record (key ``serialized_metadata``, like rosbag2 Jazzy's
   ``update_metadata``), summary (schemas, channels, statistics, chunk indexes, summary offsets),
   footer, and ``metadata.yaml`` rewritten atomically (it is also written at open and whenever a
   topic is registered, with the counts known then).
+
+Cost (``benchmarks/bench_bag.py``, 3-joint JointState CDR): mcap's ``Writer`` 3.2 us/message,
+``BagWriter.write_serialized`` 4.5 us/message CPU (a 1 kHz run with 8 topics: ~4 % of a core).
 
 Log times are whatever the caller gives (here: sim time in ns).
 """
@@ -32,9 +41,7 @@ from __future__ import annotations
 import atexit
 import importlib
 import importlib.util
-import io
 import json
-import mmap
 import os
 import re
 import signal
@@ -43,7 +50,6 @@ import sys
 import threading
 import time
 import weakref
-import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -51,7 +57,6 @@ from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Tupl
 
 import yaml
 from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
-from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 
 try:  # pragma: no cover - version lookup only
@@ -512,115 +517,73 @@ def load_metadata(path: PathLike) -> Dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------
-# the MCAP file (no policy: no timers, no metadata.yaml)
+# the MCAP file: mcap's own Writer (no policy here: no timers, no metadata.yaml)
 # --------------------------------------------------------------------------------------------
 
 _COMPRESSIONS = ('zstd', 'lz4', 'none')
 
-# MCAP record layouts (https://mcap.dev/spec): opcode u8, record length u64, body.
-_REC = struct.Struct('<BQ')
-_MSG = struct.Struct('<BQHIQQ')        # message record head: op, len, channel, seq, log, pub
-_U16 = struct.Struct('<H')
-_U32 = struct.Struct('<I')
-_U64 = struct.Struct('<Q')
-
-
-def _s(text: str) -> bytes:
-    b = text.encode('utf-8')
-    return _U32.pack(len(b)) + b
-
-
-def _b32(data: bytes) -> bytes:
-    return _U32.pack(len(data)) + data
-
-
-def _str_map(d: Dict[str, str]) -> bytes:
-    body = b''.join(_s(k) + _s(v) for k, v in sorted(d.items()))
-    return _U32.pack(len(body)) + body
-
-
-def _record(opcode: int, body: bytes) -> bytes:
-    return _REC.pack(opcode, len(body)) + body
-
-
-def _compressor(name: str) -> Callable[[bytes], bytes]:
-    if name == 'zstd':
-        import zstandard
-        c = zstandard.ZstdCompressor(level=3)
-        return c.compress
-    if name == 'lz4':
-        import lz4.frame
-        return lz4.frame.compress
-    return lambda data: data
-
 
 class _McapFile:
-    """Minimal chunked MCAP writer (no policy: no timers, no metadata.yaml).
+    """A chunked MCAP file written by ``mcap.writer.Writer`` (records, chunks, message and chunk
+    indexes, statistics, summary, CRCs, footer are the library's).
 
-    Schema and Channel records go to the data section as top-level records the moment they are
-    registered (so they are on disk before any chunk that uses them); messages go into chunks,
-    each followed by its MessageIndex records. ``finish`` writes DataEnd, the summary (schemas,
-    channels, statistics, chunk indexes, metadata indexes), summary offsets, footer and magic.
+    Two additions, both made of the library's own record classes:
+
+    * Schema and Channel records are also written as top-level records the moment they are
+      registered (the library puts them into the next chunk only, and drops nothing: the
+      chunk copy stays, which MCAP allows), so a recording killed before its first chunk still
+      names its topics, types and QoS;
+    * per-topic counts and times, and ``unflushed`` (messages not yet in a closed chunk), for the
+      ``metadata.yaml`` and the time-based flush of :class:`BagWriter`.
     """
 
     def __init__(self, path: Path, compression: str, chunk_size: int, mode: str = 'xb'):
+        from mcap.writer import CompressionType, Writer
         if compression not in _COMPRESSIONS:
             raise ValueError(f'compression must be one of {_COMPRESSIONS}, not {compression!r}')
         self.path = path
         self.compression = '' if compression == 'none' else compression
-        self._compress = _compressor(compression)
         self.chunk_size = int(chunk_size)
         self.stream = open(path, mode)
-        self.pos = 0
-        self._out(MCAP_MAGIC + _record(Opcode.HEADER, _s(PROFILE) + _s(LIBRARY)))
+        ctype = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                 'none': CompressionType.NONE}[compression]
+        self.writer = Writer(self.stream, chunk_size=self.chunk_size, compression=ctype)
+        self.writer.start(profile=PROFILE, library=LIBRARY)
         self.stream.flush()
         self.schemas: Dict[str, int] = {}           # type name -> schema id
-        self.schema_records: List[bytes] = []
-        self.channel_records: List[bytes] = []
         self.topics: Dict[str, _Topic] = {}         # topic -> _Topic (insertion = channel order)
         self.by_id: Dict[int, _Topic] = {}
-        self.chunk_indexes: List[bytes] = []
-        self.metadata_indexes: List[bytes] = []
         self.count = 0
         self.start = 0
         self.end = 0
         self.unflushed = 0
         self.finished = False
-        self._reset_chunk()
 
-    # -- low level ------------------------------------------------------------------------------
-    def _out(self, data: bytes) -> None:
-        self.stream.write(data)
-        self.pos += len(data)
-
-    def _reset_chunk(self) -> None:
-        self.buf = bytearray()
-        self.index: Dict[int, List[int]] = {}       # channel id -> [log, offset, log, offset...]
-        self.c_start = 0
-        self.c_end = 0
-        self.c_count = 0
+    def _top_level(self, record) -> None:
+        """Write ``record`` (an mcap.records Schema/Channel) to the data section now. Between
+        two calls the Writer holds nothing but its open chunk (in memory) and takes chunk
+        offsets from ``stream.tell()``, so a record written here lands before that chunk."""
+        from mcap.data_stream import RecordBuilder
+        rb = RecordBuilder()
+        record.write(rb)
+        self.stream.write(rb.end())
+        self.stream.flush()
 
     # -- registration ---------------------------------------------------------------------------
     def add_schema(self, type_name: str, encoding: str, data: bytes) -> int:
         sid = self.schemas.get(type_name)
         if sid is None:
-            sid = len(self.schemas) + 1
-            rec = _record(Opcode.SCHEMA, _U16.pack(sid) + _s(type_name) + _s(encoding)
-                          + _b32(bytes(data)))
+            sid = self.writer.register_schema(type_name, encoding, bytes(data))
             self.schemas[type_name] = sid
-            self.schema_records.append(rec)
-            self._out(rec)
+            self._top_level(Schema(id=sid, name=type_name, encoding=encoding, data=bytes(data)))
         return sid
 
     def add_channel(self, topic: str, type_name: str, schema_id: int, qos: List[Dict[str, Any]],
                     type_hash: str) -> _Topic:
-        cid = len(self.topics) + 1
         meta = {'offered_qos_profiles': qos_yaml(qos), 'topic_type_hash': type_hash}
-        rec = _record(Opcode.CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _s(topic)
-                      + _s('cdr') + _str_map(meta))
-        self.channel_records.append(rec)
-        self._out(rec)
-        self.stream.flush()
+        cid = self.writer.register_channel(topic, 'cdr', schema_id, meta)
+        self._top_level(Channel(id=cid, schema_id=schema_id, topic=topic,
+                                message_encoding='cdr', metadata=meta))
         t = _Topic(topic, type_name, cid, qos, type_hash)
         self.topics[topic] = t
         self.by_id[cid] = t
@@ -629,122 +592,32 @@ class _McapFile:
     # -- messages -------------------------------------------------------------------------------
     def add_message(self, t: _Topic, data: bytes, log_time: int, publish_time: int,
                     sequence: int) -> None:
-        buf = self.buf
-        idx = self.index.get(t.channel_id)
-        if idx is None:
-            idx = self.index[t.channel_id] = []
-        idx.append(log_time)
-        idx.append(len(buf))
-        buf += _MSG.pack(Opcode.MESSAGE, 22 + len(data), t.channel_id, sequence & 0xFFFFFFFF,
-                         log_time, publish_time)
-        buf += data
-        if self.c_count == 0:
-            self.c_start = self.c_end = log_time
-        else:
-            if log_time < self.c_start:
-                self.c_start = log_time
-            if log_time > self.c_end:
-                self.c_end = log_time
-        self.c_count += 1
+        self.writer.add_message(t.channel_id, log_time, data, publish_time,
+                                sequence & 0xFFFFFFFF)
         if self.count == 0:
             self.start = self.end = log_time
-        else:
-            if log_time < self.start:
-                self.start = log_time
-            if log_time > self.end:
-                self.end = log_time
+        elif log_time < self.start:
+            self.start = log_time
+        elif log_time > self.end:
+            self.end = log_time
         self.count += 1
         t.count += 1
         self.unflushed += 1
-        if len(buf) >= self.chunk_size:
-            self._finish_chunk()
-            self.stream.flush()
-
-    def _finish_chunk(self) -> None:
-        if self.c_count == 0:
-            return
-        raw = bytes(self.buf)
-        comp = self._compress(raw)
-        body = (_U64.pack(self.c_start) + _U64.pack(self.c_end) + _U64.pack(len(raw))
-                + _U32.pack(zlib.crc32(raw)) + _s(self.compression) + _U64.pack(len(comp)))
-        chunk_start = self.pos
-        self._out(_REC.pack(Opcode.CHUNK, len(body) + len(comp)) + body)
-        self._out(comp)
-        chunk_len = self.pos - chunk_start
-        offsets = []
-        mi = []
-        mi_pos = self.pos
-        for cid in sorted(self.index):
-            entries = self.index[cid]
-            pairs = struct.pack(f'<{len(entries)}Q', *entries)
-            rec = _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
-            offsets.append((cid, mi_pos))
-            mi_pos += len(rec)
-            mi.append(rec)
-        self._out(b''.join(mi))
-        mi_len = self.pos - (chunk_start + chunk_len)
-        omap = b''.join(_U16.pack(c) + _U64.pack(o) for c, o in offsets)
-        self.chunk_indexes.append(_record(
-            Opcode.CHUNK_INDEX,
-            _U64.pack(self.c_start) + _U64.pack(self.c_end) + _U64.pack(chunk_start)
-            + _U64.pack(chunk_len) + _U32.pack(len(omap)) + omap + _U64.pack(mi_len)
-            + _s(self.compression) + _U64.pack(len(comp)) + _U64.pack(len(raw))))
-        self._reset_chunk()
 
     def flush(self, fsync: bool = False) -> None:
         """Close the open chunk (if it has messages) and flush the stream to the OS."""
-        self._finish_chunk()
-        self.stream.flush()
+        self.writer.flush()
         if fsync:
             os.fsync(self.stream.fileno())
         self.unflushed = 0
 
-    def add_metadata(self, name: str, data: Dict[str, str]) -> None:
-        self._finish_chunk()
-        rec = _record(Opcode.METADATA, _s(name) + _str_map(data))
-        off = self.pos
-        self._out(rec)
-        self.metadata_indexes.append(_record(
-            Opcode.METADATA_INDEX, _U64.pack(off) + _U64.pack(len(rec)) + _s(name)))
-
     def finish(self, metadata_record: Optional[Dict[str, str]] = None, fsync: bool = True) -> None:
         if self.finished:
             return
-        self._finish_chunk()
+        self.writer.flush()
         if metadata_record is not None:
-            self.add_metadata('rosbag2', metadata_record)
-        self._out(_record(Opcode.DATA_END, _U32.pack(0)))
-        summary_start = self.pos
-        groups = []
-        counts = b''.join(_U16.pack(t.channel_id) + _U64.pack(t.count)
-                          for t in sorted(self.by_id.values(), key=lambda t: t.channel_id))
-        stats = _record(Opcode.STATISTICS, _U64.pack(self.count) + _U16.pack(len(self.schemas))
-                        + _U32.pack(len(self.topics)) + _U32.pack(0)
-                        + _U32.pack(len(self.metadata_indexes))
-                        + _U32.pack(len(self.chunk_indexes))
-                        + _U64.pack(self.start if self.count else 0)
-                        + _U64.pack(self.end if self.count else 0)
-                        + _U32.pack(len(counts)) + counts)
-        summary = bytearray()
-        for opcode, recs in ((Opcode.SCHEMA, self.schema_records),
-                             (Opcode.CHANNEL, self.channel_records),
-                             (Opcode.STATISTICS, [stats]),
-                             (Opcode.CHUNK_INDEX, self.chunk_indexes),
-                             (Opcode.METADATA_INDEX, self.metadata_indexes)):
-            if not recs:
-                continue
-            g0 = summary_start + len(summary)
-            for r in recs:
-                summary += r
-            groups.append((opcode, g0, summary_start + len(summary) - g0))
-        summary_offset_start = summary_start + len(summary)
-        for opcode, g0, glen in groups:
-            summary += _record(Opcode.SUMMARY_OFFSET, bytes([opcode]) + _U64.pack(g0)
-                               + _U64.pack(glen))
-        footer_head = _REC.pack(Opcode.FOOTER, 20) + _U64.pack(summary_start) \
-            + _U64.pack(summary_offset_start)
-        crc = zlib.crc32(footer_head, zlib.crc32(bytes(summary)))
-        self._out(bytes(summary) + footer_head + _U32.pack(crc) + MCAP_MAGIC)
+            self.writer.add_metadata('rosbag2', metadata_record)
+        self.writer.finish()
         self.stream.flush()
         if fsync:
             os.fsync(self.stream.fileno())
@@ -1220,108 +1093,51 @@ class _ScanResult:
     error: str = ''
 
 
-def _decompress(chunk: Chunk) -> bytes:
-    if chunk.compression == 'zstd':
-        import zstandard
-        data = zstandard.ZstdDecompressor().decompress(chunk.data,
-                                                       max_output_size=chunk.uncompressed_size)
-    elif chunk.compression == 'lz4':
-        import lz4.frame
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == '':
-        data = chunk.data
-    else:
-        raise ValueError(f'unsupported chunk compression {chunk.compression!r}')
-    if len(data) != chunk.uncompressed_size:
-        raise ValueError('chunk size mismatch')
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise ValueError('chunk crc mismatch')
-    return data
-
-
-def _parse_record(opcode: int, body: bytes):
-    s = ReadDataStream(io.BytesIO(body))
-    if opcode == Opcode.SCHEMA:
-        return Schema.read(s)
-    if opcode == Opcode.CHANNEL:
-        return Channel.read(s)
-    if opcode == Opcode.MESSAGE:
-        return Message.read(s, len(body))
-    if opcode == Opcode.CHUNK:
-        return Chunk.read(s)
-    if opcode == Opcode.HEADER:
-        return Header.read(s)
-    if opcode == Opcode.FOOTER:
-        return Footer.read(s)
-    return None
-
-
-def _iter_records(buf: bytes, start: int = 0) -> Iterator[Tuple[int, bytes, int]]:
-    """(opcode, body, end offset) for each complete record in ``buf`` from ``start``."""
-    pos, n = start, len(buf)
-    while pos + 9 <= n:
-        opcode = buf[pos]
-        (length,) = struct.unpack_from('<Q', buf, pos + 1)
-        end = pos + 9 + length
-        if end > n:
-            return
-        yield opcode, buf[pos + 9:end], end
-        pos = end
-
-
 def _scan(path: Path, result: _ScanResult) -> Iterator[List[Any]]:
     """Yield lists of Schema/Channel/Message records (one list per chunk or top-level record)
-    up to the last complete, valid chunk. Fills ``result``."""
+    up to the last complete, valid chunk, read with mcap's own ``StreamReader``. Fills
+    ``result``.
+
+    A killed writer leaves a file that ends inside a record: the stream reader raises there
+    (end of file, or a length beyond the file), and a chunk whose CRC does not match ends the
+    usable data too; everything before is kept, chunk by chunk (a chunk is used whole or not at
+    all).
+    """
+    from mcap.exceptions import McapError
+    from mcap.stream_reader import StreamReader, breakup_chunk
     with open(path, 'rb') as f:
         size = os.fstat(f.fileno()).st_size
         if size < 8 or f.read(8) != MCAP_MAGIC:
             raise ValueError(f'{path}: not an MCAP file')
-        buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-    try:
-        yield from _scan_buffer(buf, result)
-    finally:
-        buf.close()
-
-
-def _scan_buffer(buf, result: _ScanResult) -> Iterator[List[Any]]:
-    result.valid_bytes = 8
-    for opcode, body, end in _iter_records(buf, 8):
-        try:
-            rec = _parse_record(opcode, body)
-            if isinstance(rec, Header):
-                result.header = rec
-                result.valid_bytes = end
-                continue
-            if isinstance(rec, Footer):
-                result.complete = True
-                result.valid_bytes = end
+        f.seek(0)
+        result.valid_bytes = 8
+        records = StreamReader(f, emit_chunks=True, record_size_limit=size).records
+        while True:
+            try:
+                rec = next(records)
+                if isinstance(rec, Chunk):
+                    inner = [r for r in breakup_chunk(rec, validate_crc=True)
+                             if isinstance(r, (Schema, Channel, Message))]
+                    result.chunks += 1
+                elif isinstance(rec, (Schema, Channel, Message)):
+                    inner = [rec]
+                else:
+                    inner = None
+                    if isinstance(rec, Header):
+                        result.header = rec
+                    elif isinstance(rec, Footer):
+                        result.complete = True
+            except StopIteration:
                 return
-            if opcode == Opcode.DATA_END:
-                result.valid_bytes = end
-                continue
-            if isinstance(rec, Chunk):
-                data = _decompress(rec)
-                inner = []
-                pos = 0
-                for op2, body2, end2 in _iter_records(data):
-                    r = _parse_record(op2, body2)
-                    if isinstance(r, (Schema, Channel, Message)):
-                        inner.append(r)
-                    pos = end2
-                if pos != len(data):
-                    raise ValueError('chunk content truncated')
-                result.chunks += 1
-                result.valid_bytes = end
+            except (McapError, ValueError, EOFError, struct.error, MemoryError, OSError) as exc:
+                result.error = f'{type(exc).__name__}: {exc}'   # a damaged record ends the data
+                return
+            except Exception as exc:            # zstd/lz4 errors on a damaged chunk
+                result.error = f'{type(exc).__name__}: {exc}'
+                return
+            result.valid_bytes = f.tell()
+            if inner:
                 yield inner
-                continue
-            if isinstance(rec, (Schema, Channel, Message)):
-                result.valid_bytes = end
-                yield [rec]
-                continue
-            result.valid_bytes = end       # indexes, metadata, statistics, ...
-        except Exception as exc:          # a damaged record ends the usable data
-            result.error = f'{type(exc).__name__}: {exc}'
-            return
 
 
 def _decoder_for(kind: str):
