@@ -1,0 +1,274 @@
+"""Bumpless switching of the joint controller's law (no rclpy): what ``/fo_controller`` runs.
+
+:class:`LawSwitcher` owns the active law (``coef``, ``state``), a bounded history of its inputs
+and the decaying output offset. The node calls :meth:`LawSwitcher.step` once per control step
+and :meth:`LawSwitcher.request` when a new configuration (type, gains, orders, band) has been
+accepted; the change is applied at the next step.
+
+What a switch does (at step k_s, before the step's output is formed)
+--------------------------------------------------------------------
+1. **Replay.** The new law's state is what it would have been had it run on the same error
+   history ``(e, de)`` from the start of the episode: the stored inputs of steps 0 .. k_s-1 are
+   run through the new law's kernel (:func:`replay`, one compiled loop over the history, the
+   same :func:`~fo_controllers.laws.control_step` as every step). This holds for any change:
+   type, gain, fractional order or Oustaloup band. (The state does not depend on the gains, so
+   a gain-only change gives the old state back bit for bit.)
+2. **Offset.** Both laws are stepped on the inputs of step k_s; the output difference
+   ``delta = u_old + offset - u_new`` (a still-decaying earlier offset included) is added to
+   the new law's output and decays as ``delta exp(-(k - k_s) dt / bumpless_tau)``. The torque is
+   continuous at the switch; ``delta`` is only the true difference of the two laws' outputs on
+   the same history.
+
+Replay rather than shadow laws: a shadow copy of every type costs one more kernel call per
+step (~1-2 us each from Python at B = 1, three of them for ever) and still does not cover a
+change of orders or band, which needs a replay anyway; the replay costs nothing per step but
+the write of 6 numbers into the ring, and a few ms once at the switch (12 s of history, FOPTID:
+see ``tests/fo_controllers/test_switching.py``, ``test_replay_cost``).
+
+Bounded history (a graph that runs for hours)
+---------------------------------------------
+The inputs are kept in a ring of ``window`` steps (default 2**17 = 131 s at 1 ms: 6.3 MB), with
+the law-independent integrator states (``I1``, ``I2``, previous ``de``) snapshotted every
+``BLOCK`` steps. Within the first ``window`` steps of an episode the replay starts at step 0 and
+is exact. Later it starts at the oldest snapshot still in the ring, with the integrators exact
+(from the snapshot) but the new law's Oustaloup section states at zero: each section's error
+then decays as ``c^W`` over the W replayed steps. The slowest pole (the band's low corner
+``wb``, default 0.01 rad/s, i.e. a time constant up to ~100 s) keeps ``exp(-wb' W dt)`` of its
+initial-state error; for the default band the lowest pole lies at ``wb (wh/wb)^(0.5/(2N+1))``..
+(~0.015 - 0.03 rad/s for N = 5), so after 131 s 2-14 % of that one section's start-of-window
+state is missing: a small, slowly decaying torque error that the loop rejects like a load
+disturbance. (A lockstep episode of the tuner, 12 s, is always inside the window: exact.)
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+
+import numba
+import numpy as np
+
+from . import laws as _laws
+
+__all__ = ['LawSwitcher', 'History', 'replay', 'DEFAULT_WINDOW', 'BLOCK', 'kernels_cached',
+           'warmup']
+
+#: ring length in steps (131 s at 1 ms)
+DEFAULT_WINDOW = 1 << 17
+#: the integrator states are snapshotted every BLOCK steps (the replay starts at a snapshot)
+BLOCK = 1024
+_ROWS = (_laws.S_I1, _laws.S_I2, _laws.S_DP)
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _replay(E, DE, coef, state, u):
+    """Run ``control_step`` on every row of ``E``, ``DE`` (K, 3, 1): ``state`` in place."""
+    for k in range(E.shape[0]):
+        _laws.control_step(E[k], DE[k], coef, state, u)
+
+
+def _deps_stamp():
+    h = hashlib.sha256()
+    for mod in (_laws,):
+        try:
+            with open(mod.__file__, 'rb') as f:
+                h.update(f.read())
+        except OSError:
+            h.update(repr(mod).encode())
+    h.update(numba.__version__.encode())
+    return h.hexdigest()
+
+
+_CHECKED = {'done': False}
+
+
+def _check_cache():
+    """Numba's cache of ``_replay`` does not notice edits to laws.py (the kernel it calls):
+    drop it when that file changed (as fo_tuner.episode does for its engine)."""
+    if _CHECKED['done']:
+        return
+    _CHECKED['done'] = True
+    try:
+        cache = _replay._cache
+        stamp_file = os.path.join(cache._cache_path, 'switching_replay.deps')
+        stamp = _deps_stamp()
+        old = None
+        if os.path.exists(stamp_file):
+            with open(stamp_file) as f:
+                old = f.read().strip()
+        if old != stamp:
+            cache.flush()
+            tmp = stamp_file + f'.{os.getpid()}.tmp'
+            with open(tmp, 'w') as f:
+                f.write(stamp)
+            os.replace(tmp, stamp_file)
+    except Exception:     # cache not writable or numba internals changed: compile as usual
+        pass
+
+
+def replay(coef, E, DE, init=None):
+    """State of the law ``coef`` (B = 1) after the inputs ``E``, ``DE`` (K, 3, 1), starting from
+    zero sections and the integrator rows ``init`` (3, 3: I1, I2, previous de per joint; None:
+    zero, i.e. the episode start)."""
+    _check_cache()
+    state = np.ascontiguousarray(_laws.new_state(coef))
+    if init is not None:
+        for i, row in enumerate(_ROWS):
+            state[:, row, 0] = init[:, i]
+    if E.shape[0]:
+        _replay(np.ascontiguousarray(E), np.ascontiguousarray(DE), coef, state, np.zeros((3, 1)))
+    return state
+
+
+def kernels_cached() -> bool:
+    """True when numba's on-disk cache holds the controller node's kernels (``control_step``
+    and the replay); False before the first run (they are compiled then: tens of seconds)."""
+    _check_cache()
+    try:
+        return all(len(f._cache._cache_file._load_index()) > 0
+                   for f in (_laws.control_step, _replay))
+    except Exception:
+        return False
+
+
+def warmup():
+    """Compile (or load from the cache) the kernels the node calls per step and at a switch."""
+    coef = np.ascontiguousarray(_laws.pack_coef('PID', np.ones(9)))
+    st = np.ascontiguousarray(_laws.new_state(coef))
+    z = np.zeros((3, 1))
+    _laws.control_step(z, z.copy(), coef, st, np.zeros((3, 1)))
+    replay(coef, np.zeros((1, 3, 1)), np.zeros((1, 3, 1)))
+
+
+class History:
+    """The law's inputs since the episode start, in a ring of ``window`` steps (module doc)."""
+
+    def __init__(self, window=DEFAULT_WINDOW):
+        window = int(window)
+        if window < BLOCK or window % BLOCK:
+            raise ValueError(f'history window must be a multiple of {BLOCK} steps, got {window}')
+        self.window = window
+        self.E = np.zeros((window, 3, 1))
+        self.DE = np.zeros((window, 3, 1))
+        self.snap = np.zeros((window // BLOCK, 3, 3))
+        self.n = 0
+
+    def reset(self):
+        self.n = 0
+
+    def push(self, e, de, state):
+        """Record the inputs of the next step; ``state``: the law's state *before* the step."""
+        n = self.n
+        if n % BLOCK == 0:
+            s = self.snap[(n // BLOCK) % self.snap.shape[0]]
+            for i, row in enumerate(_ROWS):
+                s[:, i] = state[:, row, 0]
+        i = n % self.window
+        self.E[i] = e
+        self.DE[i] = de
+        self.n = n + 1
+
+    def span(self):
+        """``(start, init, E, DE)``: the first replayed step, its integrator rows (3, 3) and the
+        inputs of steps start .. n-1 in order."""
+        n, W = self.n, self.window
+        start = 0 if n <= W else -(-(n - W) // BLOCK) * BLOCK
+        init = self.snap[(start // BLOCK) % self.snap.shape[0]].copy()
+        idx = np.arange(start, n) % W
+        return start, init, self.E[idx], self.DE[idx]
+
+
+class LawSwitcher:
+    """The active law of the controller (B = 1, lanes-last (3, 1) buffers) with bumpless switching.
+
+    ``step(e, de, u)`` is the node's per-step call: records (e, de), applies a pending switch,
+    runs :func:`~fo_controllers.laws.control_step` and adds the decaying offset. Without a
+    switch the output is bit for bit that of the plain kernel (the offset branch is not taken).
+    """
+
+    def __init__(self, coef, dt=1e-3, bumpless_tau=0.05, window=DEFAULT_WINDOW):
+        self.dt = float(dt)
+        self.bumpless_tau = float(bumpless_tau)
+        self.coef = np.ascontiguousarray(coef)
+        self.state = np.ascontiguousarray(_laws.new_state(self.coef))
+        self.offset = np.zeros((3, 1))
+        self.offset_on = False
+        self._decay = 0.0
+        self.hist = History(window)
+        self.pending = None
+        self.k = 0                    # steps taken in this episode
+        self.last_switch = None
+
+    # ---------------------------------------------------------------- episode
+    def reset(self, coef=None):
+        """New episode: zero state and offset, empty history; a pending or given ``coef``
+        applies directly (no offset)."""
+        if coef is None and self.pending is not None:
+            coef = self.pending
+        self.pending = None
+        if coef is not None:
+            self.coef = np.ascontiguousarray(coef)
+            self.state = np.ascontiguousarray(_laws.new_state(self.coef))
+        else:
+            self.state[...] = 0.0
+        self.offset[...] = 0.0
+        self.offset_on = False
+        self.hist.reset()
+        self.k = 0
+
+    def request(self, coef):
+        """Switch to ``coef`` at the next step (before the first step: directly)."""
+        coef = np.ascontiguousarray(coef)
+        if self.k == 0:
+            self.coef = coef
+            self.state = np.ascontiguousarray(_laws.new_state(coef))
+            self.pending = None
+            self.last_switch = {'step': 0, 'bumpless': False, 'offset': [0.0, 0.0, 0.0],
+                                'replayed': 0}
+            return
+        self.pending = coef
+
+    # ---------------------------------------------------------------- step
+    def step(self, e, de, u):
+        """One control step: ``u`` (3, 1) from ``e``, ``de`` (3, 1)."""
+        if self.pending is not None:
+            self._switch(e, de)
+        self.hist.push(e, de, self.state)
+        _laws.control_step(e, de, self.coef, self.state, u)
+        if self.offset_on:
+            u += self.offset
+            self.offset *= self._decay
+            if np.max(np.abs(self.offset)) < 1e-12:
+                self.offset_on = False
+                self.offset[...] = 0.0
+        self.k += 1
+        return u
+
+    def _switch(self, e, de):
+        new_coef = self.pending
+        self.pending = None
+        start, init, E, DE = self.hist.span()
+        new_state = replay(new_coef, E, DE, init)
+        replay_ok = bool(np.all(np.isfinite(new_state)))
+        if not replay_ok:      # a diverged history: keep at least the integrators (finite ones)
+            new_state = np.ascontiguousarray(_laws.new_state(new_coef))
+            for row in _ROWS:
+                new_state[:, row, :] = np.nan_to_num(self.state[:, row, :], nan=0.0,
+                                                     posinf=0.0, neginf=0.0)
+        u_old = np.zeros((3, 1))
+        u_new = np.zeros((3, 1))
+        _laws.control_step(e, de, self.coef, self.state.copy(), u_old)
+        _laws.control_step(e, de, new_coef, new_state.copy(), u_new)
+        delta = u_old + self.offset - u_new
+        if self.bumpless_tau > 0 and np.all(np.isfinite(delta)):
+            self.offset[...] = delta
+            self._decay = math.exp(-self.dt / self.bumpless_tau)
+            self.offset_on = True
+        else:
+            self.offset[...] = 0.0
+            self.offset_on = False
+        self.coef, self.state = new_coef, new_state
+        self.last_switch = {'step': self.k, 'bumpless': self.offset_on,
+                            'offset': self.offset[:, 0].tolist(), 'replayed': int(E.shape[0]),
+                            'replay_from': int(start), 'replay_finite': replay_ok,
+                            'window_exact': start == 0}
