@@ -502,6 +502,57 @@ def test_sigkill_leaves_recoverable_bag(tmp_path):
     assert counts['/joint_states'] >= 0.6 * written / 3
 
 
+def _fo_bag(*args):
+    """Run the ``fo-bag`` command (the console script where installed, else the module)."""
+    import shutil
+    exe = shutil.which('fo-bag', path=os.pathsep.join([str(Path(sys.executable).parent),
+                                                        os.environ.get('PATH', '')]))
+    cmd = [exe] if exe else [sys.executable, '-m', 'fo_robot_sim.bag_cli']
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.slow
+def test_fo_bag_recover_and_info_after_sigkill(tmp_path):
+    """The user's path: a recording is SIGKILLed; ``fo-bag info`` says so; ``fo-bag recover``
+    repairs it; rosbags and mcap-ros2-support read the result; ``fo-bag info`` counts it."""
+    d = tmp_path / 'cli'
+    p = _spawn(d, 'kill')
+    time.sleep(1.0)
+    p.send_signal(signal.SIGKILL)
+    p.communicate(timeout=10)
+    with pytest.raises(FileExistsError, match='fo-bag recover'):   # named where it is met
+        bag.BagWriter(d)
+    r = _fo_bag('info', d)
+    assert r.returncode == 0, r.stderr
+    assert 'NOT FINALISED' in r.stdout and f'fo-bag recover {d}' in r.stdout
+    before = sum(1 for _ in bag.read_bag(d, decode='raw'))
+    assert before > 0
+    r = _fo_bag('recover', d)
+    assert r.returncode == 0, r.stderr
+    assert f'recovered {d / "cli_0.mcap"}: {before} messages' in r.stdout
+    assert bag._is_complete(d / 'cli_0.mcap') and (d / 'cli_0.mcap.truncated').is_file()
+    from rosbags.highlevel import AnyReader
+    with AnyReader([d]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        n = sum(1 for c, t, raw in reader.messages()
+                if reader.deserialize(raw, c.msgtype) is not None)
+    assert n == before == sum(counts.values())
+    assert _counts(bag.read_bag(d)) == counts              # mcap-ros2-support decoder
+    r = _fo_bag('info', d)
+    assert r.returncode == 0 and 'NOT FINALISED' not in r.stdout
+    assert f'Messages:          {before}' in r.stdout
+    for topic, k in counts.items():
+        line = next(x for x in r.stdout.splitlines() if f'Topic: {topic} ' in x)
+        assert f'Count: {k:>7}' in line
+    md = bag.load_metadata(d)
+    dur = float(r.stdout.split('Duration:')[1].split('s')[0])
+    assert abs(dur - md['duration']['nanoseconds'] / 1e9) < 1e-9
+    assert _fo_bag('recover', d).stdout.startswith(f'{d / "cli_0.mcap"}: already complete')
+    bad = _fo_bag('info', tmp_path / 'nothing')
+    assert bad.returncode == 1 and 'no bag at' in bad.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signal_finalises_bag(tmp_path, sig):

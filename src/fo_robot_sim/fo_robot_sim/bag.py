@@ -668,8 +668,11 @@ class BagWriter:
                     if p.name == 'metadata.yaml' or p.suffix == '.mcap']
         if existing:
             if not overwrite:
-                raise FileExistsError(f'{self.path} already holds a bag ({existing[0].name}); '
-                                      'pass overwrite=True or choose another directory')
+                unfinished = [p for p in existing if p.suffix == '.mcap' and not _is_complete(p)]
+                hint = (f' (not finalised: its recording was killed; `fo-bag recover {self.path}`'
+                        ' makes it a valid bag)') if unfinished else ''
+                raise FileExistsError(f'{self.path} already holds a bag ({existing[0].name})'
+                                      f'{hint}; pass overwrite=True or choose another directory')
             for p in existing:
                 p.unlink()
         self.relative_file = f'{self.name}_0.mcap'
@@ -1167,6 +1170,19 @@ def _decoder_for(kind: str):
     raise ValueError(f"decode must be 'mcap_ros2', 'rclpy' or 'raw', not {kind!r}")
 
 
+_WARNED: set = set()
+
+
+def _warn_unfinished(f: Path) -> None:
+    """Say once per file that a killed recording is being read, and what repairs it."""
+    if f in _WARNED:
+        return
+    _WARNED.add(f)
+    print(f'fo_robot_sim.bag: {f} is not finalised (its recording was killed?): reading it up '
+          f'to its last complete chunk. `fo-bag recover {f.parent}` makes it a valid bag for '
+          'rosbag2 and rosbags.', file=sys.stderr)
+
+
 def read_bag_raw(path: PathLike, topics: Optional[Iterable[str]] = None
                  ) -> Iterator[Tuple[Schema, Channel, Message]]:
     """(schema, channel, message) records of a bag directory or ``.mcap`` file.
@@ -1176,6 +1192,8 @@ def read_bag_raw(path: PathLike, topics: Optional[Iterable[str]] = None
     """
     want = set(topics) if topics is not None else None
     for f in _bag_files(path):
+        if not _is_complete(f):
+            _warn_unfinished(f)
         if _is_complete(f):
             from mcap.reader import make_reader
             with open(f, 'rb') as fh:
