@@ -58,7 +58,8 @@ __all__ = [
     "LANES", "EpisodeSpec", "EpisodeData", "EpisodeResult", "episode_data",
     "validate_params", "controller_arrays", "run_episode", "evaluate", "evaluate_arrays",
     "make_objective", "default_speed_limits", "warmup", "engine_cached", "chunk_lanes",
-    "result_from_sums",
+    "result_from_sums", "applied_torque", "evaluate_scenarios", "ScenarioResult",
+    "robust_reduce", "scenario_thresholds", "ROBUST_STATS", "SCENARIO_FIELDS", "PRUNE_EVERY",
 ]
 
 #: The engine's default chunk width (8 doubles = one AVX-512 register; see :func:`chunk_lanes`).
@@ -76,6 +77,16 @@ RX60_SPEED_LIMITS = np.deg2rad([287.0, 287.0, 319.0])
 # ----------------------------------------------------------------------------------------------
 # Episode specification and its arrays
 
+def _triple(x, name):
+    try:
+        a = np.broadcast_to(np.asarray(x, dtype=np.float64), (3,))
+    except (TypeError, ValueError):
+        raise ValueError(f"EpisodeSpec.{name}: expected a number or 3 numbers, got {x!r}") from None
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"EpisodeSpec.{name}: expected finite values >= 0, got {x!r}")
+    return tuple(float(v) for v in a)
+
+
 @dataclass(frozen=True)
 class EpisodeSpec:
     """Everything that defines an episode except the controller.
@@ -84,6 +95,18 @@ class EpisodeSpec:
     'figure_eight' the robustness path). duration: seconds (None: the trajectory's own length;
     shorter truncates). dq_limit_factor: divergence bound as a multiple of the joint speed limits.
     oustaloup_N, wb, wh: Oustaloup approximation of the fractional operators.
+
+    Robustness scenario (defaults = the paper's protocol, every default keeps the nominal bits):
+
+    * ``delay`` (int samples >= 0): actuation delay; the command u_k computed at step k is applied
+      from step k + delay: ``tau[k] = u[k - delay] + dist[k]``, u = 0 before the first command
+      arrives (the delay line starts at zeros). Metrics stay on e_k and on u_k as computed.
+    * ``mass_scale``, ``inertia_scale`` (per link, or one number), ``payload`` (kg, point mass at
+      the wrist centre), ``friction_scale`` (multiplies Table 2's Fc and Fv when ``friction``),
+      ``armature`` (per joint kg m^2; None = the arm YAML's): the plant is
+      ``plant_params(Arm.rx60().perturbed(...), friction=friction)``.
+    * ``disturbance_scale``: None = Eq. 31 as printed (peaks 500 / 700 / 900 N m); a float f =
+      Eq. 31's shape with its peak at f x each joint's rated torque (``Arm.rated_torque``).
     """
     trajectory: str = "circle"
     friction: bool = False
@@ -95,12 +118,58 @@ class EpisodeSpec:
     wb: float = 1e-2
     wh: float = 1e2
     dq_limit_factor: float = 10.0
+    delay: int = 0
+    mass_scale: tuple = (1.0, 1.0, 1.0)
+    inertia_scale: tuple = (1.0, 1.0, 1.0)
+    payload: float = 0.0
+    friction_scale: float = 1.0
+    armature: Optional[tuple] = None
+    disturbance_scale: Optional[float] = None
+
+    def __post_init__(self):
+        d = self.delay
+        if isinstance(d, bool) or int(d) != d or int(d) < 0:
+            raise ValueError(f"EpisodeSpec.delay: expected an int >= 0 (samples), got {d!r}")
+        object.__setattr__(self, "delay", int(d))
+        object.__setattr__(self, "mass_scale", _triple(self.mass_scale, "mass_scale"))
+        object.__setattr__(self, "inertia_scale", _triple(self.inertia_scale, "inertia_scale"))
+        if self.armature is not None:
+            object.__setattr__(self, "armature", _triple(self.armature, "armature"))
+        for name in ("payload", "friction_scale"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"EpisodeSpec.{name}: expected a finite value >= 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        if self.disturbance_scale is not None:
+            v = float(self.disturbance_scale)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"EpisodeSpec.disturbance_scale: expected a finite value >= 0 "
+                                 f"or None, got {v!r}")
+            object.__setattr__(self, "disturbance_scale", v)
 
     def replace(self, **kw) -> "EpisodeSpec":
         return dataclasses.replace(self, **kw)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        for k in ("mass_scale", "inertia_scale", "armature"):
+            if d[k] is not None:
+                d[k] = list(d[k])
+        return d
+
+    def plant_key(self) -> tuple:
+        """What selects the plant P (cached per distinct key)."""
+        return (bool(self.friction), self.mass_scale, self.inertia_scale, self.payload,
+                self.friction_scale if self.friction else 1.0, self.armature)
+
+    @property
+    def nominal_plant(self) -> bool:
+        return self.plant_key()[1:] == ((1.0, 1.0, 1.0), (1.0, 1.0, 1.0), 0.0, 1.0, None)
+
+
+#: fields of EpisodeSpec that only describe a robustness scenario (not the reference / controller)
+SCENARIO_FIELDS = ("friction", "disturbance", "dq_limit_factor", "delay", "mass_scale",
+                   "inertia_scale", "payload", "friction_scale", "armature", "disturbance_scale")
 
 
 @dataclass
@@ -113,6 +182,7 @@ class EpisodeData:
     dist: np.ndarray
     P: np.ndarray
     dq_limit: np.ndarray
+    delay: int = 0
     q0: np.ndarray = field(init=False)
     dq0: np.ndarray = field(init=False)
 
@@ -149,8 +219,20 @@ def _call_flexible(fn, *args, **kw):
     return fn(*args, **{k: v for k, v in kw.items() if k in params})
 
 
-def _disturbance_series(t):
-    from fo_robot_sim.disturbance import disturbance_torque
+def _disturbance_series(t, scale=None):
+    """Eq. 31 on the grid t -> (N, 3); ``scale`` f: its shape with the peak at f x rated torque."""
+    from fo_robot_sim import disturbance as _dm
+    if scale is not None:
+        eq31 = getattr(_dm, "eq31", None)
+        peak = float(scale) * np.asarray(_rated_torque(), dtype=np.float64)
+        if eq31 is not None:
+            d = np.asarray(_call_flexible(eq31, t, peak=peak), dtype=np.float64)
+            if d.shape == (t.shape[0], 3):
+                return np.ascontiguousarray(d)
+        # fallback: the printed series scaled per joint (printed peak = amplitude + offset)
+        printed_peak = np.asarray(_dm.EQ31_AMPLITUDE, float) + np.asarray(_dm.EQ31_OFFSET, float)
+        return np.ascontiguousarray(_disturbance_series(t) * (peak / printed_peak))
+    disturbance_torque = _dm.disturbance_torque
     try:
         d = np.asarray(disturbance_torque(t), dtype=np.float64)
         if d.shape == (t.shape[0], 3):
@@ -163,6 +245,16 @@ def _disturbance_series(t):
                      for tk in t])
 
 
+@functools.lru_cache(maxsize=1)
+def _rated_torque():
+    from fo_robot_sim.model import Arm
+    arm = Arm.rx60()
+    r = getattr(arm, "rated_torque", None)
+    if r is None:
+        r = getattr(arm, "tau_max")
+    return tuple(float(v) for v in np.asarray(r, dtype=np.float64).reshape(3))
+
+
 def _load_trajectory(name, dt, duration):
     from fo_robot_sim.trajectory import get_trajectory
     kw = {"dt": dt}
@@ -172,12 +264,21 @@ def _load_trajectory(name, dt, duration):
     return traj
 
 
-@functools.lru_cache(maxsize=4)
-def _plant(friction: bool):
-    """(P, speed limits) of the RX-60 plant (the fit takes a while: once per process)."""
+@functools.lru_cache(maxsize=64)
+def _plant(key):
+    """(P, speed limits) of the RX-60 plant of ``EpisodeSpec.plant_key()`` (the fit takes a
+    while: once per process and distinct plant)."""
     from fo_robot_sim.model import Arm
     from fo_robot_sim.plant import plant_params
+    if isinstance(key, (bool, np.bool_)):           # old call form _plant(friction)
+        key = (bool(key), (1.0,) * 3, (1.0,) * 3, 0.0, 1.0, None)
+    friction, ms, js, payload, fs, arma = key
     arm = Arm.rx60()
+    if key[1:] != ((1.0,) * 3, (1.0,) * 3, 0.0, 1.0, None):
+        if not hasattr(arm, "perturbed"):
+            raise ValueError("plant variants need fo_robot_sim.model.Arm.perturbed")
+        arm = arm.perturbed(mass_scale=ms, inertia_scale=js, payload=payload, friction_scale=fs,
+                            armature=None if arma is None else np.asarray(arma))
     P = np.ascontiguousarray(np.asarray(_call_flexible(plant_params, arm, friction=bool(friction)),
                                         dtype=np.float64))
     return P, default_speed_limits(arm)
@@ -209,15 +310,15 @@ def _build_data(spec: EpisodeSpec, traj=None) -> EpisodeData:
                              f"({t.shape[0] * spec.dt:.3f} s)")
         t, qref, dqref = t[:n].copy(), qref[:n].copy(), dqref[:n].copy()
     if spec.disturbance:
-        dist = np.ascontiguousarray(_disturbance_series(t))
+        dist = np.ascontiguousarray(_disturbance_series(t, spec.disturbance_scale))
     else:
         dist = np.zeros_like(qref)
-    P, speed = _plant(bool(spec.friction))
+    P, speed = _plant(spec.plant_key())
     lim = speed * float(spec.dq_limit_factor)
-    return EpisodeData(spec, t, qref, dqref, dist, P, np.ascontiguousarray(lim))
+    return EpisodeData(spec, t, qref, dqref, dist, P, np.ascontiguousarray(lim), int(spec.delay))
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=64)
 def _cached_data(spec: EpisodeSpec) -> EpisodeData:
     return _build_data(spec)
 
@@ -285,6 +386,10 @@ class EpisodeResult:
     de: Optional[np.ndarray] = None
     u: Optional[np.ndarray] = None
     tau: Optional[np.ndarray] = None
+    #: (B,) bool: the lane was stopped early by exact pruning (:func:`evaluate_arrays`
+    #: ``thresholds``); its metrics cover the completed part and its cost is a lower bound of
+    #: the full episode's, at least its threshold. None when no pruning was asked for.
+    pruned: Optional[np.ndarray] = None
 
     def cost(self, objective="itae") -> np.ndarray:
         """Objective per candidate; diverged candidates cost the penalty (finite, never NaN)."""
@@ -305,17 +410,31 @@ class EpisodeResult:
         }
 
 
-def result_from_sums(data, sums, nd, alive, rec=None) -> "EpisodeResult":
+def applied_torque(u, dist, delay):
+    """tau[k] = u[k - delay] + dist[k] (u = 0 before step ``delay``); u (..., N, 3), dist (N, 3)."""
+    u = np.asarray(u, dtype=np.float64)
+    d = int(delay)
+    if d == 0:
+        return u + dist
+    us = np.zeros_like(u)
+    if d < u.shape[-2]:
+        us[..., d:, :] = u[..., :u.shape[-2] - d, :]
+    return us + dist
+
+
+def result_from_sums(data, sums, nd, alive, rec=None, pruned=None) -> "EpisodeResult":
     """EpisodeResult from the engine's outputs (:func:`evaluate_arrays`)."""
     d = _m.finalize(sums, nd, alive == 0.0, data.n_steps, data.spec.dt)
     res = EpisodeResult(n_steps=data.n_steps, **d)
+    if pruned is not None:
+        res.pruned = np.asarray(pruned) > 0.0
     if rec is not None:
         q, dq, u = (np.ascontiguousarray(np.transpose(a, (2, 0, 1))) for a in rec)  # (B, N, 3)
         res.t = data.t.copy()
         res.q, res.dq, res.u = q, dq, u
         res.e = data.qref[None] - q
         res.de = data.dqref[None] - dq
-        res.tau = u + data.dist[None]
+        res.tau = applied_torque(u, data.dist[None], data.delay)
     return res
 
 
@@ -346,12 +465,16 @@ def run_episode(spec: EpisodeSpec | None, ctype, params, record=False, data: Epi
     rec = None
     if record:
         rec = (np.zeros((N, 3, B)), np.zeros((N, 3, B)), np.zeros((N, 3, B)))
+    ring = np.zeros((int(data.delay), 3, B))      # delay line: u of the last `delay` steps
     with np.errstate(all="ignore"):
-        _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub)
+        _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub,
+                    ring)
     return result_from_sums(data, sums, nd, alive, rec)
 
 
-def _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub):
+def _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, rec, dt, sub,
+                ring):
+    D = ring.shape[0]
     for k in range(data.n_steps):
         tk = data.t[k]
         np.subtract(data.qref[k][:, None], q, out=e)
@@ -359,7 +482,12 @@ def _plain_loop(data, coef, state, q, dq, u, tau, e, de, sums, nd, alive, lim, r
         control_step(e, de, coef, state, u)
         ok = (alive > 0.0) & (np.abs(u) < np.inf).all(axis=0)
         alive[...] = np.where(ok, alive, 0.0)
-        np.add(u, data.dist[k][:, None], out=tau)
+        if D == 0:
+            np.add(u, data.dist[k][:, None], out=tau)
+        else:                                    # tau_k = u_{k-D} + d_k, then store u_k
+            slot = k % D
+            np.add(ring[slot], data.dist[k][:, None], out=tau)
+            ring[slot] = u
         ae = np.abs(e)
         e2 = e * e
         sums[_m.S_ITAE] += np.where(ok, tk * ae, 0.0)
@@ -386,70 +514,100 @@ _INF = np.inf
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _engine(coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-            sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record, lanes):
-    """Swarm engine. coef (3, NC, B), state0 (3, NS, B) lanes-last; q0, dq0 (3,); qref, dqref,
-    dist (N, 3); tgrid (N,); P plant parameters; dqlim (3,). Outputs: sums_out (NSUMS, 3, B),
-    nd_out (B,) samples accumulated, alive_out (B,) 1.0 if the lane completed without diverging;
-    rec_* (N, 3, B) time series when ``record`` (else dummies). ``lanes``: chunk width W.
+def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, dqlims, delays,
+            thr, prune_row, prune_every, sums_out, nd_out, alive_out, pruned_out,
+            rec_q, rec_dq, rec_u, record, lanes):
+    """Swarm engine over S scenarios. coef (3, NC, B), state0 (3, NS, B) lanes-last (the B
+    candidates, shared by every scenario); q0, dq0 (3,); qref, dqref (N, 3); tgrid (N,);
+    per scenario s: dists[s] (N, 3) disturbance, Ps[s] plant parameters, dqlims[s] (3,) speed
+    bound, delays[s] actuation delay (samples). Output lane o = s * B + b (scenario-major):
+    sums_out (NSUMS, 3, S*B), nd_out (S*B,) samples accumulated, alive_out (S*B,) 1.0 if the
+    lane completed without diverging, pruned_out (S*B,) 1.0 if pruned; rec_* (N, 3, S*B) time
+    series when ``record`` (else dummies). ``lanes``: chunk width W. thr (S*B,): pruning
+    thresholds (inf: never), checked every ``prune_every`` steps on the ``prune_row`` sums.
 
-    ``prange`` over chunks of W lanes, each run by :func:`_run_chunk` (a plain njit function: a
-    parfor body holding the inlined kernels took ~15x longer to compile)."""
+    ``prange`` over S x ceil(B / W) chunks (each chunk one scenario), each run by
+    :func:`_run_chunk` (a plain njit function: a parfor body holding the inlined kernels took
+    ~15x longer to compile)."""
     B = coef.shape[2]
-    nchunk = (B + lanes - 1) // lanes
-    for c in numba.prange(nchunk):
+    S = Ps.shape[0]
+    ncs = (B + lanes - 1) // lanes
+    for c in numba.prange(S * ncs):
+        s = c // ncs
+        b0 = (c - s * ncs) * lanes
         if lanes == _L:
-            _run_chunk8(c * lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
-                        substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+            _run_chunk8(s, b0, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+                        substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                        alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
         else:
-            _run_chunk(c * lanes, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt,
-                       substeps, dqlim, sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+            _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+                       substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                       alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _run_chunk(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-               sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+def _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
+               dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
+               pruned_out, rec_q, rec_dq, rec_u, record):
     """A chunk of any width ``lanes`` (see :func:`_chunk_body`)."""
-    _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+    _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
+                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
+                pruned_out, rec_q, rec_dq, rec_u, record)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _run_chunk8(b0, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
+def _run_chunk8(s, b0, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
+                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
+                pruned_out, rec_q, rec_dq, rec_u, record):
     """A chunk of exactly LANES = 8 lanes: the width is a literal, so every lane loop is one
     512-bit vector and ``control_step`` takes its unrolled fast path."""
-    _chunk_body(b0, _L, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record)
+    _chunk_body(s, b0, _L, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
+                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
+                pruned_out, rec_q, rec_dq, rec_u, record)
 
 
-# Groups of a chunk's work buffer wk (NG, 3, W): positions, velocities, errors, torques,
-# the metric sums (G_S0 .. G_S0 + NSUMS - 1) and one group of per-lane rows (alive, samples).
+# Groups of a chunk's work buffer wk (NG + D, 3, W): positions, velocities, errors, torques,
+# the metric sums (G_S0 .. G_S0 + NSUMS - 1), one group of per-lane rows (alive, samples,
+# pruned) and, from NG on, the delay line (D groups: u of the last D steps, slot k % D).
 G_Q, G_DQ, G_E, G_DE, G_U, G_TAU, G_S0 = 0, 1, 2, 3, 4, 5, 6
 G_LANE = G_S0 + _NSUMS
 NG = G_LANE + 1
 
 
 @numba.njit(inline="always")
-def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, dt, substeps, dqlim,
-                sums_out, nd_out, alive_out, rec_q, rec_dq, rec_u, record):
-    """Lanes b0 .. b0+W-1 of the swarm over the whole episode (see :func:`_engine`).
+def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
+                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
+                pruned_out, rec_q, rec_dq, rec_u, record):
+    """Candidates b0 .. b0+W-1 of the swarm in scenario s over the whole episode (see
+    :func:`_engine`).
 
     The chunk copies its lanes into contiguous buffers (lanes past B are padded with copies of
     lane B-1) and runs the whole time loop on them. All per-lane vectors of the chunk live in one
-    work buffer ``wk`` (NG, 3, W) (groups ``G_*``) and the kernels get (3, W) views of it: one
+    work buffer ``wk`` (NG + D, 3, W) (groups ``G_*``) and the kernels get (3, W) views of it: one
     base pointer with constant row distances, so LLVM proves the lane loops free of overlaps
-    (separate allocations would need run-time checks, too many to vectorise)."""
+    (separate allocations would need run-time checks, too many to vectorise).
+
+    Delay D > 0: after the lane loop has formed tau = u_k + d_k, one more loop swaps in the
+    delay line: tau = u_{k-D} + d_k, u_k stored (D = 0 skips it: the nominal path is unchanged).
+    Pruning: every ``prune_every`` steps a lane whose partial objective (the same sums and
+    operations as :func:`fo_tuner.metrics.finalize`) is >= its threshold is marked pruned; the
+    chunk stops once no lane is alive and unpruned."""
     B = coef.shape[2]
     NC = coef.shape[1]
     NSt = state0.shape[1]
     N = qref.shape[0]
     L = lanes
+    D = delays[s]
+    o0 = s * B                            # this scenario's first output lane
+    P = Ps[s]
+    dist = dists[s]
     cf = np.empty((3, NC, L))
     st = np.empty((3, NSt, L))
-    wk = np.zeros((NG, 3, L))
+    wk = np.zeros((NG + D, 3, L))
+    th = np.empty(L)
     for l in range(L):
         wk[G_LANE, 0, l] = 1.0
+        th[l] = thr[o0 + min(b0 + l, B - 1)]
     for l in range(L):
         src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
         fin = True
@@ -472,7 +630,9 @@ def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, d
     de = wk[G_DE]
     u = wk[G_U]
     pq, pdq, ptau, pP = data_ptr(q), data_ptr(dq), data_ptr(wk[G_TAU]), data_ptr(P)
-    l0, l1, l2 = dqlim[0], dqlim[1], dqlim[2]
+    l0, l1, l2 = dqlims[s, 0], dqlims[s, 1], dqlims[s, 2]
+    pr = G_S0 + prune_row
+    nextcheck = prune_every - 1
     for k in range(N):
         tk = tgrid[k]
         for j in range(3):
@@ -505,15 +665,29 @@ def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, d
             wk[G_TAU, 0, l] = u0 + d0
             wk[G_TAU, 1, l] = u1 + d1
             wk[G_TAU, 2, l] = u2 + d2
+        if D > 0:                         # tau_k = u_{k-D} + d_k; the line keeps u_k
+            slot = NG + k % D
+            for j in range(3):
+                dj = dist[k, j]
+                for l in range(L):
+                    uo = wk[slot, j, l]
+                    wk[slot, j, l] = wk[G_U, j, l]
+                    wk[G_TAU, j, l] = uo + dj
         if record:
             for j in range(3):
                 for l in range(L):
                     b = b0 + l
                     if b < B:
-                        rec_q[k, j, b] = wk[G_Q, j, l]
-                        rec_dq[k, j, b] = wk[G_DQ, j, l]
-                        rec_u[k, j, b] = wk[G_U, j, l]
+                        rec_q[k, j, o0 + b] = wk[G_Q, j, l]
+                        rec_dq[k, j, o0 + b] = wk[G_DQ, j, l]
+                        rec_u[k, j, o0 + b] = wk[G_U, j, l]
         plant_step_ptr(pq, pdq, ptau, pP, L, dt, substeps)   # plant_step, checked once
+        if k == nextcheck:                # exact pruning: partial cost, as metrics.finalize
+            nextcheck += prune_every
+            for l in range(L):
+                pc = (wk[pr, 0, l] * dt + wk[pr, 1, l] * dt) + wk[pr, 2, l] * dt
+                if pc >= th[l]:
+                    wk[G_LANE, 2, l] = 1.0
         nalive = 0
         for l in range(L):
             okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
@@ -522,18 +696,18 @@ def _chunk_body(b0, lanes, coef, state0, q0, dq0, qref, dqref, dist, tgrid, P, d
                    & (abs(wk[G_DQ, 2, l]) <= l2))
             a = wk[G_LANE, 0, l] if okl else 0.0
             wk[G_LANE, 0, l] = a
-            nalive += 1 if a > 0.0 else 0
+            nalive += 1 if (a > 0.0) & (wk[G_LANE, 2, l] == 0.0) else 0
         if nalive == 0:
             break
     for l in range(L):
         b = b0 + l
         if b < B:
             for j in range(3):
-                for s in range(_NSUMS):
-                    sums_out[s, j, b] = wk[G_S0 + s, j, l]
-            nd_out[b] = wk[G_LANE, 1, l]
-            alive_out[b] = wk[G_LANE, 0, l]
-
+                for m in range(_NSUMS):
+                    sums_out[m, j, o0 + b] = wk[G_S0 + m, j, l]
+            nd_out[o0 + b] = wk[G_LANE, 1, l]
+            alive_out[o0 + b] = wk[G_LANE, 0, l]
+            pruned_out[o0 + b] = wk[G_LANE, 2, l]
 
 
 _ENGINE = None
@@ -596,44 +770,221 @@ def chunk_lanes(B, threads=None) -> int:
     return LANES
 
 
-def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None):
-    """Run the engine on lanes-last controller arrays; returns (sums, nd, alive, rec).
+#: pruning check cadence (steps): a lane's partial cost is compared with its threshold every
+#: PRUNE_EVERY steps (50 ms of episode): often enough to stop early, too rare to cost time.
+PRUNE_EVERY = 50
 
-    lanes: candidates per chunk (default :func:`chunk_lanes`); any value >= 1 gives the same
-    results, it only changes speed."""
+
+def _stack_scenarios(datas):
+    """Engine arrays of several EpisodeData sharing the reference: Ps, dists, dqlims, delays."""
+    d0 = datas[0]
+    for d in datas[1:]:
+        if (d.n_steps != d0.n_steps or d.spec.dt != d0.spec.dt
+                or d.spec.substeps != d0.spec.substeps
+                or not np.array_equal(d.qref, d0.qref) or not np.array_equal(d.dqref, d0.dqref)
+                or not np.array_equal(d.t, d0.t)):
+            raise ValueError("scenarios must share the trajectory, dt, duration and substeps "
+                             "(they differ only in plant, friction, delay and disturbance)")
+    for d in datas:
+        check_params(d.P)     # the engine calls the plant's unchecked worker
+    Ps = np.ascontiguousarray(np.stack([d.P for d in datas]))
+    dists = np.ascontiguousarray(np.stack([d.dist for d in datas]))
+    dqlims = np.ascontiguousarray(np.stack([d.dq_limit for d in datas]))
+    delays = np.array([int(d.delay) for d in datas], dtype=np.int64)
+    if np.any(delays < 0):
+        raise ValueError("delay must be >= 0")
+    return Ps, dists, dqlims, delays
+
+
+def _prune_thresholds(thresholds, n, objective):
+    """Validated per-lane thresholds (n,) float64: inf where pruning is not exact (a threshold
+    above PENALTY_BASE could be undercut by a divergence penalty)."""
+    if thresholds is None:
+        return np.full(n, np.inf), 0
+    if objective not in _m.OBJECTIVES:
+        raise ValueError(f"unknown objective {objective!r}; choose one of {_m.OBJECTIVES}")
+    thr = np.array(thresholds, dtype=np.float64).reshape(-1)
+    if thr.shape[0] != n:
+        raise ValueError(f"thresholds: expected {n} values, got {thr.shape[0]}")
+    thr[~(thr <= _m.PENALTY_BASE)] = np.inf          # NaN, inf, > PENALTY_BASE: never prune
+    row = {"itae": _m.S_ITAE, "iae": _m.S_IAE, "ise": _m.S_ISE, "itse": _m.S_ITSE}[objective]
+    return thr, row
+
+
+def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
+                objective="itae", prune_every=None):
     eng = _engine_fn()
     lanes = chunk_lanes(coef.shape[2]) if lanes is None else int(lanes)
     if lanes < 1:
         raise ValueError("lanes must be >= 1")
     coef = np.ascontiguousarray(coef, dtype=np.float64)
     state = np.ascontiguousarray(state, dtype=np.float64)
-    check_params(data.P)      # the engine calls the plant's unchecked worker
-    if int(data.spec.substeps) < 1:
+    Ps, dists, dqlims, delays = _stack_scenarios(datas)
+    d0 = datas[0]
+    if int(d0.spec.substeps) < 1:
         raise ValueError("substeps must be >= 1")
+    S = len(datas)
     B = coef.shape[2]
-    N = data.n_steps
-    sums = np.zeros((_m.NSUMS, 3, B))
-    nd = np.zeros(B)
-    alive = np.zeros(B)
-    shape = (N, 3, B) if record else (1, 1, 1)
+    N = d0.n_steps
+    thr, row = _prune_thresholds(thresholds, S * B, objective)
+    pe = PRUNE_EVERY if prune_every is None else int(prune_every)
+    if pe < 1:
+        raise ValueError("prune_every must be >= 1")
+    sums = np.zeros((_m.NSUMS, 3, S * B))
+    nd = np.zeros(S * B)
+    alive = np.zeros(S * B)
+    pruned = np.zeros(S * B)
+    shape = (N, 3, S * B) if record else (1, 1, 1)
     rq, rdq, ru = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     if B > 0:
         # dynamic scheduling, one chunk at a time: chunks whose lanes all diverge end early
         with numba.parallel_chunksize(1):
-            eng(coef, state, data.q0, data.dq0, data.qref, data.dqref, data.dist, data.t, data.P,
-                float(data.spec.dt), int(data.spec.substeps), data.dq_limit,
-                sums, nd, alive, rq, rdq, ru, bool(record), int(lanes))
-    return sums, nd, alive, ((rq, rdq, ru) if record else None)
+            eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
+                float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
+                sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes))
+    return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
 
 
-def evaluate(spec: EpisodeSpec | None, ctype, params, record=False, data: EpisodeData | None = None):
+def evaluate_arrays(data: EpisodeData, coef, state, record=False, lanes=None, thresholds=None,
+                    objective="itae"):
+    """Run the engine on lanes-last controller arrays; returns (sums, nd, alive, rec).
+
+    lanes: candidates per chunk (default :func:`chunk_lanes`); any value >= 1 gives the same
+    results, it only changes speed. thresholds (B,) (optional): exact pruning, see
+    :func:`evaluate` (the pruned flags are then :func:`last_pruned`'s)."""
+    sums, nd, alive, pruned, rec = _run_engine([data], coef, state, record, lanes, thresholds,
+                                               objective)
+    _LAST_PRUNED[0] = pruned
+    return sums, nd, alive, rec
+
+
+_LAST_PRUNED = [None]
+
+
+def last_pruned():
+    """(B,) float64 pruned flags of the last :func:`evaluate_arrays` call of this thread."""
+    return _LAST_PRUNED[0]
+
+
+def evaluate(spec: EpisodeSpec | None, ctype, params, record=False, data: EpisodeData | None = None,
+             thresholds=None, objective="itae"):
     """Compiled engine: the whole batch ``params`` (B, 3*P) in one parallel njit call.
-    Same semantics and bits as :func:`run_episode`."""
+    Same semantics and bits as :func:`run_episode`.
+
+    ``thresholds`` (B,) (optional): exact early pruning for a tuner. A lane whose partial
+    ``objective`` (ITAE etc. only grow along an episode) reaches its threshold stops early
+    (checked every ``PRUNE_EVERY`` steps) and is flagged in ``result.pruned``; its cost is then
+    a lower bound of the full episode's cost, and is >= its threshold. The other lanes' bits are
+    unchanged. Thresholds above PENALTY_BASE (or inf / NaN) never prune."""
     spec = spec or EpisodeSpec()
     data = data or episode_data(spec)
     coef, state = controller_arrays(spec, ctype, params)
-    sums, nd, alive, rec = evaluate_arrays(data, coef, state, record)
-    return result_from_sums(data, sums, nd, alive, rec)
+    sums, nd, alive, pruned, rec = _run_engine([data], coef, state, record,
+                                               thresholds=thresholds, objective=objective)
+    return result_from_sums(data, sums, nd, alive, rec,
+                            None if thresholds is None else pruned)
+
+
+# ----------------------------------------------------------------------------------------------
+# Scenarios: one engine call, S scenarios x B candidates
+
+ROBUST_STATS = ("mean", "worst")
+
+
+def _check_scenario_specs(specs):
+    specs = [s or EpisodeSpec() for s in specs]
+    if not specs:
+        raise ValueError("at least one scenario is needed")
+    ref = specs[0]
+    for sp in specs[1:]:
+        for f in ("trajectory", "dt", "substeps", "duration", "oustaloup_N", "wb", "wh"):
+            if getattr(sp, f) != getattr(ref, f):
+                raise ValueError(f"scenarios must share {f!r} ({getattr(ref, f)!r} vs "
+                                 f"{getattr(sp, f)!r}); they differ in "
+                                 f"{', '.join(SCENARIO_FIELDS)}")
+    return specs
+
+
+@dataclass
+class ScenarioResult:
+    """Metrics of B candidates under S scenarios: ``results[s]`` is scenario s's
+    :class:`EpisodeResult` (batch-leading, (B,) ...), bit for bit what ``evaluate(specs[s], ...)``
+    gives (except for pruned lanes when thresholds were given)."""
+    specs: list
+    results: list
+
+    def cost(self, objective="itae") -> np.ndarray:
+        """(S, B) costs (penalty for diverged lanes)."""
+        return np.stack([r.cost(objective) for r in self.results])
+
+    def robust_cost(self, objective="itae", stat="mean") -> np.ndarray:
+        """(B,) robust cost: mean (sum in scenario order / S) or worst (max) over scenarios."""
+        return robust_reduce(self.cost(objective), stat)
+
+    @property
+    def pruned(self):
+        if self.results[0].pruned is None:
+            return None
+        return np.stack([r.pruned for r in self.results])
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return np.stack([r.diverged for r in self.results])
+
+    def __len__(self):
+        return len(self.results[0])
+
+
+def robust_reduce(costs, stat="mean") -> np.ndarray:
+    """(S, B) -> (B,): 'mean' = (c_0 + c_1 + ... ) / S in scenario order, 'worst' = max."""
+    c = np.asarray(costs, dtype=np.float64)
+    if stat not in ROBUST_STATS:
+        raise ValueError(f"unknown robust statistic {stat!r}; choose one of {ROBUST_STATS}")
+    if stat == "worst":
+        return c.max(axis=0)
+    acc = c[0].copy()
+    for s in range(1, c.shape[0]):
+        acc = acc + c[s]
+    return acc / float(c.shape[0])
+
+
+def scenario_thresholds(thresholds, S, stat="mean"):
+    """Per-scenario engine thresholds (S, B) from robust-cost thresholds (B,), exact: a lane
+    of scenario s whose cost reaches T[s, b] proves robust_cost[b] >= thresholds[b] (costs are
+    >= 0; mean: T = thr * S rounded up, worst: T = thr)."""
+    thr = np.asarray(thresholds, dtype=np.float64).reshape(-1)
+    if stat == "worst" or S == 1:
+        T = thr.copy()
+    else:
+        T = np.nextafter(thr * float(S), np.inf)
+    T[~(T <= _m.PENALTY_BASE)] = np.inf
+    return np.ascontiguousarray(np.broadcast_to(T, (S, thr.shape[0])))
+
+
+def evaluate_scenarios(specs, ctype, params, record=False, thresholds=None, objective="itae",
+                       stat="mean", datas=None) -> ScenarioResult:
+    """One engine call: the candidates ``params`` (B, 3*P) under each of the scenarios ``specs``
+    (EpisodeSpecs sharing trajectory, dt, duration, substeps and Oustaloup settings). Lanes are
+    S x B; each 8-lane chunk runs one scenario (its own plant P, delay, disturbance, speed
+    bound). ``thresholds`` (B,): exact pruning against the robust cost ``stat`` of ``objective``
+    (see :func:`scenario_thresholds`). Returns :class:`ScenarioResult`; ``.cost()`` (S, B),
+    ``.robust_cost(objective, stat)`` (B,)."""
+    specs = _check_scenario_specs(list(specs))
+    datas = datas or [episode_data(sp) for sp in specs]
+    coef, state = controller_arrays(specs[0], ctype, params)
+    S, B = len(specs), coef.shape[2]
+    thr = None
+    if thresholds is not None:
+        thr = scenario_thresholds(thresholds, S, stat).reshape(-1)
+    sums, nd, alive, pruned, rec = _run_engine(datas, coef, state, record, thresholds=thr,
+                                               objective=objective)
+    results = []
+    for s, d in enumerate(datas):
+        sl = slice(s * B, (s + 1) * B)
+        r = None if rec is None else tuple(np.ascontiguousarray(a[:, :, sl]) for a in rec)
+        results.append(result_from_sums(d, sums[:, :, sl], nd[sl], alive[sl], r,
+                                        None if thresholds is None else pruned[sl]))
+    return ScenarioResult(specs, results)
 
 
 def engine_cached() -> bool:
@@ -652,15 +1003,42 @@ def warmup():
     evaluate(spec, "PID", x)
 
 
-def make_objective(spec: EpisodeSpec | None, ctype, objective="itae"):
-    """Cost function for a tuner: X (B, 3*P) -> (B,) float64, penalty for diverged candidates."""
+def make_objective(spec, ctype, objective="itae", stat="mean"):
+    """Cost function for a tuner: ``f(X, thresholds=None)``, X (B, 3*P) -> (B,) float64,
+    penalty for diverged candidates. ``spec``: one EpisodeSpec, or a list of them (a robust
+    objective: ``stat`` 'mean' or 'worst' over the scenarios, one engine call).
+    ``thresholds`` (B,): exact pruning (``Optimizer.prune_thresholds()``); ``f.pruned`` counts
+    the pruned episodes, ``f.episodes`` all."""
     if objective not in _m.OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}; choose one of {_m.OBJECTIVES}")
-    spec = spec or EpisodeSpec()
-    data = episode_data(spec)
+    if stat not in ROBUST_STATS:
+        raise ValueError(f"unknown robust statistic {stat!r}; choose one of {ROBUST_STATS}")
+    if isinstance(spec, (list, tuple)):
+        specs = _check_scenario_specs(list(spec))
+        datas = [episode_data(sp) for sp in specs]
 
-    def f(X):
-        return evaluate(spec, ctype, X, data=data).cost(objective)
+        def f(X, thresholds=None):
+            r = evaluate_scenarios(specs, ctype, X, thresholds=thresholds, objective=objective,
+                                   stat=stat, datas=datas)
+            f.episodes += r.cost().size
+            if thresholds is not None:
+                f.pruned += int(r.pruned.sum())
+            f.last = r
+            return r.robust_cost(objective, stat)
+        f.spec, f.specs = specs[0], specs
+    else:
+        spec = spec or EpisodeSpec()
+        data = episode_data(spec)
 
-    f.spec, f.ctype, f.objective = spec, ctype, objective
+        def f(X, thresholds=None):
+            r = evaluate(spec, ctype, X, data=data, thresholds=thresholds, objective=objective)
+            f.episodes += len(r)
+            if thresholds is not None:
+                f.pruned += int(r.pruned.sum())
+            f.last = r
+            return r.cost(objective)
+        f.spec, f.specs = spec, None
+
+    f.ctype, f.objective, f.stat = ctype, objective, stat
+    f.episodes, f.pruned, f.last = 0, 0, None
     return f

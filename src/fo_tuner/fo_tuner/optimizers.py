@@ -271,6 +271,27 @@ class Optimizer:
         self.evaluations += self.population
         self._history.append(float(self.Lf[0]))
 
+    def prune_thresholds(self) -> np.ndarray:
+        """(population,) costs from which on a candidate of the pending proposal cannot change
+        this optimiser's state (exact early pruning; ``inf``: it may).
+
+        ``tell`` uses a cost only in comparisons: a candidate enters the leaders only if its
+        cost is ``< Lf[2]`` (the third leader, which a tell can only lower), and (PSO, hybrid)
+        replaces its personal best only if ``< Pf[i]``. So a cost >= max(Pf[i], Lf[2]) changes
+        nothing: an evaluator may stop such a candidate early and tell any value >= the
+        threshold (e.g. the partial cost of a monotone objective), and every later ask, the
+        leaders, personal bests, history and RNG stream are bit-identical. Only ``opt.f`` (the
+        told costs, used by no move) then holds the lower bound. The initial population (and
+        a restart) is never pruned. Call after :meth:`ask`."""
+        if self._pending is None:
+            raise RuntimeError(f"{self.name}: prune_thresholds() before ask()")
+        if self._pending["kind"] == "init":
+            return np.full(self.population, np.inf)
+        return self._prune_bound()
+
+    def _prune_bound(self) -> np.ndarray:
+        return np.full(self.population, float(self.Lf[N_LEADERS - 1]))
+
     # ---------------------------------------------------------------- pieces
     def _uniform(self, n: int) -> np.ndarray:
         return self.lower + self.rng.random((n, self.dim)) * self.span
@@ -457,6 +478,10 @@ class _VelocityMixin:
         self.V = np.empty((0, self.dim))   # velocities
         self.P = np.empty((0, self.dim))   # personal best positions
         self.Pf = np.empty(0)              # personal best costs
+
+    def _prune_bound(self) -> np.ndarray:
+        # a personal best is replaced only by a strictly lower cost: max(pbest, third leader)
+        return np.maximum(self.Pf, float(self.Lf[N_LEADERS - 1]))
 
     def _vmax(self) -> np.ndarray:
         return self.constants["vmax_frac"] * self.span
