@@ -3,20 +3,22 @@
 #   ./dev.sh main [ARGS]   set up (create or reuse .venv, install pinned deps) and run the main job
 #   ./dev.sh test [ARGS]   set up and run the test suite (pytest ARGS)
 #   ./dev.sh setup         set up only
-# Needs only Python 3.11 (python3.11 or python3 of that version) on a Debian-like machine.
+#   ./dev.sh wheels        set up, then prove the pinned compiled wheels exist for CPython 3.12 and 3.13
+# Needs only Python 3.11, 3.12 or 3.13 (FO_PYTHON, else the first of python3.11, python3.12,
+# python3.13, python3 that is one of them) on a Debian-like machine.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 cd "$here"
 VENV="${FO_VENV:-$here/.venv}"
 
 find_python() {
-    for c in "${FO_PYTHON:-}" python3.11 python3; do
+    for c in "${FO_PYTHON:-}" python3.11 python3.12 python3.13 python3; do
         [ -n "$c" ] || continue
-        if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)'; then
+        if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; sys.exit(0 if (3, 11) <= sys.version_info[:2] <= (3, 13) else 1)'; then
             echo "$c"; return 0
         fi
     done
-    echo "dev.sh: Python 3.11 not found (set FO_PYTHON)" >&2; return 1
+    echo "dev.sh: no Python 3.11-3.13 found (set FO_PYTHON)" >&2; return 1
 }
 
 setup() {
@@ -53,5 +55,6 @@ case "$cmd" in
     setup) setup ;;
     main) setup; activate; exec fo-reproduce "$@" ;;
     test) setup; activate; exec python -m pytest "$@" ;;
-    *) echo "usage: ./dev.sh main|test|setup [ARGS]" >&2; exit 2 ;;
+    wheels) setup; activate; exec python tools/check_wheels.py "$@" ;;
+    *) echo "usage: ./dev.sh main|test|setup|wheels [ARGS]" >&2; exit 2 ;;
 esac

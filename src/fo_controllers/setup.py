@@ -29,13 +29,13 @@ setup(
     include_package_data=True,
     data_files=data_files,
     # runtime dependencies (pip); under colcon the same come from package.xml / rosdep
-    install_requires=['fo_robot_sim', 'numpy>=1.26', 'scipy>=1.13', 'numba>=0.60', 'ros-jazzy-rclpy>=7.1', 'ros-jazzy-common-interfaces>=5.3'],
+    install_requires=['fo_robot_sim', 'numpy>=1.26', 'numba>=0.60', 'PyYAML>=6', 'ros-jazzy-rclpy>=7.1', 'ros-jazzy-common-interfaces>=5.3'],
     zip_safe=False,
     maintainer='fo-ros developers',
     maintainer_email='fo-ros@example.org',
     description=open(os.path.join(here, 'package.xml')).read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    python_requires='>=3.10',
+    python_requires='>=3.11',  # the ROS 2 Jazzy wheels exist for CPython 3.11-3.13
     entry_points={
         'console_scripts': [
             'controller = fo_controllers.nodes.controller:main',

@@ -35,7 +35,7 @@ setup(
     maintainer_email='fo-ros@example.org',
     description=open(os.path.join(here, 'package.xml')).read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    python_requires='>=3.10',
+    python_requires='>=3.11',  # the ROS 2 Jazzy wheels exist for CPython 3.11-3.13
     entry_points={
         'console_scripts': [
             'fo-urdf = fo_robot_sim.cli:urdf_main',
