@@ -45,18 +45,25 @@ def _data(runs=5, its=7, fopt_best=True):
 
 
 def test_every_figure_and_table(tmp_path):
-    out = report.build_report(_data(), str(tmp_path))
+    data = _data()
+    data['settings']['duration'] = None         # the trajectories' own length
+    data['settings']['bags'] = 'bags'
+    out = report.build_report(data, str(tmp_path))
     for f in ('convergence', 'itae_bars', 'tracking_tuning', 'tracking_trajectory', 'tracking_disturbance',
-              'tracking_friction', 'task_space_tuning', 'task_space_trajectory', 'torques', 'mae_rms'):
+              'tracking_disturbance_scaled', 'tracking_friction', 'task_space_tuning', 'task_space_trajectory',
+              'torques', 'mae_rms', 'disturbance_compare'):
         p = tmp_path / 'figures' / (f + '.png')
         assert p.is_file() and p.stat().st_size > 5000, f
         assert p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-    for t in ('table1', 'itae', 'table3', 'tests', 'claims'):
+    for t in ('table1', 'itae', 'table3', 'tests', 'claims', 'disturbance'):
         assert (tmp_path / 'tables' / (t + '.csv')).is_file()
     html = (tmp_path / 'index.html').read_text()
     md = (tmp_path / 'index.md').read_text()
     for f in out['figures']:
         assert f in html and f in md
+    # the episode length is the series' own when the settings leave it open; no "bags under bags"
+    assert '(None s)' not in md and 'None s' not in md and '3 s, the trajectories' in md
+    assert 'bags under bags' not in md and 'in the folder bags/' in md
 
 
 def test_table_numbers_match_data(tmp_path):
@@ -72,17 +79,128 @@ def test_table_numbers_match_data(tmp_path):
         assert float(r['MAE (rad)']) == pytest.approx(data['tests']['tuning'][c]['metrics']['mae'][j])
         assert float(r['MAE paper']) == report.PAPER_TABLE1_MAE[c][j]
     rows3 = list(csv.DictReader(open(tmp_path / 'tables' / 'table3.csv')))
-    assert len(rows3) == 9
-    assert float(rows3[0]['PID paper']) == report.PAPER_TABLE3_RMS['trajectory']['PID'][0]
+    assert len(rows3) == 12                     # trajectory, disturbance (printed, scaled), friction
+    assert float(rows3[0]['PID paper']) == report.PAPER_TABLE3_RMS['trajectory']['PID'][0] == 272.2704
+    assert [r['PID paper'] for r in rows3 if r['test'] == 'disturbance_scaled'] == ['', '', '']
+
+
+def _claims(data):
+    return {c['id']: c for c in report.evaluate_claims(data)}
 
 
 def test_claims_follow_rank_sum():
-    claims = {c['id']: c for c in report.evaluate_claims(_data(runs=8))}
-    assert claims['C1']['confirmed']            # FOPTID clearly lowest by construction
-    assert claims['C2']['confirmed'] and claims['C3']['confirmed']
-    assert claims['C4.1']['reduction_percent'] == pytest.approx(50.0, abs=2.0)
-    reversed_ = {c['id']: c for c in report.evaluate_claims(_data(runs=8, fopt_best=False))}
-    assert not reversed_['C1']['confirmed']
+    claims = _claims(_data(runs=8))
+    assert claims['C1']['verdict'] == 'confirmed'            # FOPTID clearly lowest by construction
+    for cid in ('C2', 'C4', 'C4s', 'C6'):                    # TID-based lower MAE / ITAE by construction
+        assert claims[cid]['verdict'] == 'confirmed', (cid, claims[cid]['evidence'])
+    for cid in ('C3', 'C9a', 'C10'):                         # identical RMS: no difference either way
+        assert claims[cid]['verdict'] == 'not confirmed', (cid, claims[cid]['evidence'])
+    red = {r['b'][0]: r['reduction_percent'] for r in claims['C8.1']['comparisons']}
+    assert red['PID'] == pytest.approx(50.0, abs=2.0) and red['FOPID'] == pytest.approx(50.0, abs=2.0)
+    assert claims['C8.1']['reduction_percent'] == min(red.values()) < 5      # vs FOPTID: about equal
+    reversed_ = _claims(_data(runs=8, fopt_best=False))
+    assert reversed_['C1']['verdict'] == 'refuted' and not reversed_['C1']['confirmed']
+    # every claim carries the paper's wording and a verdict from the four
+    for c in claims.values():
+        assert c['verdict'] in report.VERDICTS and c['quote'] and c['source'], c['id']
+
+
+def _diverge(data, test, ctype, t_div, runs='all'):
+    n = len(data['per_run'][test][ctype])
+    idx = range(n) if runs == 'all' else range(runs)
+    for i in idx:
+        m = data['per_run'][test][ctype][i]
+        m.update(diverged=True, diverged_at=t_div + 1e-3 * i, cost=2e6 - i)
+    if runs == 'all':
+        data['tests'][test][ctype]['metrics'].update(diverged=True, diverged_at=t_div)
+
+
+def test_divergence_is_never_a_confirmation():
+    """Issue 10: penalty medians never confirm a claim; diverging controllers make it not testable."""
+    data = _data(runs=8)
+    for c in ('PID', 'PTID', 'FOPTID'):
+        _diverge(data, 'disturbance', c, 2.004)
+    claims = _claims(data)
+    for cid in ('C4', 'C5', 'C9b'):
+        c = claims[cid]
+        assert c['verdict'] == 'not testable' and not c['confirmed'], (cid, c['evidence'])
+        assert c['evidence'].startswith('not testable as printed:'), c['evidence']
+        assert 'best PID, PTID, FOPTID diverge at t = 2.004 s' in c['evidence'], c['evidence']
+        assert 'PTID 8/8' in c['evidence'] and 'FOPID 0/8' in c['evidence']
+    assert claims['C4s']['verdict'] == 'confirmed'           # the scaled test is unaffected
+    # a few diverged runs of the worse side rank last and are named; the claim stays testable
+    data = _data(runs=8)
+    _diverge(data, 'friction', 'PID', 5.0, runs=2)
+    c = _claims(data)['C6']
+    assert c['verdict'] == 'confirmed' and 'PID: 2/8 runs diverge at t = 5.000-5.001 s (ranked last)' in c['evidence']
+    # half of a type's runs diverged: its median is a divergence, not testable
+    data = _data(runs=8)
+    _diverge(data, 'friction', 'FOPTID', 3.0, runs=4)
+    assert _claims(data)['C6']['verdict'] == 'not testable'
+
+
+def test_compare_statistics():
+    data = _data(runs=6)
+    r = report.compare(data, 'friction', ['PTID'], ['PID'], 'itae')
+    assert r['testable'] and r['U'] == 0 and r['p'] == pytest.approx(1 / 924) and r['p_ab'] == 1.0
+    assert r['p_rev'] > 0.99
+    assert r['reduction_percent'] == pytest.approx(100 * (1 - r['median_a'] / r['median_b']))
+
+
+# --- the paper's numbers, exactly as printed -----------------------------------------------------
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+PAPER = os.environ.get('FO_ROS_PAPER', os.path.join(os.path.dirname(ROOT), 'shared', 'paper',
+                                                    '000_d60cd0c40fc6155c.txt'))
+
+
+@pytest.fixture(scope='module')
+def paper():
+    if not os.path.isfile(PAPER):
+        pytest.skip('the paper\'s text is not at %s (set FO_ROS_PAPER)' % PAPER)
+    return open(PAPER, encoding='utf-8').read()
+
+
+def test_table3_as_printed(paper):
+    lines = paper.splitlines()
+    i = next(k for k, l in enumerate(lines) if l.split() == ['Robustness', 'Test', 'Joint', 'PID', 'FOPID',
+                                                               'PTID', 'FOPTID'])
+    rows = [l for l in lines[i + 1:i + 10]]
+    assert len(rows) == 9
+    for r, (test, j) in zip(rows, [(t, j) for t in ('trajectory', 'disturbance', 'friction') for j in range(3)]):
+        tok = r.split('\t')
+        assert tok[1] == 'Joint-%d' % (j + 1), r
+        printed = tok[2:6]
+        stored = ['%.4f' % report.PAPER_TABLE3_RMS[test][c][j] for c in TYPES]
+        assert stored == printed, (test, j, r)
+
+
+def test_table1_mae_as_printed(paper):
+    lines = paper.splitlines()
+    i = next(k for k, l in enumerate(lines) if l.startswith('Joint\tController'))
+    found = {}
+    joint = -1
+    for l in lines[i + 1:i + 13]:       # the joint number is printed on one row of each block of four
+        tok = [t for t in l.split('\t') if t.strip()]
+        if tok[0] in ('1', '2', '3'):
+            tok = tok[1:]
+        joint += tok[0] == 'PID'
+        found[(tok[0], joint)] = tok[-1]
+    assert len(found) == 12
+    for c in TYPES:
+        for j in range(3):
+            assert '%.4f' % report.PAPER_TABLE1_MAE[c][j] == found[(c, j)], (c, j)
+
+
+def test_quoted_numbers_and_words_in_paper(paper):
+    flat = ' '.join(paper.split())
+    for cid, (src, quote) in report.PAPER_QUOTES.items():
+        assert ' '.join(quote.split()) in flat, cid
+    for v in list(report.PAPER_FRICTION_MAE_REDUCTION.values()) + [report.PAPER_FRICTION_J2_FOPID_REDUCTION,
+                                                                     report.PAPER_ENERGY_REDUCTION]:
+        assert ('%g%%' % v) in flat, v
+    # the energy figure is Table 3's trajectory rows: 1 - sum RMS FOPTID / sum RMS PID
+    T = report.PAPER_TABLE3_RMS['trajectory']
+    assert round(100 * (1 - sum(T['FOPTID']) / sum(T['PID'])), 2) == report.PAPER_ENERGY_REDUCTION
 
 
 def test_ranksum_against_scipy_reference_values():

@@ -34,17 +34,19 @@ import numpy as np
 CONTROLLER_ORDER = ('PID', 'FOPID', 'PTID', 'FOPTID')
 #: One colour per controller type, used by every figure (matplotlib's tab10 first four).
 COLOURS = {'PID': '#1f77b4', 'FOPID': '#ff7f0e', 'PTID': '#2ca02c', 'FOPTID': '#d62728'}
-TESTS = ('tuning', 'trajectory', 'disturbance', 'friction')
+TESTS = ('tuning', 'trajectory', 'disturbance', 'disturbance_scaled', 'friction')
 TEST_TITLES = {
     'tuning': '(a) tuning trajectory',
     'trajectory': '(b) different trajectory',
-    'disturbance': '(c) Eq. 31 disturbance',
+    'disturbance': '(c) Eq. 31 disturbance, as printed',
+    'disturbance_scaled': '(c\') Eq. 31 shape at a fraction of the rated torque',
     'friction': '(d) Table 2 friction',
 }
 TID_BASED = ('PTID', 'FOPTID')
 PID_BASED = ('PID', 'FOPID')
 
-# --- the paper's own numbers (spec section 6) --------------------------------------------------
+# --- the paper's own numbers, exactly as printed (tests/fo_tuner/test_report.py finds each one in
+# the paper's text) ------------------------------------------------------------------------------
 #: Table 1, MAE per joint after tuning (units as printed in the paper, not stated there).
 PAPER_TABLE1_MAE = {
     'PID': (2.0832, 3.0791, 1.9342),
@@ -54,17 +56,51 @@ PAPER_TABLE1_MAE = {
 }
 #: Table 3, RMS control torque (N m) per robustness test and joint.
 PAPER_TABLE3_RMS = {
-    'trajectory': {'PID': (272.27, 194.05, 61.44), 'FOPID': (272.42, 183.42, 61.71),
-                   'PTID': (269.77, 191.34, 57.83), 'FOPTID': (272.29, 183.00, 59.53)},
-    'disturbance': {'PID': (173.16, 328.81, 48.09), 'FOPID': (154.16, 267.06, 39.81),
-                    'PTID': (158.56, 245.47, 36.71), 'FOPTID': (157.07, 241.71, 35.90)},
-    'friction': {'PID': (110.47, 184.68, 68.14), 'FOPID': (122.70, 141.43, 99.27),
-                 'PTID': (124.78, 143.24, 74.61), 'FOPTID': (134.45, 141.68, 93.47)},
+    'trajectory': {'PID': (272.2704, 194.0535, 61.4419), 'FOPID': (272.4219, 183.4217, 61.7051),
+                   'PTID': (269.7661, 191.3410, 57.8277), 'FOPTID': (272.2918, 183.0013, 59.5320)},
+    'disturbance': {'PID': (173.1580, 328.8085, 48.0855), 'FOPID': (154.1611, 267.0632, 39.8093),
+                    'PTID': (158.5644, 245.4667, 36.7112), 'FOPTID': (157.0675, 241.7147, 35.8962)},
+    'friction': {'PID': (110.4676, 184.6817, 68.1430), 'FOPID': (122.6951, 141.4255, 99.2728),
+                 'PTID': (124.7802, 143.2402, 74.6087), 'FOPTID': (134.4499, 141.6841, 93.4725)},
 }
-#: The quoted friction-test MAE reductions of TID-based controllers (joints 1 and 3), percent.
+#: Sec. 5.4: MAE reductions under friction quoted for PTID (joints 1 and 3, vs PID, FOPID and
+#: FOPTID) and for FOPID (joint 2), percent.
 PAPER_FRICTION_MAE_REDUCTION = {0: 20.2, 2: 44.5}
+PAPER_FRICTION_J2_FOPID_REDUCTION = 12.1
+#: Abstract: total energy of FOPTID lower by this many percent "as compared to others".
+PAPER_ENERGY_REDUCTION = 2.45
+#: The paper's wording of each claim tested (verbatim; the test finds each in the paper's text).
+PAPER_QUOTES = {
+    'C1': ('Sec. 5.1, Fig. 10', 'the proposed FOPTID approach tuned by GWO–PSO has the smallest '
+                                'J_{ITAE} value'),
+    'C2': ('Sec. 5.2, Fig. 13; Conclusions', 'the TID-based controllers produce smaller MAE error values '
+                                             'as compared to others'),
+    'C3': ('Sec. 5.2, Fig. 13; Conclusions', 'compared to the controllers (PID and PTID or FOPID and FOPTID), '
+                                             'the TID-based controllers need lesser applied torque for '
+                                             'tracking the desired joint trajectories than the PID-based '
+                                             'controllers'),
+    'C4': ('Sec. 5.3, Fig. 14', 'the TID-based controllers produce a smaller tracking error in each joint '
+                                'than the other controllers'),
+    'C5': ('Sec. 5.3; Conclusions', 'the proposed FOPTID controller was more capable of dealing with the '
+                                    'disturbance in all joints during the reference trajectory tracking as '
+                                    'compared to the PID, FOPID and PTID controllers'),
+    'C6': ('Sec. 5.4, Fig. 16', 'a remarkable performance is achieved by the TID-based controllers for a '
+                                'set point tracking task, in spite of added friction'),
+    'C7': ('Sec. 5.4, Fig. 16', 'the PTID control strategy has good evaluation indicators with a smaller '
+                                'value of the J_{ITAE}'),
+    'C8': ('Sec. 5.4, Fig. 16', 'compared with the PID, FOPID and FOPTID controller, the MAE values are '
+                                'reduced by 20.2% and 44.5% for joints 1 and 3, respectively'),
+    'C8.2': ('Sec. 5.4, Fig. 16', 'As for joint 2, the FOPID controller can decrease the MAE values by 12.1%'),
+    'C9': ('Table 3 (end of Sec. 5.4)', 'the minimum RMS values are achieved by the FOPTID controller for all the '
+                                'two kinds of perturbations in the tests'),
+    'C10': ('Abstract', 'the total energy consumption of the proposed controller for all joints has been '
+                        'remarkably reduced by 2.45% as compared to others'),
+}
 
 ALPHA = 0.05  # significance level of the claim tests
+#: Verdicts: the claimed direction significant / neither direction significant / the opposite
+#: direction significant / the test's episodes diverge (no tracking to compare).
+VERDICTS = ('confirmed', 'not confirmed', 'refuted', 'not testable')
 
 
 # ------------------------------------------------------------------------------------------------
@@ -119,73 +155,284 @@ def _per_run(data, test, ctypes, key, joint=None):
     return np.asarray(vals, float)
 
 
+def _test_label(data, test):
+    if test == 'disturbance':
+        return 'as printed'
+    if test == 'disturbance_scaled':
+        sc = data.get('settings', {}).get('disturbance_scale')
+        return 'at %s of the rated torque' % ('%g %%' % (100 * float(sc)) if sc is not None else 'a fraction')
+    return 'in the %s test' % test
+
+
+def _runs(data, test, ctype, key, joint=None):
+    """Per-run values of ``key`` (summed over joints unless ``joint``), diverged flags and
+    divergence times (s or None) of a type's runs in ``test``."""
+    if test == 'tuning_cost':     # the tuning's own costs (penalty when diverged)
+        from .metrics import PENALTY_BASE
+        runs = data['types'].get(ctype, {}).get('runs', [])
+        v = np.array([float(r['cost']) for r in runs], float)
+        return v, v >= PENALTY_BASE, [None] * v.size
+    vals, div, at = [], [], []
+    for m in data.get('per_run', {}).get(test, {}).get(ctype, []):
+        v = m.get(key)
+        if v is None:
+            x = float('nan')
+        else:
+            x = float(v[joint]) if joint is not None else float(v if np.ndim(v) == 0 else np.sum(v))
+        vals.append(x)
+        div.append(bool(m.get('diverged', False)) or not math.isfinite(x))
+        at.append(m.get('diverged_at'))
+    return np.asarray(vals, float), np.asarray(div, bool), at
+
+
+def _best_diverged(data, test, ctype):
+    """(diverged, t) of the best gains' episode of ``ctype`` in ``test`` (the report's figures)."""
+    m = data.get('tests', {}).get(test, {}).get(ctype, {}).get('metrics', {})
+    return bool(m.get('diverged', False)), m.get('diverged_at')
+
+
+def _ts(ts):
+    ts = [t for t in ts if t is not None]
+    if not ts:
+        return ''
+    lo, hi = min(ts), max(ts)
+    return ' at t = %.3f s' % lo if abs(hi - lo) < 5e-4 else ' at t = %.3f-%.3f s' % (lo, hi)
+
+
+def compare(data, test, a_types, b_types, key, joint=None):
+    """One-sided rank-sum test of "the runs of ``a_types`` have smaller ``key`` than those of
+    ``b_types``" (pooled over the types of each side) in ``test``.
+
+    Divergence: a run that diverged ranks behind every completed run (its value is +inf: a
+    diverged episode tracks worse than any that completes; penalty values are never compared).
+    The comparison is *not testable* when the best gains of a compared type diverge in this test
+    (the episode the paper's figures show) or when half or more of a type's runs diverge (its
+    median is a divergence).  Returns a dict with ``testable``, ``U``, ``p`` (a < b), ``p_rev``
+    (b < a), ``p_ab`` (P(a < b), the common-language effect size), the medians over completed
+    runs, ``reduction_percent`` = 100 (1 - med_a / med_b) and the divergence notes."""
+    out = {'a': list(a_types), 'b': list(b_types), 'test': test, 'key': key, 'joint': joint}
+    A, B, notes, untestable = [], [], [], []
+    meds = {}
+    div = {}
+    for side, types in (('a', a_types), ('b', b_types)):
+        for c in types:
+            v, d, at = _runs(data, test, c, key, joint)
+            if v.size == 0:
+                out.update(testable=False, reason='no runs of %s in the %s test' % (c, test), div={})
+                return out
+            bd, bt = (False, None) if test == 'tuning_cost' else _best_diverged(data, test, c)
+            times = [t for t, x in zip(at, d) if x]
+            div[c] = {'best': bd, 'best_t': bt, 'n_div': int(d.sum()), 'n': int(d.size), 'times': times}
+            if bd:
+                untestable.append('best %s diverges%s' % (c, _ts([bt])))
+            if d.sum() * 2 >= d.size and d.any():
+                untestable.append('%s: %d/%d runs diverge%s' % (c, d.sum(), d.size, _ts(times)))
+            elif d.any():
+                notes.append('%s: %d/%d runs diverge%s (ranked last)' % (c, d.sum(), d.size, _ts(times)))
+            w = np.where(d, np.inf, v)
+            (A if side == 'a' else B).append(w)
+            meds[c] = float(np.median(v[~d])) if (~d).any() else float('nan')
+    out['div'] = div
+    a = np.concatenate(A)
+    b = np.concatenate(B)
+    out['n'] = (int(a.size), int(b.size))
+    out['median'] = meds
+    out['notes'] = notes
+    ma = float(np.median(a[np.isfinite(a)])) if np.isfinite(a).any() else float('nan')
+    mb = float(np.median(b[np.isfinite(b)])) if np.isfinite(b).any() else float('nan')
+    out['median_a'], out['median_b'] = ma, mb
+    out['reduction_percent'] = 100.0 * (1.0 - ma / mb) if mb > 0 and math.isfinite(ma) else float('nan')
+    if untestable:
+        out.update(testable=False, reason='; '.join(dict.fromkeys(untestable)))
+        return out
+    # +inf ranks behind everything; a finite stand-in keeps scipy's arithmetic finite
+    fin = np.concatenate([a, b])
+    big = (np.max(np.abs(fin[np.isfinite(fin)])) if np.isfinite(fin).any() else 1.0) * 10.0 + 1.0
+    a = np.where(np.isfinite(a), a, big)
+    b = np.where(np.isfinite(b), b, big)
+    u, p = ranksum_less(a, b)
+    _, p_rev = ranksum_less(b, a)
+    out.update(testable=True, U=u, p=p, p_rev=p_rev,
+               p_ab=(1.0 - u / (a.size * b.size)) if math.isfinite(u) else 0.5)
+    return out
+
+
+def _cmp_text(r, unit=''):
+    la = '+'.join(r['a'])
+    lb = '+'.join(r['b'])
+    if not r.get('testable'):
+        return '%s vs %s: %s' % (la, lb, r.get('reason', 'not testable'))
+    if not math.isfinite(r['U']):
+        return '%s vs %s: median %s vs %s%s (%d + %d runs), all values equal: no difference' % (
+            la, lb, _fmt(r['median_a'], 5), _fmt(r['median_b'], 5), unit, r['n'][0], r['n'][1])
+    s = ('%s vs %s: median %s vs %s%s (%d + %d runs), U = %g, p = %.3g, P(%s < %s) = %.2f, '
+         'reduction %.1f %%' % (la, lb, _fmt(r['median_a'], 5), _fmt(r['median_b'], 5), unit, r['n'][0],
+                                r['n'][1], r['U'], r['p'], la, lb, r['p_ab'], r['reduction_percent']))
+    if r.get('notes'):
+        s += ' [' + '; '.join(r['notes']) + ']'
+    return s
+
+
+def _verdict(results):
+    """All comparisons must hold: not testable if any is; confirmed if all are significant;
+    refuted if any is significant the other way; else not confirmed."""
+    if any(not r.get('testable') for r in results):
+        return 'not testable'
+    if all(r['p'] < ALPHA for r in results):
+        return 'confirmed'
+    if any(r['p_rev'] < ALPHA for r in results):
+        return 'refuted'
+    return 'not confirmed'
+
+
+def _not_testable_text(results, what):
+    """'not testable as printed: best PID, PTID, FOPTID diverge at t = 2.004-2.011 s; ...'."""
+    div = {}
+    for r in results:
+        div.update(r.get('div', {}))
+    order = [c for c in CONTROLLER_ORDER if c in div] + [c for c in div if c not in CONTROLLER_ORDER]
+    best = [c for c in order if div[c]['best']]
+    most = [c for c in order if not div[c]['best'] and div[c]['n_div'] * 2 >= div[c]['n'] > 0]
+    parts = []
+    if best:
+        parts.append('best %s diverge%s%s' % (', '.join(best), '' if len(best) > 1 else 's',
+                                             _ts([div[c]['best_t'] for c in best])))
+    for c in most:
+        parts.append('%d/%d runs of %s diverge%s' % (div[c]['n_div'], div[c]['n'], c, _ts(div[c]['times'])))
+    other = [r.get('reason') for r in results if not r.get('testable') and not r.get('div')]
+    parts += [o for o in other if o]
+    label = next((r.get('label') for r in results if not r.get('testable') and r.get('label')), '')
+    runs = ', '.join('%s %d/%d' % (c, div[c]['n_div'], div[c]['n']) for c in order)
+    cmp_ = '; '.join('+'.join(r['a']) + ' vs ' + '+'.join(r['b']) for r in results)
+    return 'not testable%s: %s (runs diverged: %s; compared %s, %s)' % (
+        (' ' + label) if label else '', '; '.join(parts), runs, cmp_, what)
+
+
+def _claim(cid, claim, results, what, unit='', extra='', quote_id=None):
+    verdict = _verdict(results)
+    src, quote = PAPER_QUOTES.get(quote_id or cid.rstrip('s').split('.')[0], ('', ''))
+    ev = what + ': ' + '; '.join(_cmp_text(r, unit) for r in results)
+    if verdict == 'not testable':
+        ev = _not_testable_text(results, what)
+    if extra:
+        ev += '. ' + extra
+    return {'id': cid, 'source': src, 'quote': quote, 'claim': claim, 'verdict': verdict,
+            'confirmed': verdict == 'confirmed', 'evidence': ev, 'comparisons': results,
+            'p': {('+'.join(r['a']) + '<' + '+'.join(r['b'])): r.get('p') for r in results}}
+
+
+def _cmps(data, test, pairs, key, joint=None):
+    out = []
+    for a, b in pairs:
+        r = compare(data, test, a, b, key, joint)
+        r['label'] = _test_label(data, test)
+        out.append(r)
+    return out
+
+
+def _have(data, test):
+    return test in data.get('per_run', {}) and data['per_run'][test]
+
+
+def _paper_table3_check(test):
+    T = PAPER_TABLE3_RMS[test]
+    tot = {c: sum(v) for c, v in T.items()}
+    best = min(tot, key=tot.get)
+    per_joint = [min(T, key=lambda c: T[c][j]) for j in range(3)]
+    return ('In the paper\'s own Table 3 (%s) the sum over joints is smallest for %s (%s) and the per-joint '
+            'minima are %s' % (test, best, ', '.join('%s %.4f' % (c, tot[c]) for c in CONTROLLER_ORDER),
+                               ', '.join('joint %d %s' % (j + 1, c) for j, c in enumerate(per_joint))))
+
+
 def evaluate_claims(data) -> List[Dict]:
-    """The paper's claims, each tested on our runs with a one-sided rank-sum test."""
+    """The paper's claims (:data:`PAPER_QUOTES`), each tested on our runs with one-sided rank-sum
+    tests (:func:`compare`); verdicts :data:`VERDICTS`."""
     claims = []
     types = _types(data)
-    costs = {c: np.array([r['cost'] for r in data['types'][c]['runs']], float) for c in types}
+    tid = [c for c in TID_BASED if c in types]
+    pidb = [c for c in PID_BASED if c in types]
+    others = lambda x: [c for c in types if c != x]  # noqa: E731
+
+    def each(x):
+        return [([x], [c]) for c in others(x)]
+
     if 'FOPTID' in types and len(types) > 1:
-        others = [c for c in types if c != 'FOPTID']
-        ps = {}
-        for c in others:
-            ps[c] = ranksum_less(costs['FOPTID'], costs[c])[1]
+        rs = _cmps(data, 'tuning_cost', each('FOPTID'), None)
+        costs = {c: np.array([r['cost'] for r in data['types'][c]['runs']], float) for c in types}
         best_type = min(types, key=lambda c: np.min(costs[c]))
-        med_best = min(types, key=lambda c: np.median(costs[c]))
-        ok = all(p < ALPHA for p in ps.values())
-        claims.append({
-            'id': 'C1',
-            'claim': 'FOPTID has the lowest J_ITAE after tuning (paper Fig. 10).',
-            'evidence': 'best J_ITAE: %s; lowest median over runs: %s; one-sided rank-sum '
-                        'FOPTID < X over the runs: %s' % (
-                            best_type, med_best,
-                            ', '.join('%s p=%.3g' % (c, p) for c, p in ps.items())),
-            'confirmed': bool(ok),
-            'p': ps,
-        })
-    for test, cid, label in (('disturbance', 'C2', 'the Eq. 31 disturbance (paper Fig. 14)'),
-                             ('friction', 'C3', 'Table 2 friction (paper Figs. 15, 16)')):
-        if test not in data.get('per_run', {}):
-            continue
-        tid = [c for c in TID_BASED if c in types]
-        pidb = [c for c in PID_BASED if c in types]
-        if not tid or not pidb:
-            continue
-        # 'cost' is J_ITAE with the divergence penalty (a diverged run's partial ITAE would flatter it)
-        key = 'cost' if 'cost' in data['per_run'][test][tid[0]][0] else 'itae'
-        a = _per_run(data, test, tid, key)
-        b = _per_run(data, test, pidb, key)
-        u, p = ranksum_less(a, b)
-        claims.append({
-            'id': cid,
-            'claim': 'TID-based controllers (PTID, FOPTID) track better than PID-based ones '
-                     '(PID, FOPID) under %s.' % label,
-            'evidence': 'J_ITAE under the test (divergence penalised), median TID-based %s vs PID-based %s '
-                        'over %d + %d runs; '
-                        'one-sided rank-sum p=%.3g' % (_fmt(np.median(a)), _fmt(np.median(b)),
-                                                        a.size, b.size, p),
-            'confirmed': bool(p < ALPHA),
-            'p': p,
-        })
-    if 'friction' in data.get('per_run', {}):
-        tid = [c for c in TID_BASED if c in types]
-        pidb = [c for c in PID_BASED if c in types]
+        claims.append(_claim('C1', 'FOPTID has the lowest J_ITAE after tuning.', rs,
+                             'J_ITAE of each run\'s best candidate (the tuning cost)',
+                             extra='lowest single run: %s' % best_type))
+    if tid and pidb:
+        if _have(data, 'trajectory'):
+            claims.append(_claim('C2', 'TID-based controllers (PTID, FOPTID) track the different '
+                                       'trajectory (figure-eight) better than PID-based ones (PID, FOPID).',
+                                 _cmps(data, 'trajectory', [(tid, pidb)], 'mae'),
+                                 'sum over joints of MAE (rad) on the figure-eight'))
+            pairs = [(['PTID'], ['PID']), (['FOPTID'], ['FOPID'])]
+            pairs = [p for p in pairs if p[0][0] in types and p[1][0] in types]
+            claims.append(_claim('C3', 'TID-based controllers need less torque (RMS) than their PID-based '
+                                       'counterparts on the different trajectory (PTID < PID, FOPTID < FOPID).',
+                                 _cmps(data, 'trajectory', pairs, 'rms'),
+                                 'sum over joints of RMS torque (N m) on the figure-eight'))
+        for test, suf in (('disturbance', ''), ('disturbance_scaled', 's')):
+            if _have(data, test):
+                claims.append(_claim('C4' + suf, 'TID-based controllers track better than PID-based ones '
+                                                 'under the Eq. 31 disturbance (%s).' % _test_label(data, test),
+                                     _cmps(data, test, [(tid, pidb)], 'mae'),
+                                     'sum over joints of MAE (rad)'))
+    for test, suf in (('disturbance', ''), ('disturbance_scaled', 's')):
+        if 'FOPTID' in types and len(types) > 1 and _have(data, test):
+            claims.append(_claim('C5' + suf, 'FOPTID rejects the Eq. 31 disturbance (%s) better than each of '
+                                             'PID, FOPID and PTID.' % _test_label(data, test),
+                                 _cmps(data, test, each('FOPTID'), 'mae'), 'sum over joints of MAE (rad)'))
+    if _have(data, 'friction'):
         if tid and pidb:
+            claims.append(_claim('C6', 'TID-based controllers track better than PID-based ones under '
+                                       'Table 2 friction.', _cmps(data, 'friction', [(tid, pidb)], 'itae'),
+                                 'J_ITAE under friction'))
+        if 'PTID' in types and len(types) > 1:
+            claims.append(_claim('C7', 'PTID has the smallest J_ITAE under friction.',
+                                 _cmps(data, 'friction', each('PTID'), 'itae'), 'J_ITAE under friction'))
             for j, quoted in PAPER_FRICTION_MAE_REDUCTION.items():
-                a = _per_run(data, 'friction', tid, 'mae', joint=j)
-                b = _per_run(data, 'friction', pidb, 'mae', joint=j)
-                red = 100.0 * (1.0 - np.median(a) / np.median(b)) if np.median(b) > 0 else float('nan')
-                u, p = ranksum_less(a, b)
-                claims.append({
-                    'id': 'C4.%d' % (j + 1),
-                    'claim': 'Under friction, TID-based controllers lower the MAE of joint %d '
-                             '(paper: by %.1f %%).' % (j + 1, quoted),
-                    'evidence': 'our median reduction %.1f %% (TID-based %s rad vs PID-based %s rad); '
-                                'one-sided rank-sum p=%.3g' % (red, _fmt(np.median(a), 6),
-                                                                _fmt(np.median(b), 6), p),
-                    'confirmed': bool(p < ALPHA and red > 0),
-                    'reduction_percent': red,
-                    'p': p,
-                })
+                rs = _cmps(data, 'friction', each('PTID'), 'mae', joint=j)
+                c = _claim('C8.%d' % (j + 1), 'Under friction, PTID lowers the MAE of joint %d compared with '
+                                              'each of the others (paper: by %.1f %%).' % (j + 1, quoted),
+                           rs, 'MAE of joint %d (rad)' % (j + 1), quote_id='C8')
+                c['reduction_percent'] = min((r['reduction_percent'] for r in rs), default=float('nan'))
+                claims.append(c)
+        if 'FOPID' in types and len(types) > 1:
+            rs = _cmps(data, 'friction', each('FOPID'), 'mae', joint=1)
+            c = _claim('C8.2', 'Under friction, FOPID lowers the MAE of joint 2 compared with each of the '
+                               'others (paper: by %.1f %%).' % PAPER_FRICTION_J2_FOPID_REDUCTION,
+                       rs, 'MAE of joint 2 (rad)', quote_id='C8.2')
+            c['reduction_percent'] = min((r['reduction_percent'] for r in rs), default=float('nan'))
+            claims.append(c)
+    if 'FOPTID' in types and len(types) > 1:
+        for test, cid in (('trajectory', 'C9a'), ('disturbance', 'C9b'), ('disturbance_scaled', 'C9bs')):
+            if _have(data, test):
+                claims.append(_claim(cid, 'FOPTID needs the smallest RMS torque (Table 3) %s.' % (
+                    'on the different trajectory' if test == 'trajectory' else
+                    'under the Eq. 31 disturbance (%s)' % _test_label(data, test)),
+                    _cmps(data, test, each('FOPTID'), 'rms'), 'sum over joints of RMS torque (N m)',
+                    extra=_paper_table3_check('trajectory' if test == 'trajectory' else 'disturbance'),
+                    quote_id='C9'))
+        if _have(data, 'trajectory'):
+            T = PAPER_TABLE3_RMS['trajectory']
+            red = {c: 100.0 * (1.0 - sum(T['FOPTID']) / sum(T[c])) for c in others('FOPTID') if c in T}
+            extra = ('"energy" is not defined in the paper; the printed %.2f %% is 1 - sum_j RMS_FOPTID / '
+                     'sum_j RMS_PID of its Table 3, different trajectory (%s), the only reading we found that '
+                     'gives it, so energy here = sum over joints of RMS torque on the figure-eight' % (
+                         PAPER_ENERGY_REDUCTION,
+                         ', '.join('vs %s %.3f %%' % (c, v) for c, v in red.items())))
+            ee = [compare(data, 'trajectory', ['FOPTID'], [c], 'energy_abs') for c in others('FOPTID')]
+            if all(r.get('testable') for r in ee):
+                extra += ('; the mechanical energy integral of sum_j |u_j dq_j| dt (J), median FOPTID %s vs %s' % (
+                    _fmt(ee[0]['median_a']), ', '.join('%s %s' % (r['b'][0], _fmt(r['median_b'])) for r in ee)))
+            claims.append(_claim('C10', 'FOPTID\'s total energy over all joints is lower than the others\' '
+                                        '(paper: by %.2f %%).' % PAPER_ENERGY_REDUCTION,
+                                 _cmps(data, 'trajectory', each('FOPTID'), 'rms'),
+                                 'sum over joints of RMS torque (N m) on the figure-eight', extra=extra))
     return claims
 
 
@@ -219,17 +466,49 @@ def table_itae(data):
 
 
 def table3(data):
-    """RMS control torque per robustness test and joint, ours beside the paper's."""
+    """RMS control torque per robustness test and joint, ours beside the paper's (the paper has no
+    column for the scaled disturbance: '-')."""
     header = ['test', 'joint'] + [x for c in _types(data) for x in (c, c + ' paper')]
     rows = []
-    for test in ('trajectory', 'disturbance', 'friction'):
+    for test in ('trajectory', 'disturbance', 'disturbance_scaled', 'friction'):
         if test not in data.get('tests', {}):
             continue
         for j in range(3):
             row = [test, j + 1]
             for c in _types(data):
-                row += [data['tests'][test][c]['metrics']['rms'][j], PAPER_TABLE3_RMS[test][c][j]]
+                paper = PAPER_TABLE3_RMS.get(test, {}).get(c)
+                row += [data['tests'][test][c]['metrics']['rms'][j], paper[j] if paper else None]
             rows.append(row)
+    return header, rows
+
+
+def _div_text(m):
+    if not m.get('diverged', False):
+        return 'no'
+    t = m.get('diverged_at')
+    return 'at %.3f s' % t if t is not None else 'yes'
+
+
+def table_disturbance(data):
+    """The disturbance test as printed and at the resistible scale, side by side (best gains)."""
+    header = ['controller']
+    tests = [t for t in ('disturbance', 'disturbance_scaled') if t in data.get('tests', {})]
+    for t in tests:
+        lab = 'printed' if t == 'disturbance' else 'scaled'
+        header += ['%s: diverged' % lab, '%s: J_ITAE' % lab] + ['%s: MAE%d (rad)' % (lab, j + 1) for j in range(3)] \
+            + ['%s: RMS sum (N m)' % lab, '%s: runs diverged' % lab]
+    rows = []
+    if len(tests) < 1:
+        return header, rows
+    for c in _types(data):
+        row = [c]
+        for t in tests:
+            m = data['tests'][t][c]['metrics']
+            runs = data.get('per_run', {}).get(t, {}).get(c, [])
+            nd = sum(1 for r in runs if r.get('diverged'))
+            row += [_div_text(m), m['itae']] + list(m['mae']) + [float(np.sum(m['rms'])),
+                                                                  '%d/%d' % (nd, len(runs))]
+        rows.append(row)
     return header, rows
 
 
@@ -244,7 +523,7 @@ def table_tests(data):
         for c in _types(data):
             m = data['tests'][test][c]['metrics']
             rows.append([test, c, m.get('cost', m['itae']), m['itae']] + list(m['mae']) + list(m['rms'])
-                        + [bool(m.get('diverged', False))])
+                        + [_div_text(m)])
     return header, rows
 
 
@@ -386,6 +665,37 @@ def fig_torques(data, path):
     _finish(plt, fig, path, 'Control torques of the tuned controllers (cf. paper Fig. 17)', dpi=100)
 
 
+def fig_disturbance_compare(data, path):
+    """Tracking error under Eq. 31 as printed (left) and at the resistible scale (right), best gains;
+    a cross marks where an episode diverged (it has no samples after that)."""
+    plt = _plt()
+    tests = [t for t in ('disturbance', 'disturbance_scaled') if t in data.get('tests', {})]
+    fig, axes = plt.subplots(3, len(tests), figsize=(6 * len(tests), 8), squeeze=False, sharex=True)
+    for k, test in enumerate(tests):
+        for c, s in _series(data, test).items():
+            t = np.asarray(s['t'])
+            err = np.degrees(np.asarray(s['q_ref']) - np.asarray(s['q']))
+            m = data['tests'][test][c]['metrics']
+            for j in range(3):
+                axes[j, k].plot(t, err[:, j], color=COLOURS[c], lw=1, label=c)
+                if m.get('diverged'):
+                    ok = np.isfinite(err[:, j])
+                    if ok.any():
+                        i = np.flatnonzero(ok)[-1]
+                        axes[j, k].plot(t[i], err[i, j], 'x', color=COLOURS[c], ms=9, mew=2)
+        for j in range(3):
+            axes[j, k].set_ylabel('e%d (deg)' % (j + 1))
+            axes[j, k].grid(True, alpha=0.3)
+            if test == 'disturbance':
+                axes[j, k].set_yscale('symlog', linthresh=1.0)
+        axes[0, k].set_title(TEST_TITLES[test] + ('' if test == 'disturbance' else
+                                                  ' (%s)' % _test_label(data, test)))
+        axes[2, k].set_xlabel('time (s)')
+    axes[0, 0].legend(fontsize=8)
+    _finish(plt, fig, path, 'Disturbance rejection: Eq. 31 as printed vs at a resistible scale '
+                            '(x: episode diverged)', dpi=100)
+
+
 def fig_mae_rms(data, path):
     plt = _plt()
     tests = [t for t in TESTS if t in data.get('tests', {})]
@@ -425,8 +735,32 @@ def _html_table(header, rows):
     return '\n'.join(out)
 
 
+def _episode_length(data):
+    """Episode length (s) and how it was set: the settings' duration, else the series' own length."""
+    s = data.get('settings', {})
+    if s.get('duration') is not None:
+        return float(s['duration']), 'as set'
+    for per in data.get('tests', {}).values():
+        for v in per.values():
+            t = (v.get('series') or {}).get('t')
+            if t is not None and len(t) > 1:
+                t = np.asarray(t, float)
+                # a diverged episode's series is shorter: take the longest
+                n = max(len((w.get('series') or {}).get('t', ())) for w in per.values())
+                return float(n * (t[1] - t[0])), 'the trajectories\' own length'
+    return None, ''
+
+
+def _claim_line(c):
+    return '%s %s' % (c['id'], c['verdict'].upper())
+
+
 def build_report(data, out_dir) -> Dict[str, object]:
-    """Write the report into ``out_dir``; returns {'figures': [...], 'tables': {...}, 'claims': [...]}."""
+    """Write the report into ``out_dir``; returns {'figures': [...], 'tables': {...}, 'claims': [...]}.
+
+    Optional sections, when ``data`` has them: ``extra_sections``: a list of ``(title, text,
+    {table name: (header, rows)}, [(figure file, function(data, path))])`` (margins, robust
+    tuning, Monte Carlo: see :mod:`fo_tuner.reproduce`)."""
     os.makedirs(os.path.join(out_dir, 'figures'), exist_ok=True)
     os.makedirs(os.path.join(out_dir, 'tables'), exist_ok=True)
     figures = []
@@ -447,60 +781,97 @@ def build_report(data, out_dir) -> Dict[str, object]:
         fig('torques.png', fig_torques, data)
     if data.get('tests'):
         fig('mae_rms.png', fig_mae_rms, data)
+    if any(_series(data, t) for t in ('disturbance', 'disturbance_scaled') if t in data.get('tests', {})):
+        fig('disturbance_compare.png', fig_disturbance_compare, data)
 
     tables = {'table1': table1(data), 'itae': table_itae(data), 'table3': table3(data),
-              'tests': table_tests(data)}
+              'tests': table_tests(data), 'disturbance': table_disturbance(data)}
+    extra = []
+    for title, text, tabs, figs in data.get('extra_sections', []) or []:
+        for name, tab in tabs.items():
+            tables[name] = tab
+        for fname, fn in figs:
+            try:
+                fig(fname, fn, data)
+            except Exception as exc:  # a figure must not lose the report
+                text = (text + ' ' if text else '') + '(figure %s failed: %s)' % (fname, exc)
+        extra.append((title, text, [f for f, _ in figs], list(tabs)))
     for name, (h, rows) in tables.items():
         _write_csv(os.path.join(out_dir, 'tables', name + '.csv'), h, rows)
-    claims = evaluate_claims(data)
-    _write_csv(os.path.join(out_dir, 'tables', 'claims.csv'), ['id', 'claim', 'confirmed', 'evidence'],
-               [[c['id'], c['claim'], c['confirmed'], c['evidence']] for c in claims])
+    claims = evaluate_claims(data) + list(data.get('extra_claims', []) or [])
+    _write_csv(os.path.join(out_dir, 'tables', 'claims.csv'),
+               ['id', 'verdict', 'claim', 'source', 'paper', 'evidence'],
+               [[c['id'], c['verdict'], c['claim'], c.get('source', ''), c.get('quote', ''), c['evidence']]
+                for c in claims])
 
     s = data.get('settings', {})
+    dur, how = _episode_length(data)
+    dur_txt = ('%g s, %s' % (dur, how)) if dur is not None else 'length not recorded'
+    bags = s.get('bags')
+    scale = s.get('disturbance_scale')
     intro = ('Reproduction of the paper\'s protocol on our RX-60 surrogate model: %s, %s runs x %s '
              'iterations x population %s per controller type, objective %s on the "%s" trajectory '
-             '(%s s), seed %s. Robustness tests run the best gains of each type%s. Absolute values differ '
+             '(%s), seed %s. Robustness tests run the best gains of each type%s. Absolute values differ '
              'from the paper (different dynamic model and reference paths); compare rankings and ratios.'
              % (s.get('optimizer', 'gwo-pso'), s.get('runs'), s.get('iterations'), s.get('population'),
-                s.get('objective', 'itae'), s.get('trajectory', 'circle'), s.get('duration'), s.get('seed'),
-                ' through the ROS 2 node graph in lockstep (bags under %s)' % s['bags'] if s.get('bags') else ''))
+                s.get('objective', 'itae'), s.get('trajectory', 'circle'), dur_txt, s.get('seed'),
+                (' through the ROS 2 node graph in lockstep, each episode recorded as an MCAP bag in the '
+                 'folder %s/' % str(bags).rstrip('/')) if bags else ''))
+    if scale:
+        intro += (' The disturbance test runs twice: Eq. 31 as printed (peaks 500 / 700 / 900 N m, 4x, 10x '
+                  'and 24x the rated torques 126 / 71 / 38 N m) and with Eq. 31\'s shape scaled so that '
+                  'each joint\'s peak is %g %% of its rated torque.' % (100 * float(scale)))
+    verdict_note = ('Verdicts: CONFIRMED = the claimed direction is significant (one-sided Wilcoxon '
+                    'rank-sum over the runs, alpha = %g); NOT CONFIRMED = no significant difference; '
+                    'REFUTED = the opposite direction is significant; NOT TESTABLE = the compared '
+                    'controllers diverge in the test (their best gains, or half their runs): a diverged '
+                    'episode has no tracking to compare, and penalty values are never compared. A run '
+                    'that diverged where most did not ranks last. P(a < b) is the common-language effect '
+                    'size 1 - U / (n_a n_b); reductions are 1 - median_a / median_b over completed runs.'
+                    % ALPHA)
     sections = [
         ('J_ITAE after tuning', ['itae_bars.png', 'convergence.png'], ['itae']),
         ('Table 1: best gains and MAE per joint (tuning trajectory)', [], ['table1']),
         ('Tracking on the tuning trajectory (cf. Fig. 11)', ['tracking_tuning.png', 'task_space_tuning.png'], []),
         ('Different trajectory (cf. Figs. 12, 13)', ['tracking_trajectory.png', 'task_space_trajectory.png'], []),
-        ('Disturbance rejection (cf. Fig. 14)', ['tracking_disturbance.png'], []),
+        ('Disturbance rejection (cf. Fig. 14): Eq. 31 as printed and at a resistible scale',
+         ['disturbance_compare.png', 'tracking_disturbance.png', 'tracking_disturbance_scaled.png'],
+         ['disturbance']),
         ('Friction (cf. Figs. 15, 16)', ['tracking_friction.png'], []),
         ('Control torques (cf. Fig. 17) and Table 3: RMS torque', ['torques.png'], ['table3']),
         ('All tests: J_ITAE, MAE and RMS of the best gains (a diverged episode\'s J_ITAE, MAE and RMS '
          'cover only the part before it left the speed bound; its cost is the penalty)', ['mae_rms.png'], ['tests']),
     ]
+    sections = [(t, '', f, tb) for t, f, tb in sections] + extra
     md = ['# fo-ros reproduction report', '', intro, '']
     ht = ['<!doctype html><html><head><meta charset="utf-8"><title>fo-ros reproduction report</title>',
           '<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}'
           'table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:2px 6px;'
           'text-align:right}th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:4px 0}'
-          '.ok{color:#070}.no{color:#a00}</style></head><body>',
+          '.ok{color:#070}.no{color:#a00}.nt{color:#a60}</style></head><body>',
           '<h1>fo-ros reproduction report</h1>', '<p>%s</p>' % html.escape(intro)]
-    md += ['## The paper\'s claims, tested on our runs', '']
-    ht += ['<h2>The paper\'s claims, tested on our runs</h2>', '<ul>']
+    md += ['## The paper\'s claims, tested on our runs', '', verdict_note, '']
+    ht += ['<h2>The paper\'s claims, tested on our runs</h2>', '<p>%s</p>' % html.escape(verdict_note), '<ul>']
+    cls = {'confirmed': 'ok', 'not confirmed': 'no', 'refuted': 'no', 'not testable': 'nt'}
     for c in claims:
-        verdict = 'confirmed' if c['confirmed'] else 'not confirmed'
-        md.append('- **%s %s** %s — %s on our surrogate model: %s.' % (c['id'], verdict.upper(), c['claim'],
-                                                                      verdict, c['evidence']))
-        ht.append('<li><b class="%s">%s %s</b> %s — %s on our surrogate model: %s.</li>' % (
-            'ok' if c['confirmed'] else 'no', c['id'], verdict.upper(), html.escape(c['claim']), verdict,
+        q = (' Paper (%s): "%s".' % (c['source'], c['quote'])) if c.get('quote') else ''
+        md.append('- **%s** %s%s Our runs: %s.' % (_claim_line(c), c['claim'], q, c['evidence']))
+        ht.append('<li><b class="%s">%s</b> %s%s Our runs: %s.</li>' % (
+            cls.get(c['verdict'], 'no'), _claim_line(c), html.escape(c['claim']), html.escape(q),
             html.escape(c['evidence'])))
     ht.append('</ul>')
     md.append('')
     have = set(os.path.basename(f) for f in figures)
-    for title, figs, tabs in sections:
+    for title, text, figs, tabs in sections:
         figs = [f for f in figs if f in have]
         tabs = [t for t in tabs if tables[t][1]]
-        if not figs and not tabs:
+        if not figs and not tabs and not text:
             continue
         md += ['## ' + title, '']
         ht.append('<h2>%s</h2>' % html.escape(title))
+        if text:
+            md += [text, '']
+            ht.append('<p>%s</p>' % html.escape(text))
         for f in figs:
             md += ['![%s](figures/%s)' % (f, f), '']
             ht.append('<p><img src="figures/%s" alt="%s"></p>' % (f, f))
