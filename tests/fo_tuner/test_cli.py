@@ -189,3 +189,61 @@ def test_parser_defaults_are_the_paper_protocol():
     assert s2["controllers"] == ["FOPTID", "PID"] and (s2["wb"], s2["wh"]) == (1e-3, 1e3)
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["--controllers", "LQR"])
+
+
+ROBUST = ["--runs", "1", "--iterations", "3", "--population", "8", "--controllers", "PID",
+          "--duration", "0.5", "--no-ros", "--robust", "--jobs", "1", "--quiet"]
+
+
+def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path):
+    ref = tmp_path / "ref"
+    assert cli.main([*ROBUST, "--out", str(ref)]) == 0
+    doc = _load(ref)
+    rob = doc["robust"]
+    assert rob["stat"] == "mean" and len(rob["scenarios"]) == 8
+    assert {(s["delay"], s["inertia_scale"], s["friction"]) for s in rob["scenarios"]} == {
+        (d, j, f) for d in (0, 2) for j in (0.8, 1.25) for f in (False, True)}
+    best = doc["controllers"]["PID"]["best"]
+    costs = rob["best"]["PID"]["costs"]
+    assert len(costs) == 8 and len(set(costs)) > 1
+    # the tuner's robust cost of its best = the mean of the recorded per-scenario costs
+    assert best["cost"] == rob["best"]["PID"]["robust_cost"] == pytest.approx(np.mean(costs))
+    assert [p["scenario"] for p in best["metrics"]["scenarios"]] == rob["scenarios"]
+    # pruning is exact: without it, the same numbers
+    nop = tmp_path / "nop"
+    assert cli.main([*ROBUST, "--no-prune", "--out", str(nop)]) == 0
+    assert _load(nop)["controllers"] == doc["controllers"]
+    # interrupted right after the checkpoint of iteration 1 (as a kill would), then resumed
+    out = tmp_path / "int"
+    settings = cli.settings_from_args(cli.build_parser().parse_args([*ROBUST, "--out", str(out)]))
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_2(ctype, run, k, n, best):
+        if k == 2:
+            raise Stop
+
+    with pytest.raises(Stop):
+        cli.tune_run(settings, "PID", 0, out, stop_at_2)
+    assert json.loads((out / "checkpoints" / "PID_run0.json").read_text())["iteration"] == 1
+    assert cli.main([*ROBUST, "--out", str(out)]) == 0
+    assert _deterministic(_load(out)) == _deterministic(doc)
+    # the worst case is another objective (another run key: the folder is refused)
+    assert cli.main([*ROBUST, "--robust-stat", "worst", "--out", str(out)]) == 2
+
+
+def test_delay_and_robust_settings():
+    s = cli.settings_from_args(cli.build_parser().parse_args([]))
+    assert s["delay"] == 0 and s["robust"] is False and s["scenarios"] is None
+    # nominal settings keep the run key of folders written before these options existed
+    assert set(cli.run_settings(s)) == set(cli.RUN_KEYS)
+    s2 = cli.settings_from_args(cli.build_parser().parse_args(
+        ["--delay", "2", "--robust", "--payload", "1.5", "--armature"]))
+    assert cli.run_settings(s2)["delay"] == 2 and len(s2["scenarios"]) == 32
+    assert cli.spec_from_settings(s2).delay == 2
+    specs = cli.scenario_specs(s2)
+    assert {sp.payload for sp in specs} == {0.0, 1.5}
+    assert {sp.armature for sp in specs} == {None, cli.TX40_ARMATURE}
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["--delay", "-1"])

@@ -51,6 +51,13 @@ ALL_TYPES = ("PID", "FOPID", "PTID", "FOPTID")
 RUN_KEYS = ("optimizer", "population", "iterations", "objective", "seed", "trajectory",
             "duration", "friction", "disturbance", "dt", "substeps", "oustaloup_N", "wb", "wh",
             "dq_limit_factor")
+# settings added later that change a run's result: part of the run key only where they differ
+# from these defaults, so that folders of the nominal protocol written before them still resume
+EXTRA_RUN_KEYS = {"delay": 0, "disturbance_scale": None, "robust": False, "robust_stat": "mean",
+                  "scenarios": None}
+#: the armature of the ``--armature`` scenario axis: the Staubli TX40 identification
+#: (figaroh-examples, TX40_config.yaml ``Ia``), kg m^2 per joint
+TX40_ARMATURE = (0.362, 0.362, 0.0988)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -151,7 +158,76 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bags", default="bags", help="folder of the replay bags")
     p.add_argument("--no-ros", action="store_true",
                    help="engine only: no ROS 2 graph, no replay, no progress topic")
+    p.add_argument("--delay", type=_nonneg_int, default=0,
+                   help="actuation delay in samples (u_k applied from step k + delay; 0 = the "
+                        "paper's protocol)")
+    p.add_argument("--disturbance-scale", dest="disturbance_scale", type=_nonneg_float,
+                   default=None, help="with --disturbance: Eq. 31's shape with its peak at this "
+                                      "fraction of each joint's rated torque (default: as printed)")
+    g = p.add_argument_group("robust tuning (issue #10.3)")
+    g.add_argument("--robust", action="store_true",
+                   help="minimise the cost over a scenario set (default: the corners of delay "
+                        "{0, 2} samples x inertia scale {0.8, 1.25} x friction {off, Table 2}), "
+                        "the scenarios run as extra lanes of one engine call")
+    g.add_argument("--robust-stat", dest="robust_stat", choices=("mean", "worst"), default="mean",
+                   help="robust cost: mean or worst case over the scenarios")
+    g.add_argument("--robust-delays", dest="robust_delays", type=_int_list, default=[0, 2],
+                   metavar="D,D", help="delay axis of the scenario set (samples)")
+    g.add_argument("--robust-inertia", dest="robust_inertia", type=_float_list,
+                   default=[0.8, 1.25], metavar="S,S", help="inertia-scale axis (all links)")
+    g.add_argument("--payload", type=_nonneg_float, default=None, metavar="KG",
+                   help="add a payload axis {0, KG} (point mass at the wrist centre)")
+    g.add_argument("--armature", action="store_true",
+                   help="add an armature axis {none, TX40's Ia = 0.362, 0.362, 0.0988 kg m^2}")
+    g.add_argument("--no-prune", dest="prune", action="store_false",
+                   help="evaluate every episode to its end (pruning is exact: same results)")
     return p
+
+
+def _nonneg_float(text):
+    v = float(text)
+    if not (np.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return v
+
+
+def _int_list(text):
+    try:
+        v = sorted({int(x) for x in str(text).split(",") if x.strip()})
+    except ValueError:
+        v = []
+    if not v or v[0] < 0:
+        raise argparse.ArgumentTypeError(f"want comma-separated ints >= 0, got {text!r}")
+    return v
+
+
+def _float_list(text):
+    try:
+        v = [float(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        v = []
+    if not v or not all(np.isfinite(x) and x > 0 for x in v):
+        raise argparse.ArgumentTypeError(f"want comma-separated numbers > 0, got {text!r}")
+    return list(dict.fromkeys(v))
+
+
+def robust_scenarios(delays=(0, 2), inertia=(0.8, 1.25), payload=None, armature=False) -> list:
+    """The scenario set of ``--robust``: the corners of delay x inertia scale x friction
+    {off, Table 2} (x payload {0, KG} x armature {none, TX40} when asked), as JSON-native dicts
+    of EpisodeSpec scenario fields, in a fixed order (delay outermost, friction innermost)."""
+    out = []
+    for d in delays:
+        for js in inertia:
+            for pl in ([0.0] if payload is None else [0.0, float(payload)]):
+                for arm in ([None] if not armature else [None, list(TX40_ARMATURE)]):
+                    for fr in (False, True):
+                        sc = {"delay": int(d), "inertia_scale": float(js), "friction": fr}
+                        if pl:
+                            sc["payload"] = pl
+                        if arm is not None:
+                            sc["armature"] = arm
+                        out.append(sc)
+    return out
 
 
 def settings_from_args(args) -> dict:
@@ -179,20 +255,46 @@ def settings_from_args(args) -> dict:
         "evaluator": str(args.evaluator),
         "threads": None if args.threads is None else int(args.threads),
         "out": str(args.out),
+        "delay": int(args.delay),
+        "disturbance_scale": (None if args.disturbance_scale is None
+                              else float(args.disturbance_scale)),
+        "robust": bool(args.robust),
+        "robust_stat": str(args.robust_stat),
+        "scenarios": (robust_scenarios(args.robust_delays, args.robust_inertia, args.payload,
+                                       args.armature) if args.robust else None),
+        "prune": bool(args.prune),
     }
 
 
 def run_settings(settings: dict) -> dict:
-    return {k: settings[k] for k in RUN_KEYS}
+    rs = {k: settings[k] for k in RUN_KEYS}
+    for k, default in EXTRA_RUN_KEYS.items():
+        v = settings.get(k, default)
+        if v != default:
+            rs[k] = v
+    return rs
 
 
 def spec_from_settings(settings: dict):
+    """The nominal episode of the settings (with ``--robust``: the reference the scenarios
+    modify; its metrics are the run's reported ones)."""
     from .episode import EpisodeSpec
     return EpisodeSpec(trajectory=settings["trajectory"], friction=settings["friction"],
                        disturbance=settings["disturbance"], dt=settings["dt"],
                        substeps=settings["substeps"], duration=settings["duration"],
                        oustaloup_N=settings["oustaloup_N"], wb=settings["wb"], wh=settings["wh"],
-                       dq_limit_factor=settings["dq_limit_factor"])
+                       dq_limit_factor=settings["dq_limit_factor"],
+                       delay=int(settings.get("delay", 0)),
+                       disturbance_scale=settings.get("disturbance_scale"))
+
+
+def scenario_specs(settings: dict) -> list:
+    """The EpisodeSpecs of the robust scenario set (each scenario dict replaces fields of the
+    nominal spec); [] without ``--robust``."""
+    if not settings.get("robust"):
+        return []
+    base = spec_from_settings(settings)
+    return [base.replace(**sc) for sc in settings["scenarios"]]
 
 
 def derive_seed(root_seed: int, ctype: str, run: int) -> int:
@@ -213,11 +315,16 @@ _DELAY = float(os.environ.get("FO_TUNE_ITERATION_DELAY", "0") or 0)
 
 def _objective(settings, ctype):
     from .episode import make_objective
-    key = (tuple(sorted(run_settings(settings).items())), ctype, settings.get("evaluator", "engine"))
+    import json
+    key = (json.dumps(run_settings(settings), sort_keys=True), ctype,
+           settings.get("evaluator", "engine"))
     f = _OBJECTIVES.get(key)
     if f is None:
         if settings.get("evaluator", "engine") == "graph":
             f = _graph_objective(settings, ctype)
+        elif settings.get("robust"):
+            f = make_objective(scenario_specs(settings), ctype, settings["objective"],
+                               stat=settings["robust_stat"])
         else:
             f = make_objective(spec_from_settings(settings), ctype, settings["objective"])
         _OBJECTIVES[key] = f
@@ -228,7 +335,8 @@ def _graph_kwargs(settings):
     spec = spec_from_settings(settings)
     return dict(trajectory=spec.trajectory, friction=spec.friction, disturbance=spec.disturbance,
                 duration=spec.duration, oustaloup=(spec.oustaloup_N, spec.wb, spec.wh),
-                objective=settings["objective"], dq_limit_factor=spec.dq_limit_factor)
+                objective=settings["objective"], dq_limit_factor=spec.dq_limit_factor,
+                delay=spec.delay)
 
 
 def _graph_objective(settings, ctype):
@@ -238,9 +346,12 @@ def _graph_objective(settings, ctype):
     from . import graph_eval
     if settings["substeps"] != 1:
         raise SystemExit("fo-tune: --evaluator graph runs the simulator's 1 ms step (substeps 1)")
+    if settings.get("robust") or settings.get("disturbance_scale") is not None:
+        raise SystemExit("fo-tune: --evaluator graph runs the nominal plant and Eq. 31 as printed "
+                         "(no --robust, no --disturbance-scale)")
     kw = _graph_kwargs(settings)
 
-    def f(X):
+    def f(X, thresholds=None):
         return np.array([graph_eval.evaluate_in_graph(ctype, x, **kw)["cost"] for x in X], float)
     return f
 
@@ -253,7 +364,31 @@ def _metrics_of(settings, ctype, x):
     s["iae_joint"] = r.iae_joint[0].tolist()
     s["ise_joint"] = r.ise_joint[0].tolist()
     s["itse_joint"] = r.itse_joint[0].tolist()
+    if settings.get("robust"):
+        s["scenarios"] = scenario_metrics(settings, ctype, x)
+        s["robust_cost"] = _robust_cost(settings, s["scenarios"])
     return s
+
+
+def scenario_metrics(settings, ctype, x) -> list:
+    """Per scenario of the robust set: the scenario, cost, itae, mae, rms_torque, diverged,
+    steps_completed of candidate x (one engine call)."""
+    from .episode import evaluate_scenarios
+    specs = scenario_specs(settings)
+    r = evaluate_scenarios(specs, ctype, np.asarray(x, dtype=np.float64)[None])
+    cost = r.cost(settings["objective"])[:, 0]
+    out = []
+    for sc, res, c in zip(settings["scenarios"], r.results, cost):
+        out.append({"scenario": dict(sc), "cost": float(c), "itae": float(res.itae[0]),
+                    "mae": res.mae[0].tolist(), "rms_torque": res.rms_torque[0].tolist(),
+                    "diverged": bool(res.diverged[0]),
+                    "steps_completed": int(res.steps_completed[0])})
+    return out
+
+
+def _robust_cost(settings, per):
+    from .episode import robust_reduce
+    return float(robust_reduce(np.array([[p["cost"]] for p in per]), settings["robust_stat"])[0])
 
 
 def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
@@ -296,9 +431,11 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
     f = _objective(settings, ctype)
     total = settings["iterations"] + 1
     t0 = time.perf_counter()
+    prune = bool(settings.get("prune", True)) and settings.get("evaluator", "engine") == "engine"
     while not opt.done:
         X = opt.ask()
-        opt.tell(f(X))
+        # exact pruning: a candidate that cannot change the optimiser's state stops early
+        opt.tell(f(X, opt.prune_thresholds()) if prune else f(X))
         ck.atomic_write_json(cp, {
             "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run), "seed": seed,
             "run_key": key, "settings": rs, "iteration": opt.iteration,
@@ -568,6 +705,57 @@ def _ros_progress(progress):
     return progress
 
 
+def _cold_start(quiet=False):
+    """Compile (first run only) or load the engine kernels, saying so on a cold start."""
+    from .episode import engine_cached, warmup
+    if engine_cached():
+        return
+    if not quiet:
+        sys.stderr.write("fo-tune: compiling the engine kernels (first run only; numba caches "
+                         "them on disk) ...\n")
+        sys.stderr.flush()
+    t0 = time.perf_counter()
+    warmup()
+    if not quiet:
+        sys.stderr.write(f"fo-tune: engine kernels compiled in {time.perf_counter() - t0:.1f} s\n")
+        sys.stderr.flush()
+
+
+def robust_summary(settings, results) -> dict:
+    """``results.json["robust"]``: the statistic, the scenario set (in lane order) and, per type,
+    the per-scenario costs of its best (robust cost = stat over them)."""
+    best = {}
+    for ctype, c in results["controllers"].items():
+        m = c["best"]["metrics"]
+        best[ctype] = {"robust_cost": m.get("robust_cost"),
+                       "costs": [p["cost"] for p in m.get("scenarios", [])],
+                       "diverged": [p["diverged"] for p in m.get("scenarios", [])]}
+    return {"stat": settings["robust_stat"], "objective": settings["objective"],
+            "scenarios": settings["scenarios"], "best": best}
+
+
+def _scenario_label(sc) -> str:
+    parts = [f"d={sc.get('delay', 0)}", f"J x{sc.get('inertia_scale', 1.0):g}",
+             "fric" if sc.get("friction") else "nofric"]
+    if sc.get("payload"):
+        parts.append(f"+{sc['payload']:g}kg")
+    if sc.get("armature") is not None:
+        parts.append("arm")
+    return " ".join(parts)
+
+
+def format_robust(rob) -> str:
+    lines = [f"\nrobust tuning: {rob['stat']} {rob['objective']} over {len(rob['scenarios'])} "
+             f"scenarios; per-scenario cost of each type's best:"]
+    for i, sc in enumerate(rob["scenarios"]):
+        cells = "".join(f"{b['costs'][i]:>14.6g}" for b in rob["best"].values())
+        lines.append(f"  {_scenario_label(sc):<24}{cells}")
+    lines.append(f"  {'robust cost':<24}" + "".join(f"{b['robust_cost']:>14.6g}"
+                                                  for b in rob["best"].values()))
+    head = f"  {'scenario':<24}" + "".join(f"{c:>14}" for c in rob["best"])
+    return "\n".join(lines[:1] + [head] + lines[1:]) + "\n"
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     settings = settings_from_args(args)
@@ -586,13 +774,21 @@ def main(argv=None) -> int:
         progress = _ros_progress(progress)
     if not args.quiet:
         per = settings["population"] * (settings["iterations"] + 1)
+        rob = ""
+        if settings.get("robust"):
+            S = len(settings["scenarios"])
+            per *= S
+            rob = f", robust ({settings['robust_stat']} over {S} scenarios)"
+        elif settings.get("delay"):
+            rob = f", delay {settings['delay']} samples"
         sys.stderr.write(f"fo-tune: {','.join(settings['controllers'])} x {settings['runs']} runs, "
                          f"{settings['optimizer']} {settings['iterations']} iterations x "
                          f"{settings['population']} ({per} episodes/run), objective "
-                         f"{settings['objective']}, trajectory {settings['trajectory']}, "
+                         f"{settings['objective']}, trajectory {settings['trajectory']}{rob}, "
                          f"jobs {settings['jobs']}, out {out}/\n")
         sys.stderr.flush()
     t0 = time.perf_counter()
+    _cold_start(args.quiet)
     try:
         records = tune(settings, progress)
     except ck.CheckpointMismatch as exc:
@@ -600,9 +796,15 @@ def main(argv=None) -> int:
         return 2
     wall = time.perf_counter() - t0
     results = res.collect(settings, records, wall)
+    if settings.get("robust"):
+        results["robust"] = robust_summary(settings, results)
+        if not args.quiet:
+            sys.stderr.write(format_robust(results["robust"]))
     if args.replay and not args.no_ros:
         results["replay"] = replay_best(settings, results, args.bags, quiet=args.quiet)
     res.write_outputs(out, results)
+    from fo_controllers.params_file import write_from_results   # every tuned type, for the node
+    write_from_results(out / "fo_controller.yaml", results)
     sys.stdout.write(res.format_tables(results))
     sys.stdout.write(f"\nwrote {out / 'results.json'}, table1.csv, runs.csv, convergence.csv "
                      f"({wall:.1f} s)\n")

@@ -4,6 +4,7 @@
     fo-episode --controller PID --trajectory figure_eight --friction --disturbance
     fo-episode --controller PTID --gains-json gains.json
     fo-episode --controller FOPTID --gains-json results/results.json   # the tuned best
+    fo-episode --controller PID --delay 2 --inertia-scale 1.25 --friction   # a robustness case
 
 ``--gains-json`` accepts: a flat list of the 3*P candidate values (joint 1 first); a list of
 three per-joint lists or of three ``{name: value}`` dicts; ``{"gains": ...}`` / ``{"x": [...]}``;
@@ -72,7 +73,13 @@ def format_metrics(ctype, x, spec, res) -> str:
     lines = [f"episode: {ctype} on '{spec.trajectory}' ({res.n_steps * spec.dt:g} s at "
              f"{spec.dt * 1e3:g} ms, substeps {spec.substeps}), friction "
              f"{'on' if spec.friction else 'off'}, disturbance "
-             f"{'on' if spec.disturbance else 'off'}", ""]
+             f"{'on' if spec.disturbance else 'off'}"
+             + (f" (peak {spec.disturbance_scale:g} x rated torque)"
+                if spec.disturbance and spec.disturbance_scale is not None else "")
+             + (f", actuation delay {spec.delay} samples" if spec.delay else "")
+             + ("" if spec.nominal_plant else
+                f", plant: mass x{spec.mass_scale}, inertia x{spec.inertia_scale}, payload "
+                f"{spec.payload:g} kg, friction x{spec.friction_scale:g}"), ""]
     lines.append(f"{'joint':>5}" + "".join(f"{n:>10}" for n in names)
                  + f"{'MAE [rad]':>12}{'MAE [deg]':>11}{'RMS u [N m]':>13}{'ITAE':>12}")
     for j in range(3):
@@ -103,6 +110,18 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=None, help="s (default: trajectory's)")
     p.add_argument("--substeps", type=int, default=1)
     p.add_argument("--oustaloup-N", dest="oustaloup_N", type=int, default=5)
+    p.add_argument("--delay", type=int, default=0,
+                   help="actuation delay in samples (u_k applied from step k + delay)")
+    p.add_argument("--disturbance-scale", dest="disturbance_scale", type=float, default=None,
+                   help="with --disturbance: Eq. 31's shape, peak at this fraction of the rated "
+                        "torques (default: as printed)")
+    p.add_argument("--inertia-scale", dest="inertia_scale", type=float, default=1.0,
+                   help="link inertias x this")
+    p.add_argument("--mass-scale", dest="mass_scale", type=float, default=1.0,
+                   help="link masses x this")
+    p.add_argument("--payload", type=float, default=0.0, help="kg at the wrist centre")
+    p.add_argument("--friction-scale", dest="friction_scale", type=float, default=1.0,
+                   help="with --friction: Table 2's Fc, Fv x this")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead")
     args = p.parse_args(argv)
     ctype = args.controller
@@ -111,7 +130,10 @@ def main(argv=None) -> int:
              else np.asarray(DEFAULT_GAINS[ctype], dtype=np.float64).reshape(-1))
         spec = EpisodeSpec(trajectory=args.trajectory, friction=args.friction,
                            disturbance=args.disturbance, duration=args.duration,
-                           substeps=args.substeps, oustaloup_N=args.oustaloup_N)
+                           substeps=args.substeps, oustaloup_N=args.oustaloup_N,
+                           delay=args.delay, disturbance_scale=args.disturbance_scale,
+                           inertia_scale=args.inertia_scale, mass_scale=args.mass_scale,
+                           payload=args.payload, friction_scale=args.friction_scale)
         res = run_episode(spec, ctype, x)
     except (ValueError, OSError) as exc:
         sys.stderr.write(f"fo-episode: {exc}\n")

@@ -175,7 +175,7 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                       duration: Optional[float] = None, bag_dir: str = 'bags',
                       oustaloup: Sequence = (5, 1e-2, 1e2), objective: str = 'itae',
                       dq_limit_factor: float = 10.0, timeout: Optional[float] = None,
-                      retries: int = 1, **_ignored) -> Dict:
+                      retries: int = 1, delay: int = 0, **_ignored) -> Dict:
     """One lockstep episode of candidate ``params`` ((3*P,) or (3, P)) through the graph.
 
     Returns a dict: ``itae, iae, ise, itse`` (floats), ``itae_joint`` ... ``mae``, ``rms_torque``
@@ -183,6 +183,9 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
     ``cost`` (the objective, or the penalty if diverged), the series ``t`` (N,), ``e``, ``de``,
     ``u``, ``q`` (= q_ref - e), ``q_ref`` (N, 3) (the completed part), ``bag`` (path or None),
     ``wall_s``, ``real_time_factor``, ``episode``.
+
+    ``delay``: actuation delay in samples (the simulator's ``actuation_delay``: the command
+    stamped k is applied at step k + delay, zeros before), as ``EpisodeSpec.delay``.
 
     ``record``: bag name; the episode is recorded (all topics, sim-time log times) into
     ``bag_dir/record/`` (an existing bag there is replaced). Starting the graph takes a while
@@ -208,8 +211,12 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
     if timeout is None:
         timeout = max(120.0, 30.0 * dur)
 
+    delay = int(delay)
+    if delay < 0:
+        raise ValueError('delay must be >= 0 samples')
     info = {'controller': ctype, 'params': p[0].reshape(-1).tolist(), 'trajectory': trajectory,
-            'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur}
+            'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur,
+            'delay': delay}
     with _LOCK:
         s = session()
         node, ex = s.node, s.ex
@@ -220,9 +227,13 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                 # with a recorder the settings are sent again, so that the bag's /parameter_events
                 # document them
                 force = rec is not None
-                node.set_params(ex, 'fo_sim', {'mode': 'lockstep', 'trajectory': trajectory,
-                                               'duration': dur, 'friction': bool(friction),
-                                               'dq_limit_factor': float(dq_limit_factor)}, force)
+                sim = {'mode': 'lockstep', 'trajectory': trajectory, 'duration': dur,
+                       'friction': bool(friction), 'dq_limit_factor': float(dq_limit_factor)}
+                # sent when not 0, or to undo an earlier non-zero delay (a simulator without
+                # the parameter still runs the nominal protocol)
+                if delay or node._set_cache.get('fo_sim', {}).get('actuation_delay', 0):
+                    sim['actuation_delay'] = delay
+                node.set_params(ex, 'fo_sim', sim, force)
                 node.set_params(ex, 'fo_reference', {'trajectory': trajectory, 'duration': dur}, force)
                 try:
                     node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance)}, force)
