@@ -1,0 +1,156 @@
+"""The ``/fo_controller`` parameter file: one namespaced gain set per controller type (no rclpy).
+
+Layout (a ROS 2 parameter YAML; nested keys are dotted parameter names, ``PID.Kp`` ...)::
+
+    fo_controller:
+      ros__parameters:
+        controller_type: PID          # the active type at start-up
+        PID:    {Kp: [j1, j2, j3], Ki: [...], Kd: [...]}
+        FOPID:  {Kp, Ki, Kd, lam, mu}
+        PTID:   {Kp, Ki, Kd, Kt, n}
+        FOPTID: {Kp, Ki, Kd, Kt, lam, mu, n}
+        oustaloup_N: 5
+        oustaloup_wb: 0.01
+        oustaloup_wh: 100.0
+        dt: 0.001
+        bumpless_tau: 0.05
+        publish_tracking_error: true
+
+:func:`write_params_file` writes exactly this (values with full float precision, so a tuned
+candidate runs bit for bit); ``fo-tune`` calls :func:`write_from_results` to leave
+``<out>/fo_controller.yaml`` with every tuned type. The shipped file
+(``src/fo_controllers/config/fo_controller.yaml``, also ``ros_ws/config/fo_controller.yaml``)
+is this writer's output; regenerate it with::
+
+    python -m fo_controllers.params_file results.json src/fo_controllers/config/fo_controller.yaml
+
+:func:`read_params_file` reads it back ({type: (3, P) array}, settings).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from typing import Dict, Mapping, Optional
+
+import numpy as np
+
+from . import laws as _laws
+
+__all__ = ['write_params_file', 'write_from_results', 'read_params_file', 'format_params_file',
+           'NODE']
+
+NODE = 'fo_controller'
+
+
+def _vec(values):
+    return '[' + ', '.join(repr(float(v)) for v in values) + ']'
+
+
+def format_params_file(best_by_type: Mapping[str, object], controller_type: Optional[str] = None,
+                       oustaloup_N: int = 5, wb: float = 1e-2, wh: float = 1e2, dt: float = 1e-3,
+                       bumpless_tau: float = 0.05, comment: str = '') -> str:
+    """The text of the parameter file. ``best_by_type``: {type: candidate (3*P,) or (3, P)}
+    (validated: bounds, finite); ``controller_type``: the active type (default PID if present,
+    else the first given)."""
+    if not best_by_type:
+        raise ValueError('no controller types to write')
+    sets = {}
+    for ctype in _laws.CONTROLLER_TYPES:                 # canonical order
+        if ctype in best_by_type:
+            p = _laws.normalize_params(ctype, best_by_type[ctype])[0]     # (3, P), validated
+            sets[ctype] = p
+    unknown = [c for c in best_by_type if c not in _laws.CONTROLLER_TYPES]
+    if unknown:
+        raise ValueError(f'unknown controller types {unknown}; expected {_laws.CONTROLLER_TYPES}')
+    if controller_type is None:
+        controller_type = 'PID' if 'PID' in sets else next(iter(sets))
+    if controller_type not in sets:
+        raise ValueError(f'active controller_type {controller_type!r} has no gain set here')
+    N, wb, wh, dt = _laws.check_band(int(oustaloup_N), float(wb), float(wh), float(dt))
+    lines = [
+        '# /fo_controller parameters (ROS 2 parameter file: node name, then ros__parameters).',
+        '#   ros2 run fo_controllers controller --ros-args --params-file fo_controller.yaml',
+        '#   fo-bringup --params fo_controller.yaml [--controller FOPTID]',
+        '# One gain set per controller type (parameters PID.Kp, FOPTID.lam, ...): switching',
+        '# controller_type switches to that type\'s set. Per-joint arrays: [joint 1, 2, 3].',
+        '# Bounds: gains [0, 350]; lam, mu [0, 2]; n [1, 300] (tilt order -1/n); 0 < wb < wh < pi/dt.',
+        '# Written by fo_controllers.params_file.write_params_file (fo-tune writes <out>/fo_controller.yaml).',
+    ]
+    for c in comment.splitlines():
+        lines.append('# ' + c if c else '#')
+    lines += [f'{NODE}:', '  ros__parameters:', f'    controller_type: {controller_type}']
+    for ctype, p in sets.items():
+        lines.append(f'    {ctype}:')
+        for i, name in enumerate(_laws.param_names(ctype)):
+            lines.append(f'      {name}: {_vec(p[:, i])}')
+    lines += [f'    oustaloup_N: {N}', f'    oustaloup_wb: {wb!r}', f'    oustaloup_wh: {wh!r}',
+              f'    dt: {dt!r}',
+              f'    bumpless_tau: {float(bumpless_tau)!r}   # s: decay of the output offset at a switch (0: off)',
+              '    publish_tracking_error: true', '']
+    return '\n'.join(lines)
+
+
+def write_params_file(path, best_by_type: Mapping[str, object], **kw) -> str:
+    """Write :func:`format_params_file` to ``path`` atomically; returns the path."""
+    text = format_params_file(best_by_type, **kw)
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    tmp = f'{path}.{os.getpid()}.tmp'
+    with open(tmp, 'w') as f:
+        f.write(text)
+    os.replace(tmp, path)
+    return path
+
+
+def write_from_results(path, results: Mapping, **kw) -> str:
+    """The parameter file of a ``fo-tune`` result (``results.json`` dict): every tuned type's
+    best candidate, the tuning's Oustaloup settings."""
+    ctrl = results.get('controllers', {})
+    best = {c: v['best']['x'] for c, v in ctrl.items() if v.get('best', {}).get('x') is not None}
+    st = results.get('settings', {})
+    kw.setdefault('oustaloup_N', st.get('oustaloup_N', 5))
+    kw.setdefault('wb', st.get('wb', 1e-2))
+    kw.setdefault('wh', st.get('wh', 1e2))
+    kw.setdefault('dt', st.get('dt', 1e-3))
+    kw.setdefault('comment', 'Gains: best of fo-tune ' + ', '.join(
+        f'{c} J = {v["best"]["cost"]:.6g}' for c, v in ctrl.items()
+        if isinstance(v.get('best', {}).get('cost'), (int, float))))
+    return write_params_file(path, best, **kw)
+
+
+def read_params_file(path) -> Dict:
+    """``{'controller_type', 'sets': {type: (3, P) array}, <other parameters>}`` of a file in
+    this layout (flat ``Kp`` ... of an old file come back under ``'flat'``)."""
+    import yaml
+    with open(path) as f:
+        doc = yaml.safe_load(f)
+    p = dict(doc[NODE]['ros__parameters'])
+    out = {'sets': {}, 'flat': {}}
+    for ctype in _laws.CONTROLLER_TYPES:
+        sub = p.pop(ctype, None)
+        if isinstance(sub, dict):
+            names = _laws.param_names(ctype)
+            out['sets'][ctype] = np.array([[float(sub[nm][j]) for nm in names] for j in range(3)])
+    for name in ('Kp', 'Ki', 'Kd', 'Kt', 'lam', 'mu', 'n'):
+        if name in p:
+            out['flat'][name] = [float(v) for v in p.pop(name)]
+    out.update(p)
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m fo_controllers.params_file RESULTS_JSON OUT_YAML``."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2:
+        sys.stderr.write('usage: python -m fo_controllers.params_file RESULTS_JSON OUT_YAML\n')
+        return 2
+    with open(argv[0]) as f:
+        results = json.load(f)
+    print(write_from_results(argv[1], results))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

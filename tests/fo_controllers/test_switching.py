@@ -1,0 +1,194 @@
+"""Bumpless switching core (fo_controllers.switching): replay of the input history, all 12 ordered
+type pairs on the circle in the lockstep episode semantics (the plain plant/law loop driven step
+by step through LawSwitcher, as /fo_controller does), bounded history, non-finite history."""
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fo_controllers import laws
+from fo_controllers.params_file import read_params_file
+from fo_controllers.switching import BLOCK, History, LawSwitcher, replay
+from fo_robot_sim.plant import plant_step
+from fo_tuner import episode as ep
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = ROOT / 'src' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
+TYPES = laws.CONTROLLER_TYPES
+rng = np.random.default_rng(11)
+
+
+@pytest.fixture(scope='module')
+def gains():
+    """The shipped gain sets (each type's tuned best), {type: (3, P)}."""
+    return read_params_file(SHIPPED)['sets']
+
+
+def _coef(ctype, p):
+    return np.ascontiguousarray(laws.pack_coef(ctype, np.asarray(p).reshape(-1)))
+
+
+class Loop:
+    """The plain lockstep loop of docs/ARCHITECTURE.md (B = 1) through a LawSwitcher."""
+
+    def __init__(self, data, sw):
+        self.data, self.sw = data, sw
+        self.q = data.q0[:, None].copy()
+        self.dq = data.dq0[:, None].copy()
+        self.k = 0
+        n = data.n_steps
+        self.E = np.full((n, 3), np.nan)
+        self.U = np.full((n, 3), np.nan)
+        self.ok = True
+        self._e, self._de = np.zeros((3, 1)), np.zeros((3, 1))
+        self._u, self._tau = np.zeros((3, 1)), np.zeros((3, 1))
+
+    def run(self, k_end):
+        d = self.data
+        e, de, u, tau = self._e, self._de, self._u, self._tau
+        while self.ok and self.k < k_end:
+            k = self.k
+            np.subtract(d.qref[k][:, None], self.q, out=e)
+            np.subtract(d.dqref[k][:, None], self.dq, out=de)
+            self.sw.step(e, de, u)
+            np.add(u, d.dist[k][:, None], out=tau)
+            self.E[k], self.U[k] = e[:, 0], u[:, 0]
+            plant_step(self.q, self.dq, tau, d.P, 1e-3, 1)
+            self.k += 1
+            self.ok = bool(np.all(np.isfinite(self.q)) and np.all(np.abs(self.dq[:, 0]) <= d.dq_limit))
+        return self
+
+    def fork(self):
+        return copy.deepcopy(self)
+
+
+@pytest.fixture(scope='module')
+def data():
+    return ep.episode_data(ep.EpisodeSpec())
+
+
+@pytest.fixture(scope='module')
+def own(data, gains):
+    """Each type's own full episode through the core (no switch)."""
+    return {ct: Loop(data, LawSwitcher(_coef(ct, gains[ct]))).run(data.n_steps) for ct in TYPES}
+
+
+def test_no_switch_is_the_plain_path_bit_for_bit(data, gains, own):
+    for ct in TYPES:
+        r = ep.run_episode(ep.EpisodeSpec(), ct, gains[ct].reshape(-1), record=True)
+        lp = own[ct]
+        assert lp.ok and lp.k == data.n_steps
+        assert np.array_equal(lp.U, r.u[0]), ct
+        assert np.array_equal(lp.E, r.e[0]), ct
+
+
+def test_replay_is_the_state_of_a_law_run_from_the_start():
+    T = 3000
+    E = rng.standard_normal((T, 3, 1)) * 0.01
+    DE = rng.standard_normal((T, 3, 1)) * 0.1
+    for ct in TYPES:
+        lo, hi = laws.candidate_bounds(ct)
+        coef = _coef(ct, lo + (hi - lo) * rng.random(lo.size))
+        st = laws.new_state(coef)
+        u = np.zeros((3, 1))
+        for k in range(T):
+            laws.control_step(E[k], DE[k], coef, st, u)
+        assert np.array_equal(replay(coef, E, DE), st), ct
+    # a gain-only change replays to the very same state (the state does not depend on gains)
+    a = _coef('FOPTID', [100, 50, 20, 10, 0.7, 0.4, 50] * 3)
+    b = _coef('FOPTID', [300, 150, 200, 80, 0.7, 0.4, 50] * 3)
+    keep = [r for r in range(laws.state_shape(a)[1]) if r not in (laws.S_XI, laws.S_XT, laws.S_XD)]
+    assert np.array_equal(replay(a, E, DE)[:, keep], replay(b, E, DE)[:, keep])   # not the scratch rows
+
+
+@pytest.mark.parametrize('t_switch', [1.0, 5.0, 10.6])
+def test_all_ordered_pairs_switch_bumpless(data, gains, own, t_switch):
+    """Every ordered pair, shipped gains, on the circle: over the whole second after the switch
+    no divergence, max |u| <= 1.5x the larger of the two laws' own max |u|, and from 0.3 s on
+    |e| within 2x the new law's own error envelope (per joint)."""
+    ks = int(round(t_switch / 1e-3))
+    k_end = min(ks + 1000, data.n_steps)
+    report = []
+    for a in TYPES:
+        base = Loop(data, LawSwitcher(_coef(a, gains[a]))).run(ks)
+        assert base.ok
+        for b in TYPES:
+            if a == b:
+                continue
+            lp = base.fork()
+            lp.sw.request(_coef(b, gains[b]))
+            lp.run(k_end)
+            info = lp.sw.last_switch
+            assert info['step'] == ks and info['replayed'] == ks and info['window_exact']
+            assert lp.ok and lp.k == k_end, f'{a} -> {b} at {t_switch} s diverged at step {lp.k}'
+            U = np.abs(lp.U[ks:k_end])
+            E = np.abs(lp.E[ks:k_end])
+            assert np.all(np.isfinite(U)) and np.all(np.isfinite(E))
+            umax = np.maximum(np.nanmax(np.abs(own[a].U), axis=0), np.nanmax(np.abs(own[b].U), axis=0))
+            env = np.nanmax(np.abs(own[b].E), axis=0)
+            ur = U.max(axis=0) / umax
+            er = E[300:].max(axis=0) / env
+            report.append(f'{a}->{b} u {ur.max():.2f} e {er.max():.2f}')
+            assert np.all(ur <= 1.5), (a, b, t_switch, ur)
+            assert np.all(er <= 2.0), (a, b, t_switch, er)
+            # continuity at the switch: the first output is the old law's (offset = difference)
+            assert np.all(np.abs(lp.U[ks] - lp.U[ks - 1]) <= 3 * np.abs(np.diff(lp.U[ks - 50:ks], axis=0)).max(axis=0) + 1e-6)
+    print(f't = {t_switch}: ' + '; '.join(report))
+
+
+def test_history_ring_is_bounded_and_replays_from_a_snapshot():
+    W = 4 * BLOCK
+    h = History(W)
+    coef = _coef('FOPTID', [200, 100, 50, 40, 1.3, 0.6, 20] * 3)
+    st = laws.new_state(coef)
+    u = np.zeros((3, 1))
+    T = 3 * W + 123
+    E = rng.standard_normal((T, 3, 1)) * 0.01
+    DE = rng.standard_normal((T, 3, 1)) * 0.1
+    for k in range(T):
+        h.push(E[k], DE[k], st)
+        laws.control_step(E[k], DE[k], coef, st, u)
+    assert h.E.shape == (W, 3, 1)                      # memory: the window only
+    start, init, e_w, de_w = h.span()
+    assert start % BLOCK == 0 and T - W <= start < T - W + BLOCK
+    assert np.array_equal(e_w, E[start:]) and np.array_equal(de_w, DE[start:])
+    r = replay(coef, e_w, de_w, init)
+    # the law-independent integrators and the previous de are exact; the sections started at
+    # zero at the window start, so they differ from the full replay by a decayed remainder
+    for row in (laws.S_I1, laws.S_I2, laws.S_DP):
+        np.testing.assert_allclose(r[:, row], st[:, row], rtol=1e-12, atol=1e-15)
+    assert np.array_equal(replay(coef, E, DE), st)
+    with pytest.raises(ValueError):
+        History(1000)
+
+
+def test_replay_cost_of_an_episode(gains):
+    """The switch-time cost (measured, printed): replay of a 12 s history, FOPTID, B = 1."""
+    coef = _coef('FOPTID', gains['FOPTID'])
+    E = rng.standard_normal((12000, 3, 1)) * 0.01
+    DE = rng.standard_normal((12000, 3, 1)) * 0.1
+    replay(coef, E[:10], DE[:10])
+    t0 = time.perf_counter()
+    replay(coef, E, DE)
+    dt = time.perf_counter() - t0
+    print(f'replay of 12,000 steps (FOPTID, B = 1): {dt * 1e3:.2f} ms')
+    assert dt < 0.5
+
+
+def test_switch_on_a_diverged_history_does_not_raise(gains):
+    sw = LawSwitcher(_coef('PID', gains['PID']))
+    u = np.zeros((3, 1))
+    for k in range(50):
+        e = np.full((3, 1), np.inf if k > 40 else 0.01)
+        sw.step(e, np.zeros((3, 1)), u)
+    sw.request(_coef('FOPTID', gains['FOPTID']))
+    sw.step(np.full((3, 1), 0.01), np.zeros((3, 1)), u)          # no exception
+    assert sw.last_switch['replay_finite'] is False and sw.pending is None
+    assert np.all(np.isfinite(sw.state))
+    # a reset applies a pending change directly and empties the history
+    sw.request(_coef('PTID', gains['PTID']))
+    sw.reset()
+    assert sw.pending is None and sw.k == 0 and sw.hist.n == 0 and not sw.offset_on
+    assert int(sw.coef[0, laws.H_TYPE, 0]) == TYPES.index('PTID')
