@@ -3,12 +3,15 @@ path, run-time switching and refusal of bad parameters. One graph for the module
 fo_tuner.graph_eval through the bring-up), on this module's ROS_DOMAIN_ID."""
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fo_tuner import episode as ep
 from fo_tuner import graph_eval
+
+SHIPPED = Path(__file__).resolve().parents[2] / 'src' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
 
 PID = [350, 5, 350, 350, 190, 350, 350, 350, 22]
 FOPID = [348, 59, 347, 0.065, 0.62, 350, 350, 350, 0.90, 0.13, 350, 350, 47, 1.03, 0.20]
@@ -75,40 +78,71 @@ def test_parity_with_plain_path(sess, ctype, x, dist):
     assert np.array_equal(g['u'], p.u[0]) and np.array_equal(g['e'], p.e[0])
 
 
+def _plain_switch_loop(n, first, second, ks, gains):
+    """The plain lockstep loop through the switching core (tests/fo_controllers/test_switching.py):
+    ``first`` until step ks, then ``second``; returns (u, e) (n, 3)."""
+    from fo_controllers.laws import pack_coef
+    from fo_controllers.switching import LawSwitcher
+    from fo_robot_sim.plant import plant_step
+    data = ep.episode_data(ep.EpisodeSpec(duration=n * 1e-3))
+    coef = lambda ct: np.ascontiguousarray(pack_coef(ct, gains[ct].reshape(-1)))  # noqa: E731
+    sw = LawSwitcher(coef(first))
+    q, dq = data.q0[:, None].copy(), data.dq0[:, None].copy()
+    e, de, u, tau = (np.zeros((3, 1)) for _ in range(4))
+    U, E = np.zeros((n, 3)), np.zeros((n, 3))
+    for k in range(n):
+        if k == ks:
+            sw.request(coef(second))
+        np.subtract(data.qref[k][:, None], q, out=e)
+        np.subtract(data.dqref[k][:, None], dq, out=de)
+        sw.step(e, de, u)
+        np.add(u, data.dist[k][:, None], out=tau)
+        U[k], E[k] = u[:, 0], e[:, 0]
+        plant_step(q, dq, tau, data.P, 1e-3, 1)
+    return U, E
+
+
 def test_switching_and_refusals(sess):
-    from fo_controllers.nodes.controller import DEFAULTS
+    """``ros2 param set /fo_controller controller_type FOPTID`` after the integrators have grown
+    (t > 5 s, lockstep): the namespaced FOPTID set takes over, the whole next second stays
+    bounded, the series equals the plain loop through the switching core bit for bit; bad values
+    are refused with a reason while the arm runs."""
+    from fo_controllers.params_file import read_params_file
+    from rcl_interfaces.srv import GetParameters
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
+    from fo_controllers.nodes.controller import DEFAULTS
     node, ex = sess.node, sess.ex
-    dur = 3.0
-    n = 3000
+    gains = read_params_file(SHIPPED)['sets']
+    n = 7000
+    dur = n * 1e-3
     events = []
     sub = node.create_subscription(String, '/fo_controller/parameter_changes',
                                    lambda m: events.append(json.loads(m.data)), 1000)
+    from fo_controllers.laws import param_names
+    sets = {f'{ct}.{nm}': [float(v) for v in gains[ct][:, i]]
+            for ct in ('PID', 'FOPTID') for i, nm in enumerate(param_names(ct))}
     try:
         node.set_params(ex, 'fo_sim', {'mode': 'lockstep', 'trajectory': 'circle', 'duration': dur,
                                        'friction': False, 'dq_limit_factor': 10.0})
         node.set_params(ex, 'fo_reference', {'trajectory': 'circle', 'duration': dur})
         node.set_params(ex, 'fo_disturbance', {'enabled': False})
-        pid = {'controller_type': 'PID', 'Kp': PID[0::3], 'Ki': PID[1::3], 'Kd': PID[2::3],
-               'lam': [1.0, 1.0, 1.0], 'mu': [1.0, 1.0, 1.0], 'oustaloup_N': 5,
-               'oustaloup_wb': 0.01, 'oustaloup_wh': 100.0}
-        fopid = {'controller_type': 'FOPID', 'Kp': FOPID[0::5], 'Ki': FOPID[1::5],
-                 'Kd': FOPID[2::5], 'lam': FOPID[3::5], 'mu': FOPID[4::5]}
-        node.set_params(ex, 'fo_controller', pid, force=True)
+        node.set_params(ex, 'fo_controller', dict(sets, controller_type='PID', oustaloup_N=5,
+                                                  oustaloup_wb=0.01, oustaloup_wh=100.0), force=True)
         episode = node.start_episode(ex, n)
-        assert ex.spin_until(lambda: node.rows_received() >= 800, 60.0), 'episode does not run'
-        # ros2 param set /fo_controller controller_type FOPID  (mid-run, lockstep keeps going)
-        res = node.set_params_each(ex, 'fo_controller', fopid)
+        assert ex.spin_until(lambda: node.rows_received() >= 5000, 90.0), 'episode does not run'
+        # ros2 param set /fo_controller controller_type FOPTID  (mid-run, lockstep keeps going)
+        res = node.set_params_each(ex, 'fo_controller', {'controller_type': 'FOPTID'})
         assert all(ok for _, ok, _ in res), res
         bad = [
             ('controller_type', 'XYZ', 'unknown controller_type'),
             ('Kp', [100.0, float('nan'), 100.0], 'not finite'),
+            ('PID.Kp', [100.0, float('nan'), 100.0], 'not finite'),
             ('Ki', [-1.0, 1.0, 1.0], 'outside the allowed range'),
-            ('n', [0.0, 2.0, 2.0], 'n >= 1'),
+            ('FOPTID.n', [0.0, 2.0, 2.0], 'n >= 1'),
             ('Kd', [1.0, 2.0], '3 values'),
-            ('mu', [0.5, 2.5, 0.5], 'outside the allowed range'),
+            ('FOPTID.mu', [0.5, 2.5, 0.5], 'outside the allowed range'),
             ('oustaloup_wb', 1000.0, 'wb'),
             ('oustaloup_wh', 5000.0, 'Nyquist'),
             ('oustaloup_N', 0, 'integer >= 1'),
@@ -121,26 +155,36 @@ def test_switching_and_refusals(sess):
         r = node.wait_episode(ex, episode, 120.0)
         ex.spin_once(0.2)
         st = json.loads(node.call(ex, Trigger, '/fo_controller/get_status').message)
+        got = node.call(ex, GetParameters, '/fo_controller/get_parameters',
+                        GetParameters.Request(names=['Kp', 'FOPTID.Kp', 'PID.Kp']))
+        flat_kp = [list(v.double_array_value) for v in got.values]
     finally:
         node.destroy_subscription(sub)
         node.forget_settings()
-    # the run went on to the end, on the new type, with the old gains kept after the refusals
+    # the run went on to the end, on the new type with its own set, kept after the refusals
     assert r['status']['state'] == 'done' and r['steps'] == n and r['missing'] == 0
-    assert st['controller_type'] == 'FOPID'
-    assert st['params']['Kp'] == [float(v) for v in FOPID[0::5]]
-    assert st['params']['lam'] == [float(v) for v in FOPID[3::5]]
+    assert st['controller_type'] == 'FOPTID'
+    assert st['params']['Kp'] == sets['FOPTID.Kp'] and st['params']['lam'] == sets['FOPTID.lam']
+    assert flat_kp == [sets['FOPTID.Kp'], sets['FOPTID.Kp'], sets['PID.Kp']]   # alias synced
     assert st['oustaloup'] == [5, 0.01, 100.0]
     applied = [e for e in events if e.get('event') == 'applied' and e.get('from') == 'PID']
-    assert len(applied) == 1 and applied[0]['controller_type'] == 'FOPID'
+    assert len(applied) == 1 and applied[0]['controller_type'] == 'FOPTID'
     refused = [e for e in events if e.get('event') == 'refused']
     assert len(refused) >= len(bad) - 1        # the wrong-type one is refused by rclpy itself
     ks = applied[0]['step']
-    assert 800 <= ks < n
-    # bumpless: the torque at the switch continues the old law's output
-    u = r['u']
-    du = np.abs(np.diff(u, axis=0))
-    typical = np.max(du[ks - 200:ks - 1], axis=0)
-    assert np.all(np.isfinite(u))
-    assert np.all(du[ks - 1] <= 3 * typical + 1e-9), (du[ks - 1], typical)
+    assert 5000 <= ks <= n - 1000, ks
+    assert applied[0]['replayed'] == ks and applied[0]['window_exact']
     assert applied[0]['bumpless'] and applied[0]['tau'] == DEFAULTS.get('bumpless_tau', 0.05)
+    u, e = r['u'], r['e']
+    assert np.all(np.isfinite(u)) and np.all(np.isfinite(e))
+    # the whole second after the switch: bounded torque, error back within 0.3 s
+    own = {ct: ep.run_episode(ep.EpisodeSpec(), ct, gains[ct].reshape(-1), record=True)
+           for ct in ('PID', 'FOPTID')}
+    umax = np.maximum(np.abs(own['PID'].u[0]).max(0), np.abs(own['FOPTID'].u[0]).max(0))
+    env = np.abs(own['FOPTID'].e[0]).max(0)
+    assert np.all(np.abs(u[ks:ks + 1000]).max(0) <= 1.5 * umax)
+    assert np.all(np.abs(e[ks + 300:ks + 1000]).max(0) <= 2.0 * env)
+    # and it is the plain loop through the switching core, switched at the same step
+    pu, pe = _plain_switch_loop(n, 'PID', 'FOPTID', ks, gains)
+    assert np.array_equal(u, pu) and np.array_equal(e, pe)
     assert math.isfinite(r['status']['q'][0])

@@ -33,31 +33,46 @@ Repeated and stale stamps: a state with the stamp just answered gets the cached 
 stamp is dropped, except stamp 0, which starts a new episode (law state zeroed). The service
 ``/fo_controller/reset`` (std_srvs/Trigger) does the same explicitly.
 
-Parameters (``ros2_ws/config/fo_controller.yaml``, ``fo_controller: ros__parameters:``)
----------------------------------------------------------------------------------------
-``controller_type`` (PID | FOPID | PTID | FOPTID); per-joint double arrays of length 3 ``Kp``,
-``Ki``, ``Kd``, ``Kt`` (gains, [0, 350]), ``lam``, ``mu`` ([0, 2]), ``n`` ([1, 300]) -- each type
-uses its subset (``fo_controllers.laws.param_names``); ``oustaloup_N`` (int >= 1), ``oustaloup_wb``,
-``oustaloup_wh`` (0 < wb < wh < pi/dt rad/s); ``dt`` (1e-3, fixed); ``lockstep`` (true);
-``bumpless_tau`` (s, default 0.05; 0 = no bumpless transfer); ``publish_tracking_error`` (true);
-``log_every`` (100).
+Parameters (``ros_ws/config/fo_controller.yaml`` = ``share/fo_controllers/config/``, ``fo_controller: ros__parameters:``)
+----------------------------------------------------------------------------------------------------------------------------
+``controller_type`` (PID | FOPID | PTID | FOPTID), the active type. **One gain set per type**,
+namespaced as ros2_controllers namespaces per-joint gains: ``PID.Kp PID.Ki PID.Kd``,
+``FOPID.{Kp,Ki,Kd,lam,mu}``, ``PTID.{Kp,Ki,Kd,Kt,n}``, ``FOPTID.{Kp,Ki,Kd,Kt,lam,mu,n}``
+(per-joint double arrays of length 3; gains [0, 350], ``lam``, ``mu`` [0, 2], ``n`` [1, 300]);
+switching ``controller_type`` switches to that type's set. ``oustaloup_N`` (int >= 1),
+``oustaloup_wb``, ``oustaloup_wh`` (0 < wb < wh < pi/dt rad/s, shared by the types); ``dt``
+(1e-3, fixed); ``lockstep`` (true); ``bumpless_tau`` (s, default 0.05; 0 = no offset);
+``publish_tracking_error`` (true); ``log_every`` (100); ``history_window`` (steps of input
+history kept for the bumpless replay, default 131072 = 131 s; :mod:`fo_controllers.switching`).
+
+The flat ``Kp Ki Kd Kt lam mu n`` of the former interface stay, as **aliases of the active
+type's set**: writing ``Kp`` writes ``<active type>.Kp``; reading it shows the active type's
+value (re-synchronised within ~20 ms after a switch). A request that changes
+``controller_type`` *and* carries flat gains (an old parameter file, a tuner setting
+everything at once) gives the new type exactly the flat values: those in the request and, for
+the names not in it, the flat values as they stood. A flat name the active type does not use
+(``Kt`` for PID) is kept and has no effect, as before. At start-up, flat values given in a
+parameter file or with ``-p`` go into the active type's set (namespaced ones are the default
+layout, written by :func:`fo_controllers.params_file.write_params_file`).
 
 Run-time changes (``ros2 param set`` = ``/fo_controller/set_parameters``)
 -----------------------------------------------------------------------
 Every value is checked on its own (type, length 3, finite, bounds, band, and a trial packing of
 the coefficients); a bad one is refused with ``SetParametersResult(successful=False, reason=...)``
 and the node keeps its settings and keeps running. Integer arrays are accepted for the double
-arrays. Accepted changes are collected and applied together at the next control step.
+arrays. A change of the active law (type, its gains, orders, band) applies at the next control
+step; a change of another type's set is stored for when that type is switched to.
 
-Bumpless switching: at the first step after a change both the old and the new law are stepped on
-the same (e, de); the output difference ``delta = u_old - u_new`` becomes an offset added to the
-new law's output and decaying as ``delta * exp(-(k - k_s) dt / bumpless_tau)``, so the torque is
-continuous at the switch and the new law takes over with time constant ``bumpless_tau``. The new
-law does not start from zero: the law-independent integrator states (``I1 = s^-1 e``,
-``I2 = s^-2 e``, previous ``de``) are carried over, and when only gains change (same type,
-orders and band, so the same filter sections) the whole state is carried over; only new
-fractional sections start at zero. A change made before an episode has started (after a reset)
-applies directly, without offset -- the episode is then bit for bit the plain path's.
+Bumpless switching (:class:`fo_controllers.switching.LawSwitcher`): at the switch step the new
+law's state is replayed from the stored (e, de) history of the episode (so it is the state the
+new law would have had, had it run from the start on the same errors: integrators and
+fractional sections alike); both laws are stepped on the same (e, de) and the output difference
+``delta = u_old - u_new`` becomes an offset added to the new law's output and decaying as
+``delta * exp(-(k - k_s) dt / bumpless_tau)``. A change made before an episode has started
+(after a reset) applies directly, without offset -- the episode is then bit for bit the plain
+path's. A switch while the arm diverges is accepted like any other (a non-finite history
+falls back to the carried integrators; nothing raises); the simulator stops a diverged
+episode, and the change is in force for the next one.
 """
 from __future__ import annotations
 
@@ -68,6 +83,7 @@ import numpy as np
 
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -80,6 +96,7 @@ from fo_robot_sim.nodes.common import (QOS_EVENTS, QOS_STREAM, TOPIC_COMMAND_STA
                                        json_dumps, run_node)
 
 from .. import laws as _laws
+from .. import switching as _switching
 
 _ALL = ('Kp', 'Ki', 'Kd', 'Kt', 'lam', 'mu', 'n')
 _LO, _HI = _laws.bounds('FOPTID')
@@ -91,7 +108,20 @@ DEFAULTS = {
     'controller_type': 'PID',
     'Kp': [350.0, 350.0, 350.0], 'Ki': [5.0, 190.0, 350.0], 'Kd': [350.0, 350.0, 22.0],
     'Kt': [0.0, 0.0, 0.0], 'lam': [1.0, 1.0, 1.0], 'mu': [1.0, 1.0, 1.0], 'n': [1.0, 1.0, 1.0],
-    'oustaloup_N': 5, 'oustaloup_wb': 1e-2, 'oustaloup_wh': 1e2,
+    'oustaloup_N': 5, 'oustaloup_wb': 1e-2, 'oustaloup_wh': 1e2, 'bumpless_tau': 0.05,
+}
+#: what a type without the parameter effectively uses (unified law, Eq. 19)
+_NEUTRAL = {'Kt': [0.0, 0.0, 0.0], 'lam': [1.0, 1.0, 1.0], 'mu': [1.0, 1.0, 1.0], 'n': [1.0, 1.0, 1.0]}
+#: Per-type default gain sets (per joint, ``param_names`` order): rounded results of a short
+#: GWO-PSO tuning on the circle (the same as ``fo_tuner.episode_cli.DEFAULT_GAINS``). The shipped
+#: parameter file (config/fo_controller.yaml) holds the tuned sets; these are the fallback.
+_TYPE_GAINS = {
+    'PID': [[350, 5, 350], [350, 190, 350], [350, 350, 22]],
+    'FOPID': [[348, 59, 347, 0.065, 0.62], [350, 350, 350, 0.90, 0.13],
+              [350, 350, 47, 1.03, 0.20]],
+    'PTID': [[350, 18, 350, 350, 114], [350, 342, 350, 350, 94], [350, 350, 64, 350, 115]],
+    'FOPTID': [[346, 345, 349, 278, 0.16, 0.45, 193], [349, 350, 350, 350, 1.04, 0.125, 208],
+               [337, 350, 262, 223, 1.10, 0.32, 177]],
 }
 
 
@@ -108,7 +138,10 @@ def config_from_params(ctype, params):
     return {nm: [float(v) for v in p[:, i]] for i, nm in enumerate(names)}
 
 
-def check_value(name, value, cfg):
+TYPE_DEFAULTS = {ct: config_from_params(ct, g) for ct, g in _TYPE_GAINS.items()}
+
+
+def check_value(name, value, cfg=None):
     """Reason string if ``value`` is not acceptable for parameter ``name`` (else None)."""
     if name == 'controller_type':
         if value not in _laws.CONTROLLER_TYPES:
@@ -155,8 +188,11 @@ class ControllerNode(Node):
         dyn = ParameterDescriptor(dynamic_typing=True)
         self.declare_parameter('controller_type', DEFAULTS['controller_type'],
                                ParameterDescriptor(description='PID | FOPID | PTID | FOPTID'))
-        for name in _ALL:
-            self.declare_parameter(name, list(DEFAULTS[name]), dyn)
+        for ctype in _laws.CONTROLLER_TYPES:
+            for name in _laws.param_names(ctype):
+                self.declare_parameter(f'{ctype}.{name}', list(TYPE_DEFAULTS[ctype][name]), dyn)
+        for name in _ALL:              # aliases of the active type's set (module doc)
+            self.declare_parameter(name, None, dyn)
         self.declare_parameter('oustaloup_N', DEFAULTS['oustaloup_N'])
         self.declare_parameter('oustaloup_wb', DEFAULTS['oustaloup_wb'], dyn)
         self.declare_parameter('oustaloup_wh', DEFAULTS['oustaloup_wh'], dyn)
@@ -165,32 +201,61 @@ class ControllerNode(Node):
         self.declare_parameter('bumpless_tau', 0.05, dyn)
         self.declare_parameter('publish_tracking_error', True)
         self.declare_parameter('log_every', 100)
+        self.declare_parameter('history_window', _switching.DEFAULT_WINDOW)
 
         self.dt = float(self.get_parameter('dt').value)
         self.dt_ns = dt_to_ns(self.dt)
         self.lockstep = bool(self.get_parameter('lockstep').value)
         self.bumpless_tau = float(self.get_parameter('bumpless_tau').value)
         self.publish_error = bool(self.get_parameter('publish_tracking_error').value)
-        cfg = {n: self.get_parameter(n).value for n in ('controller_type', 'oustaloup_N',
-                                                         'oustaloup_wb', 'oustaloup_wh') + _ALL}
-        for n in _ALL:
-            cfg[n] = [float(v) for v in cfg[n]]
-        for n, v in cfg.items():
-            why = check_value(n, v, cfg)
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        ctype = g('controller_type')
+        why = check_value('controller_type', ctype, None)
+        if why:
+            raise ValueError(f'bad initial parameter: {why}')
+        sets = {}
+        for ct in _laws.CONTROLLER_TYPES:
+            sets[ct] = {}
+            for name in _laws.param_names(ct):
+                v = g(f'{ct}.{name}')
+                why = check_value(name, v, None)
+                if why:
+                    raise ValueError(f'bad initial parameter {ct}.{name}: {why}')
+                sets[ct][name] = [float(x) for x in v]
+        flat = {}
+        for name in _ALL:              # an old-style file / -p Kp:=...: the active type's set
+            v = g(name)
+            if v is None:
+                continue
+            why = check_value(name, v, None)
             if why:
                 raise ValueError(f'bad initial parameter: {why}')
-        self._cfg = cfg
-        self._build_law(cfg)            # raises on a bad combination (e.g. band)
-        self._pending = None
+            flat[name] = [float(x) for x in v]
+            if name in sets[ctype]:
+                sets[ctype][name] = flat[name]
+        band = {n: g(n) for n in ('oustaloup_N', 'oustaloup_wb', 'oustaloup_wh')}
+        for n, v in band.items():
+            why = check_value(n, v, None)
+            if why:
+                raise ValueError(f'bad initial parameter: {why}')
+        self._type, self._sets, self._band = ctype, sets, band
+        self._flat = {n: list(flat.get(n, sets[ctype].get(n, _NEUTRAL.get(n)))) for n in _ALL}
+        for n in _laws.param_names(ctype):
+            self._flat[n] = list(sets[ctype][n])
+        self._syncing = False
+        self._sync_due = False
+        self._sync_params()            # the aliases and sets as parameters (no callback yet)
+        coef = self._make_law(self._law_cfg())    # raises on a bad combination (e.g. band)
+        self.sw = _switching.LawSwitcher(coef, self.dt, self.bumpless_tau,
+                                         int(self.get_parameter('history_window').value))
+        self.ctype = ctype             # the type of the law in use
+        self._pending_type = None
         self._switch_count = 0
 
         self.e = np.zeros((3, 1))
         self.de = np.zeros((3, 1))
         self.u = np.zeros((3, 1))
-        self.offset = np.zeros((3, 1))
         self._e1, self._de1, self._u1 = self.e[:, 0], self.de[:, 0], self.u[:, 0]
-        self._decay = 0.0
-        self._offset_on = False
         self.last_k = -1
         self._pending_state = None       # (k, q, dq) waiting for its reference sample
         self._refs = {}                  # k -> (q_ref, dq_ref)
@@ -225,70 +290,125 @@ class ControllerNode(Node):
         self._cmd = Float64ArrayCodec(3)
         self._err = Float64ArrayCodec(3)
         self._warmup()
-        self.get_logger().info(f'{cfg["controller_type"]} controller, '
-                               f'{dict((n, cfg[n]) for n in _laws.param_names(cfg["controller_type"]))}')
+        self.get_logger().info(f'{ctype} controller, {self._sets[ctype]}')
 
     # ------------------------------------------------------------------ law
     def _warmup(self):
-        # compile / load the njit kernel now, not at the first lockstep step
-        st = self.state.copy()
-        _laws.control_step(np.zeros((3, 1)), np.zeros((3, 1)), self.coef, st, np.zeros((3, 1)))
+        # compile / load the njit kernels now, not at the first lockstep step (or the first switch)
+        cached = _switching.kernels_cached()
+        t0 = time.perf_counter()
+        if not cached:
+            self.get_logger().info('compiling the control kernels (first run: numba cache empty; '
+                                   'takes ~10-30 s once, cached on disk after)')
+        _switching.warmup()
+        if not cached:
+            self.get_logger().info(f'control kernels compiled in {time.perf_counter() - t0:.1f} s')
+
+    def _law_cfg(self, ctype=None, sets=None, band=None):
+        """The flat configuration of one law (``params_from_config`` layout)."""
+        ctype = ctype or self._type
+        cfg = dict(band or self._band, controller_type=ctype)
+        cfg.update((sets or self._sets)[ctype])
+        return cfg
 
     def _make_law(self, cfg):
         p = params_from_config(cfg)
         coef = _laws.pack_coef(cfg['controller_type'], p, self.dt, int(cfg['oustaloup_N']),
                                float(cfg['oustaloup_wb']), float(cfg['oustaloup_wh']))
-        coef = np.ascontiguousarray(coef)
-        return coef, np.ascontiguousarray(_laws.new_state(coef))
+        return np.ascontiguousarray(coef)
 
-    def _build_law(self, cfg):
-        self.coef, self.state = self._make_law(cfg)
-        self.ctype = cfg['controller_type']
+    @property
+    def coef(self):
+        return self.sw.coef
 
-    def _carry_state(self, old_coef, old_state, new_coef, new_state):
-        """Carry what does not depend on the law into the new state (see the module doc)."""
-        if (old_coef.shape == new_coef.shape
-                and np.array_equal(old_coef[:, _laws.C_IE:, :], new_coef[:, _laws.C_IE:, :])
-                and np.array_equal(old_coef[:, :_laws.C_KP, :], new_coef[:, :_laws.C_KP, :])):
-            new_state[...] = old_state           # same type, orders and band: only gains differ
-            return 'full'
-        for row in (_laws.S_I1, _laws.S_I2, _laws.S_DP):
-            new_state[:, row, :] = old_state[:, row, :]
-        return 'integrators'
+    @property
+    def state(self):
+        return self.sw.state
 
     # ------------------------------------------------------------------ parameters
+    def _param_model(self):
+        """{parameter name: value} of the sets and aliases as the node holds them."""
+        out = {f'{ct}.{n}': list(v) for ct, s in self._sets.items() for n, v in s.items()}
+        out.update((n, list(v)) for n, v in self._flat.items())
+        return out
+
+    def _sync_params(self):
+        """Write the parameters whose stored value differs from the model (aliases after a
+        switch, namespaced names after a flat write), without running the checks again."""
+        self._sync_due = False
+        todo = []
+        for name, v in self._param_model().items():
+            cur = self.get_parameter(name).value
+            try:
+                same = cur is not None and len(cur) == 3 and [float(x) for x in cur] == v
+            except TypeError:
+                same = False
+            if not same:
+                todo.append(Parameter(name, Parameter.Type.DOUBLE_ARRAY, v))
+        if todo:
+            self._syncing = True
+            try:
+                self.set_parameters(todo)
+            finally:
+                self._syncing = False
+
     def _on_params(self, params):
-        cand = dict(self._cfg)
+        if self._syncing:
+            return SetParametersResult(successful=True)
+        ctype = self._type
+        sets = {ct: dict(s) for ct, s in self._sets.items()}
+        band = dict(self._band)
+        flat_new = {}
         misc = {}
         for p in params:
+            if p.name == 'controller_type':
+                why = check_value('controller_type', p.value, None)
+                if why:
+                    return self._refuse(p, why)
+                ctype = p.value
+        type_changed = ctype != self._type
+        for p in params:
             name, value = p.name, p.value
-            if name in ('dt',):
-                return self._refuse(p, 'dt is fixed at start-up')
-            if name == 'lockstep':
-                if not isinstance(value, bool):
-                    return self._refuse(p, 'lockstep must be a bool')
-                misc[name] = value
+            if name == 'controller_type':
                 continue
-            if name == 'publish_tracking_error':
+            if name in ('dt', 'history_window', 'log_every'):
+                return self._refuse(p, f'{name} is fixed at start-up')
+            if name in ('lockstep', 'publish_tracking_error'):
                 if not isinstance(value, bool):
-                    return self._refuse(p, 'publish_tracking_error must be a bool')
+                    return self._refuse(p, f'{name} must be a bool')
                 misc[name] = value
                 continue
             if p.type_ == ParameterType.PARAMETER_NOT_SET:
                 return self._refuse(p, f'{name} cannot be unset')
-            why = check_value(name, value, cand)
+            if '.' in name:
+                ct, sub = name.split('.', 1)
+                if ct not in sets or sub not in sets[ct]:
+                    return self._refuse(p, f'unknown parameter {name!r}; per-type gains are '
+                                        f'<type>.<name> with {dict((c, list(_laws.param_names(c))) for c in sets)}')
+                why = check_value(sub, value, None)
+                if why:
+                    return self._refuse(p, f'{ct}.{why}')
+                sets[ct][sub] = [float(v) for v in value]
+                continue
+            why = check_value(name, value, None)
             if why:
                 return self._refuse(p, why)
             if name == 'bumpless_tau':
                 misc[name] = float(value)
             elif name in _ALL:
-                cand[name] = [float(v) for v in value]
+                flat_new[name] = [float(v) for v in value]
             elif name in ('oustaloup_wb', 'oustaloup_wh'):
-                cand[name] = float(value)
-            elif name in cand:
-                cand[name] = value
+                band[name] = float(value)
+            elif name == 'oustaloup_N':
+                band[name] = int(value)
+        if flat_new:
+            for nm in _laws.param_names(ctype):
+                if nm in flat_new:
+                    sets[ctype][nm] = flat_new[nm]
+                elif type_changed:       # old interface: the new type takes the flat values
+                    sets[ctype][nm] = list(self._flat[nm])
         try:
-            self._make_law(cand)          # band vs Nyquist, wb < wh, packing
+            coef = self._make_law(self._law_cfg(ctype, sets, band))   # band vs Nyquist, packing
         except (ValueError, TypeError) as exc:
             return self._refuse(params[0] if len(params) == 1 else None, str(exc))
         if 'lockstep' in misc:
@@ -297,11 +417,28 @@ class ControllerNode(Node):
             self.publish_error = misc['publish_tracking_error']
         if 'bumpless_tau' in misc:
             self.bumpless_tau = misc['bumpless_tau']
-        if cand != self._cfg:
-            self._cfg = cand
-            self._pending = dict(cand)
+            self.sw.bumpless_tau = self.bumpless_tau
+        law_changed = (self._law_cfg(ctype, sets, band) != self._law_cfg())
+        flat = dict(self._flat)
+        flat.update(flat_new)
+        for nm in _laws.param_names(ctype):
+            flat[nm] = list(sets[ctype][nm])
+        changed = law_changed or sets != self._sets or flat != self._flat
+        self._type, self._sets, self._band, self._flat = ctype, sets, band, flat
+        if law_changed:
+            self.sw.request(coef)
+            if self.sw.pending is None:            # applied at once (no step in this episode)
+                self.ctype = ctype
+                self._pending_type = None
+                self._report({'event': 'applied', 'step': self.last_k + 1, 'controller_type': ctype,
+                              'bumpless': False})
+            else:
+                self._pending_type = ctype
+        if changed:
+            self._sync_due = True                  # aliases / namespaced copies, from the timer
             self._report({'event': 'accepted', 'params': {p.name: _pv(p.value) for p in params},
-                          'controller_type': cand['controller_type'], 'applies_at_step': self.last_k + 1})
+                          'controller_type': ctype, 'law_changed': law_changed,
+                          'applies_at_step': self.last_k + 1 if law_changed else None})
         return SetParametersResult(successful=True)
 
     def _refuse(self, p, reason):
@@ -319,14 +456,11 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ reset / status
     def reset(self):
-        """New episode: zero law state and offset; pending parameters apply without offset."""
-        if self._pending is not None:
-            self._build_law(self._pending)
-            self._pending = None
-        else:
-            self.state[...] = 0.0
-        self.offset[...] = 0.0
-        self._offset_on = False
+        """New episode: zero law state and offset; a pending change applies without offset."""
+        if self.sw.pending is not None:
+            self.ctype = self._pending_type or self._type
+            self._pending_type = None
+        self.sw.reset()
         if getattr(self, '_log_n', 0):
             self._flush_log()
         self.last_k = -1
@@ -346,11 +480,15 @@ class ControllerNode(Node):
     def status(self):
         return {'node': 'fo_controller', 'controller_type': self.ctype, 'step': self.last_k,
                 'steps': self._steps, 'dropped': self._dropped, 'switches': self._switch_count,
-                'lockstep': self.lockstep, 'offset_active': self._offset_on,
+                'lockstep': self.lockstep, 'offset_active': self.sw.offset_on,
+                'switch_pending': self.sw.pending is not None,
                 'mean_state_to_command_us': self._time_to_cmd / max(self._steps, 1) * 1e6,
                 'mean_step_us': self._time_total / max(self._steps, 1) * 1e6,
-                'params': {n: self._cfg[n] for n in _laws.param_names(self.ctype)},
-                'oustaloup': [self._cfg['oustaloup_N'], self._cfg['oustaloup_wb'], self._cfg['oustaloup_wh']]}
+                'params': dict(self._sets[self.ctype]) if self.sw.pending is None
+                else dict(self._sets[self._pending_type or self._type]),
+                'sets': self._sets, 'last_switch': self.sw.last_switch,
+                'oustaloup': [self._band['oustaloup_N'], self._band['oustaloup_wb'],
+                              self._band['oustaloup_wh']]}
 
     def _srv_status(self, req, resp):
         resp.success = True
@@ -408,16 +546,13 @@ class ControllerNode(Node):
         # exactly fo_tuner.episode: e = q_ref - q, de = dq_ref - dq (element-wise, same bits)
         np.subtract(qr, q, out=e1)
         np.subtract(dqr, dq, out=de1)
-        if self._pending is not None:
-            self._switch(k)
-        _laws.control_step(e, de, self.coef, self.state, u)
+        sw = self.sw
+        if sw.pending is not None:
+            sw.step(e, de, u)                 # the switch: replay + offset (switching.py)
+            self._switched(k)
+        else:
+            sw.step(e, de, u)
         self._refs.pop(k, None)
-        if self._offset_on:
-            u += self.offset
-            self.offset *= self._decay
-            if np.max(np.abs(self.offset)) < 1e-12:
-                self._offset_on = False
-                self.offset[...] = 0.0
         self.last_k = k
         self._steps += 1
         if len(self._refs) > 50000:                 # leftovers of aborted episodes
@@ -455,42 +590,22 @@ class ControllerNode(Node):
     def _log_idle_flush(self):
         if self._log_n and time.monotonic() - self._last_state_wall > 0.02:
             self._flush_log()
+        if self._sync_due:
+            self._sync_params()
 
-    def _switch(self, k):
-        """Apply the pending configuration at step k (bumpless, see the module doc)."""
-        cfg = self._pending
-        self._pending = None
-        if self.last_k < 0:                    # nothing run yet in this episode: plain switch
-            self._build_law(cfg)
-            self._report({'event': 'applied', 'step': k, 'controller_type': self.ctype,
-                          'bumpless': False})
-            return
-        old_coef, old_state = self.coef, self.state
-        new_coef, new_state = self._make_law(cfg)
-        how = self._carry_state(old_coef, old_state, new_coef, new_state)
-        u_old = np.zeros((3, 1))
-        u_new = np.zeros((3, 1))
-        _laws.control_step(self.e, self.de, old_coef, old_state.copy(), u_old)
-        _laws.control_step(self.e, self.de, new_coef, new_state.copy(), u_new)
-        delta = u_old + self.offset - u_new          # include a still-decaying earlier offset
-        if self.bumpless_tau > 0 and np.all(np.isfinite(delta)):
-            self.offset[...] = delta
-            self._decay = math.exp(-self.dt / self.bumpless_tau)
-            self._offset_on = True
-        else:
-            self.offset[...] = 0.0
-            self._offset_on = False
-        self.coef, self.state = new_coef, new_state
-        old_type, self.ctype = self.ctype, cfg['controller_type']
+    def _switched(self, k):
+        """Report the switch :class:`~fo_controllers.switching.LawSwitcher` applied at step k."""
+        info = dict(self.sw.last_switch or {})
+        old_type, self.ctype = self.ctype, self._pending_type or self._type
+        self._pending_type = None
         self._switch_count += 1
-        self._report({'event': 'applied', 'step': k, 't': k * self.dt, 'from': old_type,
-                      'controller_type': self.ctype, 'bumpless': self._offset_on,
-                      'offset': self.offset[:, 0].tolist(), 'tau': self.bumpless_tau,
-                      'state_carried': how})
-        self.get_logger().info(f'switched {old_type} -> {self.ctype} at t = {k * self.dt:.3f} s, '
-                               f'offset {np.round(self.offset[:, 0], 3).tolist()} N m decaying '
-                               f'with tau = {self.bumpless_tau} s')
-
+        info.update({'event': 'applied', 'step': k, 't': k * self.dt, 'from': old_type,
+                     'controller_type': self.ctype, 'tau': self.bumpless_tau})
+        self._report(info)
+        self.get_logger().info(
+            f'switched {old_type} -> {self.ctype} at t = {k * self.dt:.3f} s (state replayed over '
+            f'{info.get("replayed", 0)} steps), offset {np.round(info.get("offset", [0, 0, 0]), 3).tolist()} '
+            f'N m decaying with tau = {self.bumpless_tau} s')
 
 def _pv(v):
     if isinstance(v, (list, tuple)) or hasattr(v, 'tolist'):
