@@ -74,7 +74,7 @@ def _expected():
 def written_bag(tmp_path_factory):
     d = tmp_path_factory.mktemp('bags') / 'roundtrip'
     exp = _expected()
-    with bag.BagWriter(d, custom_data={'run': 'test'}) as w:
+    with bag.BagWriter(d, custom_data={'run': 'test'}, scene=False) as w:
         w.register('/clock', Clock, qos={'depth': 1, 'reliability': 'best_effort'})
         assert bag.load_metadata(d)['topics_with_message_count'][0]['topic_metadata']['name'] \
             == '/clock'
@@ -332,7 +332,7 @@ def test_recover_file_cut_at_any_offset(tmp_path):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
     src = tmp_path / 'full'
-    with bag.BagWriter(src, chunk_size=2048, compression='lz4') as w:
+    with bag.BagWriter(src, chunk_size=2048, compression='lz4', scene=False) as w:
         for k in range(400):
             w.write('/joint_states', _joint_state(k), k * NS)
             w.write('/effort_controller/commands', Float64MultiArray(data=[k]), k * NS)
@@ -418,7 +418,7 @@ CHILD = textwrap.dedent('''
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
     d, mode = sys.argv[1], sys.argv[2]
-    w = bag.BagWriter(d, flush_interval_s=0.2)
+    w = bag.BagWriter(d, flush_interval_s=0.2, scene=False)
     if mode != 'kill':
         import signal   # a test runner started in the background may hand down SIGINT ignored
         signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -608,10 +608,15 @@ def test_foxglove_layout():
     for j in range(3):
         for p in (f'/fo_reference/joint_reference.position[{j}]', f'/joint_states.position[{j}]',
                   f'/fo_controller/tracking_error.data[{j}]',
-                  f'/effort_controller/commands.data[{j}]', f'/fo_disturbance/torque.data[{j}]'):
+                  f'/effort_controller/commands.data[{j}]', f'/fo_disturbance/torque.effort[{j}]'):
             assert p in paths
     raw = [cfg for pid, cfg in lay['configById'].items() if pid.startswith('RawMessages!')]
     assert raw and raw[0]['topicPath'] == '/fo_tuner/progress'
+    # the disturbance topic is a JointState: its values are in effort (issue #12.4)
+    assert not [p for p in paths if p.startswith('/fo_disturbance/torque.data')]
+    scene = [cfg for pid, cfg in lay['configById'].items() if pid.startswith('3D!')]
+    assert scene and scene[0]['followTf'] == 'base_link'
+    assert {'/robot_description', '/fo_scene/wrist_path'} <= set(scene[0]['topics'])
 
 
 def test_ignored_signal_stays_ignored(tmp_path):

@@ -217,12 +217,20 @@ def _generated_msg_text(type_name: str) -> str:
     return '\n'.join(lines) + '\n'
 
 
+# .msg texts of types that are not installed here (tf2_msgs is not on PyPI); their dependencies
+# are read from the installed packages as usual
+_BUILTIN_MSG_TEXT = {'tf2_msgs/msg/TFMessage': 'geometry_msgs/TransformStamped[] transforms\n'}
+
+
 @lru_cache(maxsize=None)
 def _msg_text(type_name: str) -> Tuple[str, bool]:
     """(.msg text, from_file)."""
     f = _interface_file(type_name, 'msg')
     if f is not None:
         return f.read_text(encoding='utf-8'), True
+    builtin = _BUILTIN_MSG_TEXT.get(type_name_of(type_name))
+    if builtin is not None:
+        return builtin, True
     return _generated_msg_text(type_name), False
 
 
@@ -627,6 +635,138 @@ class _McapFile:
 
 
 # --------------------------------------------------------------------------------------------
+# the 3D scene of a recording (Foxglove 3D panel): derived from /joint_states in the recorder
+# --------------------------------------------------------------------------------------------
+
+class _Scene:
+    """Messages for a 3D replay, computed from what the bag records (no node publishes them):
+
+    * ``/robot_description`` (std_msgs/String, transient local, once): ``arm.urdf()``;
+    * ``/tf_static`` (tf2_msgs/TFMessage, transient local, once): the fixed wrist-centre frame;
+    * ``/tf`` (tf2_msgs/TFMessage): ``base_link -> link_1 -> link_2 -> link_3`` from the model's
+      D-H chain (:mod:`fo_robot_sim.tf`) at the ``q`` of ``/joint_states``, every ``tf_period``
+      of sim time (100 Hz), stamped with the joint state's stamp (sim time);
+    * ``/fo_scene/wrist_path`` and ``/fo_scene/reference_path`` (visualization_msgs/Marker
+      LINE_STRIP in ``base_link``): the actual (``fk(q)``) and reference (``fk(q_ref)`` of
+      ``/fo_reference/joint_reference``) wrist-centre paths, points every ``point_period``,
+      the whole path of the last ``window`` s in each marker (so a seek in Foxglove shows it at
+      once), one marker each every ``marker_period`` (0.25 s of sim time).
+
+    Log times are those of the joint state that produced them.
+    """
+
+    INPUTS = ('/joint_states', '/fo_reference/joint_reference')
+    TOPIC_TF, TOPIC_TF_STATIC, TOPIC_URDF = '/tf', '/tf_static', '/robot_description'
+    TOPIC_PATH, TOPIC_REF_PATH = '/fo_scene/wrist_path', '/fo_scene/reference_path'
+
+    def __init__(self, arm=None, auto: bool = False, tf_period_ns: int = 10_000_000,
+                 point_period_ns: int = 20_000_000, marker_period_ns: int = 250_000_000,
+                 window_s: float = 15.0):
+        from fo_robot_sim.model import Arm
+        self.arm = arm if arm is not None else Arm.rx60()
+        self.auto = auto
+        self.tf_period = int(tf_period_ns)
+        self.point_period = int(point_period_ns)
+        self.marker_period = int(marker_period_ns)
+        self.window = int(window_s * 1e9)
+        self.started = False
+        self.next_tf = 0
+        self.next_marker = 0
+        self.next_point = {t: 0 for t in self.INPUTS}
+        self.paths: Dict[str, Any] = {t: [] for t in self.INPUTS}    # [(stamp, xyz)]
+
+    @classmethod
+    def make(cls, scene: Any) -> Optional['_Scene']:
+        if scene is None or scene is False:
+            return None
+        if isinstance(scene, _Scene):
+            return scene
+        if isinstance(scene, str):
+            if scene != 'auto':
+                raise ValueError(f"scene must be 'auto', True, False or an Arm, not {scene!r}")
+            return cls(auto=True)
+        if scene is True:
+            return cls()
+        return cls(arm=scene)
+
+    # -- messages ---------------------------------------------------------------------------
+    def _start(self, log_time: int, names) -> Optional[list]:
+        arm = self.arm
+        if self.auto and tuple(names) != tuple(arm.joint_names):
+            return None
+        from std_msgs.msg import String
+        from rclpy.serialization import serialize_message
+        from fo_robot_sim import tf as T
+        latched = qos_profile(None, depth=1, durability='transient_local')
+        urdf = String(data=arm.urdf())
+        self.started = True
+        return [(self.TOPIC_URDF, 'std_msgs/msg/String',
+                 exact_cdr(urdf, serialize_message(urdf)), log_time, latched),
+                (self.TOPIC_TF_STATIC, T.TF_MESSAGE_TYPE,
+                 T.tf_message_cdr(0, T.static_transforms(arm)), log_time, latched)]
+
+    def on_message(self, topic: str, data: bytes, log_time: int) -> Optional[list]:
+        """(topic, type, cdr, log_time, qos) to write after ``data`` on ``topic``; None: this
+        bag gets no scene (``'auto'`` and not the project's arm)."""
+        from fo_robot_sim.nodes.common import decode_joint_state
+        from fo_robot_sim import tf as T
+        from fo_robot_sim.kinematics import fk
+        stamp, _, pos, _, _ = decode_joint_state(data)
+        out: list = []
+        if topic == '/joint_states' and not self.started:
+            from rclpy.serialization import deserialize_message
+            from sensor_msgs.msg import JointState
+            start = self._start(log_time, deserialize_message(data, JointState).name)
+            if start is None:
+                return None
+            out += start
+        if not self.started or pos.shape != (self.arm.n,):
+            return out
+        if stamp >= self.next_point[topic]:
+            self.next_point[topic] = (stamp // self.point_period + 1) * self.point_period
+            path = self.paths[topic]
+            path.append((stamp, fk(pos, self.arm)))
+            while path and path[0][0] < stamp - self.window:
+                path.pop(0)
+        if topic != '/joint_states':
+            return out
+        if stamp >= self.next_tf:
+            self.next_tf = (stamp // self.tf_period + 1) * self.tf_period
+            out.append((self.TOPIC_TF, T.TF_MESSAGE_TYPE,
+                        T.tf_message_cdr(stamp, T.joint_transforms(pos, self.arm)), log_time,
+                        None))
+        if stamp >= self.next_marker:
+            self.next_marker = (stamp // self.marker_period + 1) * self.marker_period
+            for src, dst, rgba in (('/joint_states', self.TOPIC_PATH, (0.36, 0.84, 0.66, 1.0)),
+                                   ('/fo_reference/joint_reference', self.TOPIC_REF_PATH,
+                                    (0.97, 0.87, 0.44, 1.0))):
+                if self.paths[src]:
+                    out.append((dst, 'visualization_msgs/msg/Marker',
+                                self._marker(stamp, dst, self.paths[src], rgba), log_time, None))
+        return out
+
+    @staticmethod
+    def _marker(stamp: int, ns: str, path, rgba) -> bytes:
+        from builtin_interfaces.msg import Time
+        from geometry_msgs.msg import Point
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import ColorRGBA
+        from visualization_msgs.msg import Marker
+        m = Marker()
+        m.header.stamp = Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
+        m.header.frame_id = 'base_link'
+        m.ns = ns
+        m.id = 0
+        m.type = Marker.LINE_STRIP
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = 0.004
+        m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for _, p in path]
+        return exact_cdr(m, serialize_message(m))
+
+
+# --------------------------------------------------------------------------------------------
 # BagWriter
 # --------------------------------------------------------------------------------------------
 
@@ -648,6 +788,10 @@ class BagWriter:
     custom_data : ``custom_data`` of ``metadata.yaml`` (str -> str).
     default_qos : QoS dict/``QoSProfile`` used for topics registered without one.
     register_atexit : finalise at interpreter exit if still open.
+    scene : the 3D scene derived from ``/joint_states`` for Foxglove (see :class:`_Scene`):
+        ``'auto'`` (default) adds it when the bag's ``/joint_states`` names the joints of the
+        project's arm (``Arm.rx60()``), ``True`` or an ``Arm`` always (that arm), ``False``/``None``
+        never.
 
     ``write(topic, msg, log_time_ns)`` registers ``topic`` on first use with ``type(msg)``; use
     :meth:`register` first to give a QoS or to have the topic in the ``metadata.yaml`` written
@@ -658,7 +802,7 @@ class BagWriter:
                  chunk_size: int = 256 * 1024, flush_interval_s: Optional[float] = 0.5,
                  background_flush: bool = True, fsync: bool = False,
                  custom_data: Optional[Dict[str, str]] = None, default_qos: Any = None,
-                 overwrite: bool = False, register_atexit: bool = True):
+                 overwrite: bool = False, register_atexit: bool = True, scene: Any = 'auto'):
         self.path = Path(path_dir).absolute()
         self.name = self.path.name
         if not self.name:
@@ -686,6 +830,7 @@ class BagWriter:
         self._owner: Optional[int] = None
         self._file = _McapFile(self.mcap_path, self.compression, chunk_size)
         self._seq: Dict[str, int] = {}
+        self._scene = _Scene.make(scene)
         self._last_flush = time.monotonic()
         self._closed = False
         self._closed_quietly = False      # closed by a signal/atexit: later writes are dropped
@@ -813,23 +958,44 @@ class BagWriter:
             if self._closed:          # closed while we waited for the lock
                 self.dropped_after_close += 1
                 return
-            t = self._file.topics.get(topic)
-            if t is None:
-                if type_name is None:
-                    raise ValueError(f'topic {topic} is not registered; give type_name')
-                t = self._register_locked(topic, type_name_of(type_name), None, None, None,
-                                          'ros2msg')
-            elif (type_name is not None and type_name != t.type
-                  and type_name_of(type_name) != t.type):
-                raise ValueError(f'topic {topic} is registered as {t.type}, not {type_name}')
-            seq = self._seq[topic] = self._seq[topic] + 1
-            self._file.add_message(t, bytes(data), log_time, pub_time, seq)
+            self._write_locked(topic, data, log_time, pub_time, type_name)
+            if self._scene is not None and topic in _Scene.INPUTS:
+                self._scene_input(topic, data, log_time)
             if self.flush_interval_s is not None:
                 now = time.monotonic()
                 if now - self._last_flush >= self.flush_interval_s:
                     self._flush_locked(now)
         finally:
             self._release()
+
+    def _write_locked(self, topic, data, log_time, pub_time, type_name, qos=None) -> None:
+        t = self._file.topics.get(topic)
+        if t is None:
+            if type_name is None:
+                raise ValueError(f'topic {topic} is not registered; give type_name')
+            t = self._register_locked(topic, type_name_of(type_name), qos, None, None,
+                                      'ros2msg')
+        elif (type_name is not None and type_name != t.type
+              and type_name_of(type_name) != t.type):
+            raise ValueError(f'topic {topic} is registered as {t.type}, not {type_name}')
+        seq = self._seq[topic] = self._seq[topic] + 1
+        self._file.add_message(t, bytes(data), log_time, pub_time, seq)
+
+    def _scene_input(self, topic, data, log_time) -> None:
+        """Derived 3D-scene messages (/tf, markers, ...) of a recorded joint state; a failure
+        switches the scene off with one line on stderr, never the recording."""
+        try:
+            out = self._scene.on_message(topic, bytes(data), log_time)
+        except Exception as exc:
+            print(f'fo_robot_sim.bag: 3D scene of {self.name} switched off: {exc!r}',
+                  file=sys.stderr)
+            self._scene = None
+            return
+        if out is None:           # 'auto' and not the project's arm: no scene
+            self._scene = None
+            return
+        for t2, type2, data2, lt2, qos2 in out:
+            self._write_locked(t2, data2, lt2, lt2, type2, qos2)
 
     def _flush_locked(self, now: Optional[float] = None) -> None:
         self._file.flush(fsync=self.fsync)
