@@ -134,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (SeedSequence entropy)")
     p.add_argument("--out", default="results", help="output folder (resumes what it holds)")
     p.add_argument("--jobs", type=_positive_int, default=2, help="worker processes")
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run the runs as tasks on the Dask scheduler at ADDRESS "
+                        "(tcp://HOST:8786; fo_tuner.cluster); the results are the same")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="numba threads per process (default: cores // jobs, at least 1)")
     p.add_argument("--trajectory", default="circle", help="reference: circle | figure_eight")
@@ -252,6 +255,7 @@ def settings_from_args(args) -> dict:
         "wh": float(args.band[1]),
         "dq_limit_factor": float(spec.dq_limit_factor),
         "jobs": 1 if args.evaluator == "graph" else int(args.jobs),
+        "cluster": getattr(args, "cluster", None),   # not in RUN_KEYS: the results ignore it
         "evaluator": str(args.evaluator),
         "threads": None if args.threads is None else int(args.threads),
         "out": str(args.out),
@@ -622,6 +626,10 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
             progress.finish(rec, resumed=True)
         else:
             pending.append((c, r))
+    if pending and settings.get("cluster"):      # tasks on a Dask cluster (fo_tuner.cluster)
+        from . import cluster
+        records.update(cluster.tune_pending(settings, pending, progress))
+        pending = []
     cores = _cores()
     jobs = max(1, min(settings["jobs"], len(pending))) if pending else 1
     threads = settings.get("threads") or max(1, cores // jobs)
