@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 TYPES = ('PID', 'FOPID', 'PTID', 'FOPTID')
-TESTS = ('tuning', 'trajectory', 'disturbance', 'friction')
+TESTS = ('tuning', 'trajectory', 'disturbance', 'disturbance_scaled', 'friction')
 SMALL = ['--runs', '2', '--iterations', '2', '--population', '6', '--duration', '3', '--seed', '7',
          '--jobs', '1']
 
@@ -42,16 +42,29 @@ def test_every_output_exists(job):
     assert (out / 'tests' / 'tests.json').is_file()
     rep = out / 'report'
     assert (rep / 'index.html').is_file() and (rep / 'index.md').is_file()
-    figs = ['convergence', 'itae_bars', 'torques', 'mae_rms', 'task_space_tuning', 'task_space_trajectory'] + [
-        'tracking_' + t for t in TESTS]
+    figs = ['convergence', 'itae_bars', 'torques', 'mae_rms', 'task_space_tuning', 'task_space_trajectory',
+            'disturbance_compare'] + ['tracking_' + t for t in TESTS]
     html = (rep / 'index.html').read_text()
     for f in figs:
         p = rep / 'figures' / (f + '.png')
         assert p.is_file() and p.stat().st_size > 5000, f
         assert 'figures/%s.png' % f in html
-    for t in ('table1', 'itae', 'table3', 'tests', 'claims'):
+    for t in ('table1', 'itae', 'table3', 'tests', 'claims', 'disturbance'):
         assert (rep / 'tables' / (t + '.csv')).is_file(), t
     assert 'report' in r.stdout and 'Foxglove' in r.stdout
+    md = (rep / 'index.md').read_text()
+    assert 'None s' not in md and 'bags under bags' not in md
+    # every claim of the paper is there, with a verdict; none is confirmed from diverged episodes
+    claims = {c['id']: c for c in csv.DictReader(open(rep / 'tables' / 'claims.csv'))}
+    for cid in ('C1', 'C2', 'C3', 'C4', 'C4s', 'C5', 'C5s', 'C6', 'C7', 'C8.1', 'C8.2', 'C8.3', 'C9a', 'C9b',
+                'C9bs', 'C10'):
+        assert claims[cid]['verdict'] in ('confirmed', 'not confirmed', 'refuted', 'not testable'), cid
+        assert claims[cid]['paper'], cid
+    tests = json.load(open(out / 'tests' / 'tests.json'))
+    for cid, test in (('C4', 'disturbance'), ('C5', 'disturbance'), ('C9b', 'disturbance')):
+        if any(v['metrics']['diverged'] for v in tests['tests'][test].values()):
+            assert claims[cid]['verdict'] == 'not testable', claims[cid]
+
 
 
 def test_tables_match_results_files(job):
@@ -74,7 +87,7 @@ def test_tables_match_results_files(job):
         assert float(itae[ctype]['best J_ITAE']) == pytest.approx(c['best']['cost'], rel=1e-12)
         assert int(itae[ctype]['runs']) == len(c['runs'])
     t3 = list(csv.DictReader(open(rep / 'table3.csv')))
-    assert len(t3) == 9
+    assert len(t3) == 12
     for row in t3:
         for ctype in TYPES:
             assert float(row[ctype]) == pytest.approx(
@@ -85,6 +98,9 @@ def test_graph_matches_engine_and_bags_exist(job):
     out, _ = job
     tests = json.load(open(out / 'tests' / 'tests.json'))
     assert tests['evaluator'] == 'graph'
+    # the scaled disturbance: its peaks are 50 % of the rated torques, in the node as in the engine
+    sc = tests['specs']['disturbance_scaled']
+    assert sc['disturbance_scale'] == 0.5 and sc['disturbance_peak'] == [63.0, 35.5, 19.0]
     assert len(tests['parity']) == len(TYPES) * len(TESTS)
     for key, p in tests['parity'].items():
         assert p['itae_rel'] < 1e-9 and p['mae_rel'] < 1e-9, (key, p)
@@ -120,3 +136,41 @@ def test_steps_alone_and_same_seed_same_numbers(job, tmp_path):
     for ctype in TYPES:
         assert r1['controllers'][ctype]['best']['x'] == r2['controllers'][ctype]['best']['x']
         assert r1['controllers'][ctype]['best']['cost'] == r2['controllers'][ctype]['best']['cost']
+
+
+def test_cold_start_line(monkeypatch, capsys):
+    """A cold start (no engine in numba's cache) prints one line before the steps, with its time."""
+    from fo_tuner import episode, reproduce
+    monkeypatch.setattr(episode, 'engine_cached', lambda: False)
+    monkeypatch.setattr(episode, 'warmup', lambda: None)
+    assert reproduce.cold_start() >= 0.0
+    err = capsys.readouterr().err
+    assert 'cold start: compiling the numba kernels (first run only' in err and 'compiled in' in err
+    monkeypatch.setattr(episode, 'engine_cached', lambda: True)
+    assert reproduce.cold_start() == 0.0 and capsys.readouterr().err == ''
+
+
+def test_scaled_disturbance_data_and_energy():
+    """The scaled test's series is eq31 at scale x the rated torque; per-run metrics carry the
+    divergence time and the energy integrals."""
+    import numpy as np
+    from fo_robot_sim.disturbance import eq31
+    from fo_tuner import reproduce
+    from fo_tuner.episode import evaluate
+    results = {'settings': {'duration': 2.5}}
+    spec, data, extra = reproduce._test_data(results, 'disturbance_scaled', 0.25)
+    assert extra['disturbance_peak'] == [31.5, 17.75, 9.5]
+    np.testing.assert_array_equal(data.dist, eq31(data.t, [31.5, 17.75, 9.5]))
+    _, printed, _ = reproduce._test_data(results, 'disturbance', 0.25)
+    assert printed.dist.max() > 400 and np.array_equal(printed.qref, data.qref)
+    x = np.tile([[50.0, 1.0, 5.0]], (2, 3))
+    res = evaluate(spec, 'PID', x, data=data, record=True)
+    m = reproduce._metrics(res, 0, spec.dt)
+    assert m['diverged_at'] is None and m['energy_abs'] > 0 and m['energy_u2'] > 0
+    k = m['steps_completed']
+    assert k == data.n_steps
+    assert m['energy_abs'] == pytest.approx(float(np.sum(np.abs(res.u[0] * res.dq[0])) * spec.dt))
+    # Eq. 31 as printed overwhelms a soft PID within milliseconds of t = 2 s: the time is kept
+    res = evaluate(spec, 'PID', np.tile([[1.0, 0.0, 0.0]], (1, 3)), data=printed, record=True)
+    m = reproduce._metrics(res, 0, spec.dt)
+    assert m['diverged'] and 2.0 < m['diverged_at'] < 2.05 and np.isfinite(m['energy_abs'])

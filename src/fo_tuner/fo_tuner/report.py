@@ -665,6 +665,14 @@ def fig_torques(data, path):
     _finish(plt, fig, path, 'Control torques of the tuned controllers (cf. paper Fig. 17)', dpi=100)
 
 
+def _dist_title(data, test):
+    if test == 'disturbance':
+        return 'Eq. 31 as printed (peaks 500 / 700 / 900 N m)'
+    pk = data.get('settings', {}).get('disturbance_peak')
+    return 'Eq. 31 shape, %s%s' % (_test_label(data, test),
+                                   ' (peaks %s N m)' % ' / '.join('%g' % v for v in pk) if pk else '')
+
+
 def fig_disturbance_compare(data, path):
     """Tracking error under Eq. 31 as printed (left) and at the resistible scale (right), best gains;
     a cross marks where an episode diverged (it has no samples after that)."""
@@ -688,8 +696,7 @@ def fig_disturbance_compare(data, path):
             axes[j, k].grid(True, alpha=0.3)
             if test == 'disturbance':
                 axes[j, k].set_yscale('symlog', linthresh=1.0)
-        axes[0, k].set_title(TEST_TITLES[test] + ('' if test == 'disturbance' else
-                                                  ' (%s)' % _test_label(data, test)))
+        axes[0, k].set_title(_dist_title(data, test))
         axes[2, k].set_xlabel('time (s)')
     axes[0, 0].legend(fontsize=8)
     _finish(plt, fig, path, 'Disturbance rejection: Eq. 31 as printed vs at a resistible scale '

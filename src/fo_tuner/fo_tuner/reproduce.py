@@ -8,7 +8,10 @@ Steps (``--steps``, default all, each can run alone on the files of the previous
     ``<out>/tuning/`` (``results.json``, CSV tables, checkpoints: a killed job resumes).
 ``tests``
     The paper's four tests with the best gains of each type: (a) the tuning trajectory, (b) the
-    different trajectory, (c) the Eq. 31 disturbance, (d) the Table 2 friction.  Each best-gain
+    different trajectory, (c) the Eq. 31 disturbance, (d) the Table 2 friction; and (c') Eq. 31's
+    shape with each joint's peak at ``--disturbance-scale`` (default 0.5) x its rated torque
+    (126 / 71 / 38 N m): Eq. 31 as printed peaks at 4x, 10x and 24x them, which no arm resists
+    (test ``disturbance_scaled``; 0 skips it).  Each best-gain
     episode runs through the ROS 2 node graph in lockstep (``--evaluator graph``, the default) and
     is recorded as a bag under ``<bags>/<prefix>_<test>_<ctype>/``; every run's best gains are also
     evaluated by the fast engine (the statistics of the claims need all runs).  The graph's metrics
@@ -35,9 +38,12 @@ TEST_SPECS = {
     'tuning': ('circle', False, False),
     'trajectory': ('figure_eight', False, False),
     'disturbance': ('circle', False, True),
+    'disturbance_scaled': ('circle', False, True),
     'friction': ('circle', True, False),
 }
-TEST_ORDER = ('tuning', 'trajectory', 'disturbance', 'friction')
+TEST_ORDER = ('tuning', 'trajectory', 'disturbance', 'disturbance_scaled', 'friction')
+#: Default peak of the resistible disturbance, as a fraction of each joint's rated torque.
+DEFAULT_DISTURBANCE_SCALE = 0.5
 
 
 def build_parser():
@@ -58,6 +64,10 @@ def build_parser():
                    help='run the best-gain test episodes through the ROS 2 graph (default) or the engine')
     p.add_argument('--bags', default='bags', help='folder for the test bags (bags/)')
     p.add_argument('--bag-prefix', default='reproduce', help='bag name prefix')
+    p.add_argument('--disturbance-scale', type=float, default=DEFAULT_DISTURBANCE_SCALE,
+                   help='the extra disturbance test: Eq. 31\'s shape with each joint\'s peak at this '
+                        'fraction of its rated torque (default 0.5 = 50 %%; 0 skips the test; the '
+                        'printed Eq. 31 test always runs)')
     p.add_argument('--quiet', action='store_true')
     return p
 
@@ -105,10 +115,68 @@ def _spec(results, test):
     return EpisodeSpec(trajectory=traj, friction=friction, disturbance=dist, **kw)
 
 
-def _metrics(res, i):
-    return {'itae': float(res.itae[i]), 'iae': float(res.iae[i]), 'ise': float(res.ise[i]),
-            'itse': float(res.itse[i]), 'mae': res.mae[i].tolist(), 'rms': res.rms_torque[i].tolist(),
-            'diverged': bool(res.diverged[i]), 'cost': float(res.cost('itae')[i])}
+def rated_torque():
+    """Rated joint torques (3,) N m: ``Arm.rated_torque`` when the model has it, else
+    ``fo_robot_sim.disturbance.RATED_TORQUE`` (126 / 71 / 38 N m, spec section 1)."""
+    from fo_robot_sim.disturbance import RATED_TORQUE
+    try:
+        from fo_robot_sim.model import Arm
+        r = getattr(Arm.rx60(), 'rated_torque', None)
+        if r is not None:
+            r = np.asarray(r, float).reshape(-1)[:3]
+            if r.shape == (3,) and np.all(np.isfinite(r)) and np.all(r > 0):
+                return r
+    except Exception:
+        pass
+    return np.asarray(RATED_TORQUE, float)
+
+
+def _test_data(results, test, scale):
+    """(spec, EpisodeData, extra spec fields) of a test.  ``disturbance_scaled``: Eq. 31's shape
+    with peak ``scale`` x the rated torques (``fo_robot_sim.disturbance.eq31``); through
+    ``EpisodeSpec.disturbance_scale`` when the engine has it and gives the same series, else the
+    printed test's arrays with that disturbance series."""
+    import dataclasses
+
+    from fo_robot_sim.disturbance import eq31, peak_from_scale
+
+    from .episode import EpisodeSpec, episode_data
+    spec = _spec(results, test)
+    if test != 'disturbance_scaled':
+        return spec, episode_data(spec), {}
+    rated = rated_torque()
+    peak = peak_from_scale(scale, rated)
+    base = episode_data(spec)
+    dist = np.ascontiguousarray(eq31(base.t, peak))
+    data = None
+    if 'disturbance_scale' in {f.name for f in dataclasses.fields(EpisodeSpec)}:
+        try:
+            s2 = spec.replace(disturbance_scale=float(scale))
+            d2 = episode_data(s2)
+            if np.array_equal(d2.dist, dist):
+                spec, data = s2, d2
+        except Exception:   # an engine whose scale means something else: use the series above
+            data = None
+    if data is None:
+        data = dataclasses.replace(base, dist=dist)
+    return spec, data, {'disturbance_scale': float(scale), 'disturbance_peak': peak.tolist(),
+                        'rated_torque': rated.tolist()}
+
+
+def _metrics(res, i, dt=1e-3):
+    m = {'itae': float(res.itae[i]), 'iae': float(res.iae[i]), 'ise': float(res.ise[i]),
+         'itse': float(res.itse[i]), 'mae': res.mae[i].tolist(), 'rms': res.rms_torque[i].tolist(),
+         'diverged': bool(res.diverged[i]), 'cost': float(res.cost('itae')[i]),
+         'steps_completed': int(res.steps_completed[i]),
+         'diverged_at': round(float(res.steps_completed[i]) * dt, 9) if bool(res.diverged[i]) else None}
+    if res.u is not None and res.dq is not None:
+        # energy of the completed part: sum_j integral |u_j dq_j| dt (J) and sum_j integral u_j^2 dt
+        k = int(res.steps_completed[i])
+        u, dq = res.u[i, :k], res.dq[i, :k]
+        with np.errstate(all='ignore'):
+            m['energy_abs'] = float(np.sum(np.abs(u * dq)) * dt)
+            m['energy_u2'] = float(np.sum(u * u) * dt)
+    return m
 
 
 def _rel(a, b):
@@ -117,60 +185,77 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)))
 
 
+def _tests(args):
+    scale = float(getattr(args, 'disturbance_scale', DEFAULT_DISTURBANCE_SCALE) or 0.0)
+    return [t for t in TEST_ORDER if t != 'disturbance_scaled' or scale > 0], scale
+
+
 def step_tests(args):
-    from .episode import evaluate, episode_data
+    from .episode import evaluate
 
     results = load_results(args.out)
     tdir = Path(args.out) / 'tests'
     tdir.mkdir(parents=True, exist_ok=True)
+    tests, scale = _tests(args)
     doc = {'evaluator': args.evaluator, 'tests': {}, 'per_run': {}, 'parity': {}, 'bags': {},
            'specs': {}}
     graph = None
     if args.evaluator == 'graph':
         from . import graph_eval as graph
-    for test in TEST_ORDER:
-        spec = _spec(results, test)
-        data = episode_data(spec)
-        doc['specs'][test] = spec.to_dict()
+    for test in tests:
+        spec, data, extra = _test_data(results, test, scale)
+        dt = float(spec.dt)
+        doc['specs'][test] = dict(spec.to_dict(), **extra)
         doc['tests'][test] = {}
         doc['per_run'][test] = {}
         for ctype, c in results['controllers'].items():
             X = np.array([r['best_x'] for r in c['runs']], float)
-            res = evaluate(spec, ctype, X, data=data)
-            doc['per_run'][test][ctype] = [_metrics(res, i) for i in range(len(res))]
+            res = evaluate(spec, ctype, X, data=data, record=True)
+            doc['per_run'][test][ctype] = [_metrics(res, i, dt) for i in range(len(res))]
             best = int([r['run'] for r in c['runs']].index(c['best_run']))
             x = X[best]
             engine_m = doc['per_run'][test][ctype][best]
             series_path = tdir / ('series_%s_%s.npz' % (test, ctype))
             if graph is not None:
                 name = '%s_%s_%s' % (args.bag_prefix, test, ctype)
-                _log('test %-11s %-6s through the ROS 2 graph (lockstep), bag %s/%s/' % (
+                _log('test %-18s %-6s through the ROS 2 graph (lockstep), bag %s/%s/' % (
                     test, ctype, args.bags, name), args.quiet)
-                g = graph.evaluate_in_graph(ctype, x, trajectory=spec.trajectory, friction=spec.friction,
-                                            disturbance=spec.disturbance, duration=spec.duration,
-                                            record=name, bag_dir=args.bags,
-                                            oustaloup=(spec.oustaloup_N, spec.wb, spec.wh))
+                if extra:   # the node's resistible variant (the same eq31 call as the engine's series)
+                    sess = graph.session()
+                    sess.node.set_params(sess.ex, 'fo_disturbance', {
+                        'peak_fraction': float(scale), 'rated_torque': list(extra['rated_torque'])}, True)
+                try:
+                    g = graph.evaluate_in_graph(ctype, x, trajectory=spec.trajectory, friction=spec.friction,
+                                                disturbance=spec.disturbance, duration=spec.duration,
+                                                record=name, bag_dir=args.bags,
+                                                oustaloup=(spec.oustaloup_N, spec.wb, spec.wh))
+                finally:
+                    if extra:
+                        sess = graph.session()
+                        sess.node.set_params(sess.ex, 'fo_disturbance', {'peak_fraction': 0.0}, True)
                 m = {k: g[k] for k in ('itae', 'iae', 'ise', 'itse')}
                 m['mae'] = list(g['mae'])
                 m['rms'] = list(g.get('rms', g.get('rms_torque')))
                 m['diverged'] = bool(g.get('diverged', False))
                 m['cost'] = float(g['cost'])
+                m['steps_completed'] = int(g.get('steps_completed', len(g['t'])))
+                m['diverged_at'] = round(m['steps_completed'] * dt, 9) if m['diverged'] else None
                 doc['parity'][test + '/' + ctype] = {
                     'itae_rel': _rel(m['itae'], engine_m['itae']), 'mae_rel': _rel(m['mae'], engine_m['mae'])}
                 doc['bags'][test + '/' + ctype] = str(Path(args.bags) / name)
                 series = {'t': np.asarray(g['t']), 'q': np.asarray(g['q']), 'q_ref': np.asarray(g['q_ref']),
                           'u': np.asarray(g['u'])}
             else:
-                _log('test %-11s %-6s fast engine' % (test, ctype), args.quiet)
-                r1 = evaluate(spec, ctype, x[None], record=True, data=data)
-                m = _metrics(r1, 0)
-                series = {'t': r1.t, 'q': r1.q[0].copy(), 'q_ref': data.qref, 'u': r1.u[0].copy()}
-                if r1.diverged[0]:  # a diverged episode has no samples after it stopped
-                    k = int(r1.steps_completed[0])
+                _log('test %-18s %-6s fast engine' % (test, ctype), args.quiet)
+                m = dict(engine_m)
+                series = {'t': res.t, 'q': res.q[best].copy(), 'q_ref': data.qref, 'u': res.u[best].copy()}
+                if res.diverged[best]:  # a diverged episode has no samples after it stopped
+                    k = int(res.steps_completed[best])
                     series['q'][k:] = np.nan
                     series['u'][k:] = np.nan
             doc['tests'][test][ctype] = {'metrics': m}
             np.savez_compressed(series_path, **series)
+        del data
     with open(tdir / 'tests.json', 'w') as f:
         json.dump(doc, f, indent=1)
     if doc['parity']:
@@ -205,6 +290,10 @@ def report_data(args):
     s = dict(results['settings'])
     if tests.get('evaluator') == 'graph':
         s['bags'] = args.bags
+    sc = tests.get('specs', {}).get('disturbance_scaled', {})
+    if sc.get('disturbance_scale'):
+        s['disturbance_scale'] = sc['disturbance_scale']
+        s['disturbance_peak'] = sc.get('disturbance_peak')
     data = {'settings': s, 'types': {}, 'tests': {}, 'per_run': tests['per_run']}
     for ctype, c in results['controllers'].items():
         runs = []
@@ -232,6 +321,30 @@ def step_report(args):
     return out
 
 
+def cold_start(quiet=False):
+    """Compile the engine's numba kernels before the first step, with one line saying so, on a
+    cold start (nothing in numba's on-disk cache); returns the seconds it took (0 when cached)."""
+    from .episode import engine_cached, warmup
+    if engine_cached():
+        return 0.0
+    _log('cold start: compiling the numba kernels (first run only, cached afterwards) ...', quiet)
+    t = time.perf_counter()
+    warmup()
+    dt = time.perf_counter() - t
+    _log('cold start: kernels compiled in %.1f s' % dt, quiet)
+    return dt
+
+
+def summary_claims(claims):
+    """The claims' verdicts, one line each, for the console."""
+    lines = ['  claims (one-sided rank-sum over the runs; details in the report):']
+    for c in claims:
+        lines.append('    %-5s %-13s %s' % (c['id'], c['verdict'].upper(), c['claim']))
+        if c['verdict'] == 'not testable':
+            lines.append('          %s' % c['evidence'].split(' (runs diverged')[0])
+    return '\n'.join(lines)
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     steps = [s.strip() for s in args.steps.split(',') if s.strip()]
@@ -240,12 +353,13 @@ def main(argv=None):
         raise SystemExit('fo-reproduce: unknown step(s) %s (choose from %s)' % (bad, ','.join(STEPS)))
     t0 = time.perf_counter()
     Path(args.out).mkdir(parents=True, exist_ok=True)
+    cold = cold_start(args.quiet) if ('tune' in steps or 'tests' in steps) else 0.0
     if 'tune' in steps:
         _log('step 1/3: tuning (%s x %d runs x %d iterations x %d)' % (
             args.controllers, args.runs, args.iterations, args.population), args.quiet)
         step_tune(args)
     if 'tests' in steps:
-        _log('step 2/3: robustness tests (%s)' % ', '.join(TEST_ORDER), args.quiet)
+        _log('step 2/3: robustness tests (%s)' % ', '.join(_tests(args)[0]), args.quiet)
         step_tests(args)
     rep = None
     if 'report' in steps:
@@ -254,18 +368,20 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     out = Path(args.out).resolve()
     print('\nfo-reproduce finished in %.1f s' % wall)
+    if cold:
+        print('  cold start     : numba kernels compiled in %.1f s (first run only)' % cold)
     print('  tuning results : %s' % (out / 'tuning' / 'results.json'))
     print('  test results   : %s' % (out / 'tests' / 'tests.json'))
     if rep is not None:
         print('  report         : %s  (also index.md)' % (out / 'report' / 'index.html'))
-        for c in rep['claims']:
-            print('    %-5s %-13s %s' % (c['id'], 'CONFIRMED' if c['confirmed'] else 'not confirmed', c['claim']))
-    bags = Path(args.bags).resolve()
-    print('  bags           : %s/%s_*/  (MCAP + metadata.yaml)' % (bags, args.bag_prefix))
-    print('Open a bag in Foxglove: File > Open local file(s) > <bag>/<bag>_0.mcap, then Layout > Import '
-          'from file > %s' % (Path(__file__).resolve().parents[3] / 'foxglove' / 'fo_ros_layout.json'
-                              if (Path(__file__).resolve().parents[3] / 'foxglove').exists()
-                              else 'foxglove/fo_ros_layout.json (in the fo-ros repository)'))
+        print(summary_claims(rep['claims']))
+    if args.evaluator == 'graph':
+        bags = Path(args.bags).resolve()
+        print('  bags           : %s/%s_*/  (MCAP + metadata.yaml)' % (bags, args.bag_prefix))
+        print('Open a bag in Foxglove: File > Open local file(s) > <bag>/<bag>_0.mcap, then Layout > Import '
+              'from file > %s' % (Path(__file__).resolve().parents[3] / 'foxglove' / 'fo_ros_layout.json'
+                                  if (Path(__file__).resolve().parents[3] / 'foxglove').exists()
+                                  else 'foxglove/fo_ros_layout.json (in the fo-ros repository)'))
     return 0
 
 
