@@ -220,6 +220,9 @@ def _generated_msg_text(type_name: str) -> str:
 # .msg texts of types that are not installed here (tf2_msgs is not on PyPI); their dependencies
 # are read from the installed packages as usual
 _BUILTIN_MSG_TEXT = {'tf2_msgs/msg/TFMessage': 'geometry_msgs/TransformStamped[] transforms\n'}
+# and their RIHS01 type hashes (Jazzy; checked against rosbags' hash of the definition in tests)
+_BUILTIN_TYPE_HASH = {'tf2_msgs/msg/TFMessage':
+                      'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087'}
 
 
 @lru_cache(maxsize=None)
@@ -267,7 +270,7 @@ def type_description_hash(type_name: str) -> str:
     tname = type_name_of(type_name)
     f = _interface_file(tname, 'json')
     if f is None:
-        return ''
+        return _BUILTIN_TYPE_HASH.get(tname, '')
     try:
         data = json.loads(f.read_text(encoding='utf-8'))
         for entry in data.get('type_hashes', []):
@@ -737,12 +740,15 @@ class _Scene:
                         None))
         if stamp >= self.next_marker:
             self.next_marker = (stamp // self.marker_period + 1) * self.marker_period
-            for src, dst, rgba in (('/joint_states', self.TOPIC_PATH, (0.36, 0.84, 0.66, 1.0)),
-                                   ('/fo_reference/joint_reference', self.TOPIC_REF_PATH,
-                                    (0.97, 0.87, 0.44, 1.0))):
-                if self.paths[src]:
+            path = self.paths['/joint_states']
+            if path[-1][0] != stamp:          # the actual path ends at the wrist, now
+                path = path + [(stamp, fk(pos, self.arm))]
+            for src, dst, rgba in ((path, self.TOPIC_PATH, (0.36, 0.84, 0.66, 1.0)),
+                                   (self.paths['/fo_reference/joint_reference'],
+                                    self.TOPIC_REF_PATH, (0.97, 0.87, 0.44, 1.0))):
+                if src:
                     out.append((dst, 'visualization_msgs/msg/Marker',
-                                self._marker(stamp, dst, self.paths[src], rgba), log_time, None))
+                                self._marker(stamp, dst, src, rgba), log_time, None))
         return out
 
     @staticmethod
