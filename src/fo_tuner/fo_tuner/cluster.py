@@ -142,11 +142,22 @@ def run_task(settings: dict, ctype: str, run: int, out: str, topic: str | None =
         from distributed import get_worker
         w = get_worker()
 
-        def progress(c, r, k, n, best):
+        def send(msg):
             try:
-                w.log_event(topic, [c, int(r), int(k), int(n), float(best)])
+                w.log_event(topic, msg)
             except Exception:       # progress is a courtesy: never lose the run for it
                 pass
+
+        def progress(c, r, k, n, best):
+            send([c, int(r), int(k), int(n), float(best)])
+        cp = ck.checkpoint_path(out, ctype, run)
+        if cp.exists() and not ck.run_path(out, ctype, run).exists():
+            try:                    # a re-run (its worker died) that sees the checkpoint
+                it = int(ck.read_json(cp).get("iteration", 0))
+            except Exception:
+                it = None
+            if it is not None:
+                send(["resumed", ctype, int(run), it, str(w.address)])
     return tune_run(settings, ctype, run, out, progress)
 
 
@@ -202,7 +213,13 @@ def tune_pending(settings: dict, pending: list, progress=None, client=None) -> d
             def on_event(event):
                 msg = event[1] if isinstance(event, (tuple, list)) and len(event) == 2 else event
                 with lock:
-                    progress.update(*msg)
+                    if msg and msg[0] == "resumed":
+                        if not quiet:
+                            sys.stderr.write(f"fo-tune: {msg[1]} run {msg[2]} resumed from its "
+                                             f"checkpoint (iteration {msg[3]}) on {msg[4]}\n")
+                            sys.stderr.flush()
+                    else:
+                        progress.update(*msg)
             client.subscribe_topic(topic, on_event)
         per_host = _per_host(client)
         # longest runs first (as the local pool) so the workers finish together
@@ -220,7 +237,7 @@ def tune_pending(settings: dict, pending: list, progress=None, client=None) -> d
                              f"machines)\n")
             sys.stderr.flush()
         try:
-            for fu in as_completed(list(futs)):
+            for fu in as_completed(list(futs), loop=client.loop):
                 c, r = futs[fu]
                 try:
                     rec = fu.result()
