@@ -192,3 +192,15 @@ def test_cluster_address_is_not_part_of_the_run_key():
     assert cli.run_settings(a) == cli.run_settings(b)
     assert cluster._address("h") == "tcp://h:8786"
     assert cluster._address("tcp://h:1") == "tcp://h:1"
+
+
+def test_reproduce_passes_cluster_to_the_tuning(monkeypatch, tmp_path):
+    from fo_tuner import reproduce
+    seen = []
+    monkeypatch.setattr(cli, "main", lambda argv: seen.append(list(argv)) or 0)
+    args = reproduce.build_parser().parse_args(["--out", str(tmp_path), "--cluster", "tcp://h:1"])
+    reproduce.step_tune(args)
+    assert seen and seen[0][seen[0].index("--cluster") + 1] == "tcp://h:1"
+    seen.clear()
+    reproduce.step_tune(reproduce.build_parser().parse_args(["--out", str(tmp_path)]))
+    assert "--cluster" not in seen[0]

@@ -59,6 +59,8 @@ def build_parser():
     p.add_argument('--duration', type=float, default=None,
                    help='episode length in s (default: the trajectories\' own, 12 s)')
     p.add_argument('--jobs', type=int, default=2, help='tuning processes (2)')
+    p.add_argument('--cluster', default=None, metavar='ADDRESS',
+                   help='tune on the Dask scheduler at ADDRESS (fo-tune --cluster; same results)')
     p.add_argument('--steps', default=','.join(STEPS), help='comma list of tune,tests,report')
     p.add_argument('--evaluator', default='graph', choices=('graph', 'engine'),
                    help='run the best-gain test episodes through the ROS 2 graph (default) or the engine')
@@ -88,6 +90,8 @@ def step_tune(args):
             '--no-ros']   # the tests step replays the best gains through the graph itself
     if args.duration is not None:
         argv += ['--duration', str(args.duration)]
+    if getattr(args, 'cluster', None):
+        argv += ['--cluster', args.cluster]
     if args.quiet:
         argv.append('--quiet')
     rc = cli.main(argv)
