@@ -9,6 +9,8 @@ raw subscription), written ``n`` times at 1 kHz log times:
   (what issue #12 measured: 4.1 us/message);
 * ``BagWriter.write_serialized``: the project's writer (on mcap's ``Writer`` since #12: QoS
   metadata, sequence numbers, lock, time-based chunk flush every 0.5 s, metadata.yaml);
+  ``+ 3D scene``: the same with the scene the recorder derives from ``/joint_states``
+  (``/tf`` at 100 Hz, path markers every 0.25 s; cost per joint state);
 * ``BagWriter.write``: the same from an rclpy message (serialisation and exact CDR length
   included).
 
@@ -61,15 +63,27 @@ def bench_mcap_writer(path: Path, data: bytes, n: int):
     return _timed(run)
 
 
-def bench_bag_writer(d: Path, data: bytes, n: int, msg=None):
+def _stamped(data: bytes, n: int):
+    """``n`` copies of a JointState CDR with header.stamp = k ms (1 kHz sim time)."""
+    import struct
+    out = []
+    for k in range(n):
+        b = bytearray(data)
+        struct.pack_into('<iI', b, 4, k // 1000, (k % 1000) * 1_000_000)
+        out.append(bytes(b))
+    return out
+
+
+def bench_bag_writer(d: Path, data: bytes, n: int, msg=None, scene=False):
     from fo_robot_sim.bag import BagWriter
 
     def run():
-        with BagWriter(d, overwrite=True, chunk_size=1 << 20, register_atexit=False) as w:
+        with BagWriter(d, overwrite=True, chunk_size=1 << 20, register_atexit=False,
+                       scene=scene) as w:
             if msg is None:
                 ws = w.write_serialized
                 for k in range(n):
-                    ws('/joint_states', data, k * 1_000_000,
+                    ws('/joint_states', data[k], k * 1_000_000,
                        type_name='sensor_msgs/msg/JointState')
             else:
                 wr = w.write
@@ -87,12 +101,15 @@ def main(argv=None):
     from fo_robot_sim.bag import exact_cdr
     msg = _joint_state()
     data = exact_cdr(msg, serialize_message(msg))
+    stamped = _stamped(data, a.n)
     tmp = Path(tempfile.mkdtemp(prefix='bench_bag_'))
     try:
         rows = [
             ('mcap.writer.Writer (zstd, 1 MiB chunks)',
              lambda: bench_mcap_writer(tmp / 'w.mcap', data, a.n)),
-            ('BagWriter.write_serialized', lambda: bench_bag_writer(tmp / 'b', data, a.n)),
+            ('BagWriter.write_serialized', lambda: bench_bag_writer(tmp / 'b', stamped, a.n)),
+            ('  + 3D scene (/tf 100 Hz, markers 4 Hz)',
+             lambda: bench_bag_writer(tmp / 's', stamped, a.n, scene=True)),
             ('BagWriter.write (rclpy msg)',
              lambda: bench_bag_writer(tmp / 'c', data, a.n, msg=msg)),
         ]

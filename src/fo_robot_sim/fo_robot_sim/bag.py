@@ -666,6 +666,11 @@ class _Scene:
                  point_period_ns: int = 20_000_000, marker_period_ns: int = 250_000_000,
                  window_s: float = 15.0):
         from fo_robot_sim.model import Arm
+        from fo_robot_sim.nodes.common import decode_joint_state, decode_stamp
+        from fo_robot_sim.kinematics import fk
+        from fo_robot_sim import tf as T
+        self._decode_js, self._decode_stamp, self._fk, self._tf = \
+            decode_joint_state, decode_stamp, fk, T
         self.arm = arm if arm is not None else Arm.rx60()
         self.auto = auto
         self.tf_period = int(tf_period_ns)
@@ -711,10 +716,13 @@ class _Scene:
     def on_message(self, topic: str, data: bytes, log_time: int) -> Optional[list]:
         """(topic, type, cdr, log_time, qos) to write after ``data`` on ``topic``; None: this
         bag gets no scene (``'auto'`` and not the project's arm)."""
-        from fo_robot_sim.nodes.common import decode_joint_state
-        from fo_robot_sim import tf as T
-        from fo_robot_sim.kinematics import fk
-        stamp, _, pos, _, _ = decode_joint_state(data)
+        T, fk = self._tf, self._fk
+        if self.started:                  # most joint states produce nothing: stamp only
+            stamp = self._decode_stamp(data)
+            if stamp < self.next_point[topic] and (topic != '/joint_states' or (
+                    stamp < self.next_tf and stamp < self.next_marker)):
+                return []
+        stamp, _, pos, _, _ = self._decode_js(data)
         out: list = []
         if topic == '/joint_states' and not self.started:
             from rclpy.serialization import deserialize_message
@@ -768,8 +776,22 @@ class _Scene:
         m.pose.orientation.w = 1.0
         m.scale.x = 0.004
         m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for _, p in path]
-        return exact_cdr(m, serialize_message(m))
+        # one sentinel point through rclpy, then the real points spliced in as float64 bytes:
+        # no field after ``points`` needs 8-byte alignment, and 24 (N - 1) bytes keep it anyway
+        sentinel = (-1.2345678901234567e300, 2.0e-300, 3.0e299)
+        m.points = [Point(x=sentinel[0], y=sentinel[1], z=sentinel[2])]
+        one = exact_cdr(m, serialize_message(m))
+        i = one.find(struct.pack('<3d', *sentinel))
+        if i < 0 or one[1] != 1:         # not little-endian CDR as expected: the slow way
+            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for _, p in path]
+            return exact_cdr(m, serialize_message(m))
+        # the count (1) is just before the first point, or before 4 bytes of padding
+        count_at = i - 4 if one[i - 4:i] == struct.pack('<I', 1) else i - 8
+        assert one[count_at:count_at + 4] == struct.pack('<I', 1)
+        import numpy as np
+        pts = np.asarray([p for _, p in path], dtype='<f8').reshape(-1, 3)
+        return (one[:count_at] + struct.pack('<I', len(pts)) + one[count_at + 4:i]
+                + pts.tobytes() + one[i + 24:])
 
 
 # --------------------------------------------------------------------------------------------
