@@ -1,0 +1,696 @@
+"""``/fo_foxglove``: live view of the running graph in Foxglove (``fo-bringup --foxglove [PORT]``).
+
+A Foxglove WebSocket server (the ``foxglove-sdk`` package, the Foxglove-maintained SDK; it speaks
+the same ws-protocol as the C++ ``foxglove_bridge``, which is not on PyPI: subprotocol
+``foxglove.sdk.v1``, the former ``foxglove.websocket.v1`` renamed) in its own process, off the
+lockstep loop's critical path. Open Foxglove -> *Open connection* -> *Foxglove WebSocket* ->
+``ws://localhost:8765``; the shipped layout (``foxglove/fo_ros_layout.json``) works unchanged.
+
+Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncoding: ros2msg``,
+``schemaName`` ``pkg/msg/Type``, the complete concatenated definition of
+:func:`fo_robot_sim.bag.message_definition`), payloads the DDS bytes as received:
+
+* sampled (``rate_hz``, 100 Hz wall clock, latest sample): ``/joint_states``,
+  ``/fo_reference/joint_reference``, ``/effort_controller/commands`` (torque),
+  ``/fo_controller/tracking_error``, ``/fo_disturbance/torque``;
+* every message: ``/fo_sim/status``, ``/fo_controller/parameter_changes``;
+* the 3D scene, as in the bags (:class:`fo_robot_sim.bag._Scene`: ``/tf`` from the model's D-H
+  chain at the sampled ``q``, ``/tf_static``, ``/robot_description`` = ``Arm.urdf()``,
+  ``/fo_scene/wrist_path`` and ``/fo_scene/reference_path`` line strips). ``/robot_description``
+  and ``/tf_static`` are sent at start and again whenever a client subscribes (the
+  transient-local behaviour a ROS user expects).
+
+Message log times and the server time (``time`` capability) are sim time (the latest joint
+state's stamp), as foxglove_bridge does with ``use_sim_time``.
+
+Decimation, and why the graph never waits for this node
+-------------------------------------------------------
+A browser draws at most ~60 frames/s, and every reader of a per-step topic costs its publisher
+~0.1-0.3 ms per message here (simulator module doc). So the 1 kHz topics are read through
+*samplers*: best-effort, keep-last-1 subscriptions that are not in the executor's wait set (no
+callback per message); a ``rate_hz`` timer takes the latest sample of each (older ones are
+overwritten inside DDS) and logs it if its stamp is new. Best effort: the publishers never
+retransmit to, or wait for, this reader. Messages leave through the SDK, whose per-client queue
+(``message_backlog``, 256) drops the oldest data message when a client does not read; the server
+runs on the SDK's own threads. A stalled or vanished client therefore costs nothing upstream.
+
+Parameters (Foxglove's Parameters panel; capability ``parameters``)
+-------------------------------------------------------------------
+The parameters of the nodes in ``parameter_nodes`` (default ``['/fo_controller']``) under
+foxglove_bridge's names ``/fo_controller.controller_type``, ``/fo_controller.PID.Kp``, ...
+(a bare name means the first node). ``getParameters`` reads them through the node's own
+``get_parameters`` / ``list_parameters`` services; ``setParameters`` calls its
+``set_parameters`` (rcl_interfaces/srv/SetParameters), so the same validation as ``ros2 param
+set`` applies. A refusal comes back as a ``status`` message (level error, the node's reason)
+and the panel gets the unchanged value. Changes from elsewhere (``ros2 param set``, the tuner)
+reach subscribed clients through ``/parameter_events``.
+
+Node parameters: ``port`` (8765; 0: any free port, printed), ``host`` (127.0.0.1), ``rate_hz``
+(100.0), ``message_backlog`` (256), ``parameter_nodes``, ``scene`` (true), ``call_timeout``
+(2.0 s).
+
+:class:`WsClient` is a minimal client of the protocol (standard library only), used by the
+tests and ``benchmarks/bench_graph.py --foxglove``.
+"""
+from __future__ import annotations
+
+import base64
+import functools
+import hashlib
+import json
+import os
+import socket
+import struct
+import threading
+import time
+from typing import Dict, List, Optional, Tuple
+
+__all__ = ['FoxgloveLive', 'main', 'WsClient', 'SAMPLED_TOPICS', 'EVENT_TOPICS', 'split_name',
+           'native_from_ros', 'ros_from_native', 'SUBPROTOCOLS']
+
+#: The subprotocols a client offers: the SDK (and foxglove_bridge >= 3) accept only the first, the
+#: same ws-protocol as the older ``foxglove.websocket.v1`` under a new name.
+SUBPROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
+
+#: 1 kHz topics, sampled at ``rate_hz``: topic -> (type, stamped)
+SAMPLED_TOPICS = {
+    '/joint_states': ('sensor_msgs/msg/JointState', True),
+    '/fo_reference/joint_reference': ('sensor_msgs/msg/JointState', True),
+    '/effort_controller/commands': ('std_msgs/msg/Float64MultiArray', False),
+    '/fo_controller/tracking_error': ('std_msgs/msg/Float64MultiArray', False),
+    '/fo_disturbance/torque': ('sensor_msgs/msg/JointState', True),
+}
+#: low-rate topics, every message: topic -> (type, latched)
+EVENT_TOPICS = {
+    '/fo_sim/status': ('std_msgs/msg/String', True),
+    '/fo_controller/parameter_changes': ('std_msgs/msg/String', False),
+}
+
+# rcl_interfaces/msg/ParameterType
+_NOT_SET, _BOOL, _INT, _DOUBLE, _STRING, _BYTES, _BOOLS, _INTS, _DOUBLES, _STRINGS = range(10)
+_FIELD = {_BOOL: 'bool_value', _INT: 'integer_value', _DOUBLE: 'double_value',
+          _STRING: 'string_value', _BYTES: 'byte_array_value', _BOOLS: 'bool_array_value',
+          _INTS: 'integer_array_value', _DOUBLES: 'double_array_value',
+          _STRINGS: 'string_array_value'}
+
+
+# ------------------------------------------------------------------------------------------
+# parameter conversion (plain Python: rcl_interfaces ParameterValue <-> native values)
+def split_name(full: str, nodes: List[str]) -> Tuple[str, str]:
+    """``'/fo_controller.PID.Kp'`` -> ``('/fo_controller', 'PID.Kp')``; a bare name belongs to
+    ``nodes[0]``. Raises KeyError for another node."""
+    for n in nodes:
+        if full.startswith(n + '.'):
+            return n, full[len(n) + 1:]
+    if not full.startswith('/'):
+        return nodes[0], full
+    raise KeyError(f'{full!r} is not a parameter of {", ".join(nodes)}')
+
+
+def native_from_ros(value) -> Tuple[object, int]:
+    """(native value, ROS type) of an rcl_interfaces ParameterValue (None if not set)."""
+    t = int(value.type)
+    if t not in _FIELD:
+        return None, t
+    v = getattr(value, _FIELD[t])
+    if t == _BYTES:
+        return bytes(b if isinstance(b, int) else ord(b) for b in v), t
+    if t in (_BOOLS, _INTS, _DOUBLES, _STRINGS):
+        conv = {_BOOLS: bool, _INTS: int, _DOUBLES: float, _STRINGS: str}[t]
+        return [conv(x) for x in v], t
+    return {_BOOL: bool, _INT: int, _DOUBLE: float, _STRING: str}[t](v), t
+
+
+def ros_from_native(value, want: int = _NOT_SET) -> Tuple[int, str, object]:
+    """(ROS type, ParameterValue field, value) for a native value; ``want`` (the parameter's
+    current type) turns whole numbers into doubles where the parameter is a double (Foxglove
+    sends 350.0 as 350). Raises ValueError for what ROS cannot hold."""
+    def kind(x):
+        if isinstance(x, bool):
+            return _BOOL
+        if isinstance(x, int):
+            return _INT
+        if isinstance(x, float):
+            return _DOUBLE
+        if isinstance(x, str):
+            return _STRING
+        raise ValueError(f'unsupported parameter value {x!r}')
+    if isinstance(value, (bytes, bytearray)):
+        return _BYTES, _FIELD[_BYTES], bytes(value)
+    if isinstance(value, (list, tuple)):
+        kinds = {kind(x) for x in value}
+        if want == _DOUBLES or kinds == {_INT, _DOUBLE} or kinds == {_DOUBLE} or \
+                (not value and want in (_NOT_SET, _DOUBLES)):
+            if _BOOL in kinds or _STRING in kinds:
+                raise ValueError(f'mixed array {value!r}')
+            return _DOUBLES, _FIELD[_DOUBLES], [float(x) for x in value]
+        if not value:
+            want = want if want in (_BOOLS, _INTS, _STRINGS) else _DOUBLES
+            return want, _FIELD[want], []
+        if len(kinds) != 1:
+            raise ValueError(f'mixed array {value!r}')
+        t = {_BOOL: _BOOLS, _INT: _INTS, _STRING: _STRINGS}[kinds.pop()]
+        return t, _FIELD[t], list(value)
+    k = kind(value)
+    if k == _INT and want == _DOUBLE:
+        k, value = _DOUBLE, float(value)
+    return k, _FIELD[k], value
+
+
+# ------------------------------------------------------------------------------------------
+# a minimal ws-protocol client (standard library), for tests and benchmarks
+class WsClient:
+    """Foxglove WebSocket protocol client: RFC 6455 framing over a plain socket.
+
+    State kept from what :meth:`pump` receives: ``server_info``, ``channels`` {id: channel},
+    ``messages`` [(channel id, log time, payload)] (unless ``keep=False``), ``counts`` {channel
+    id: n}, ``status`` [status ops], ``param_values`` [parameterValues ops], ``time`` (ns)."""
+
+    def __init__(self, host: str = '127.0.0.1', port: int = 8765, timeout: float = 10.0,
+                 keep: bool = True, recv_buffer: Optional[int] = None):
+        self.sock = socket.create_connection((host, port), timeout)
+        if recv_buffer:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(recv_buffer))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f'GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n'
+                           f'Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n'
+                           f'Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {", ".join(SUBPROTOCOLS)}'
+                           '\r\n\r\n').encode())
+        buf = b''
+        while b'\r\n\r\n' not in buf:
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                raise ConnectionError('server closed during the handshake')
+            buf += chunk
+        head, self._buf = buf.split(b'\r\n\r\n', 1)
+        lines = head.decode('latin-1').split('\r\n')
+        if ' 101 ' not in lines[0] + ' ':
+            raise ConnectionError(f'handshake refused: {lines[0]}')
+        hdr = {k.strip().lower(): v.strip() for k, v in (ln.split(':', 1) for ln in lines[1:] if ':' in ln)}
+        want = base64.b64encode(hashlib.sha1((key + '258EAFA5-E914-47DA-95CA-C5AB0DC85B11')
+                                             .encode()).digest()).decode()
+        if hdr.get('sec-websocket-accept') != want:
+            raise ConnectionError('bad Sec-WebSocket-Accept')
+        self.protocol = hdr.get('sec-websocket-protocol')
+        self.keep = keep
+        self.server_info: Optional[dict] = None
+        self.channels: Dict[int, dict] = {}
+        self.subs: Dict[int, int] = {}            # subscription id -> channel id
+        self.messages: List[Tuple[int, int, bytes]] = []
+        self.counts: Dict[int, int] = {}
+        self.status: List[dict] = []
+        self.param_values: List[dict] = []
+        self.time: Optional[int] = None
+        self._next_sub = 1
+        self.closed = False
+
+    # -- framing ---------------------------------------------------------------------------
+    def _send_frame(self, opcode: int, payload: bytes) -> None:
+        n = len(payload)
+        head = bytes([0x80 | opcode])
+        if n < 126:
+            head += bytes([0x80 | n])
+        elif n < 65536:
+            head += bytes([0x80 | 126]) + struct.pack('>H', n)
+        else:
+            head += bytes([0x80 | 127]) + struct.pack('>Q', n)
+        mask = os.urandom(4)
+        m = (mask * (n // 4 + 1))[:n]
+        body = (int.from_bytes(payload, 'little') ^ int.from_bytes(m, 'little')).to_bytes(n, 'little') if n else b''
+        self.sock.sendall(head + mask + body)
+
+    def _read(self, n: int) -> bytes:
+        while len(self._buf) < n:
+            chunk = self.sock.recv(max(65536, n - len(self._buf)))
+            if not chunk:
+                raise ConnectionError('server closed the connection')
+            self._buf += chunk
+        out, self._buf = self._buf[:n], self._buf[n:]
+        return out
+
+    def recv(self, timeout: Optional[float] = None):
+        """One message: ``('text', dict)`` or ``('binary', bytes)``; None on timeout."""
+        self.sock.settimeout(timeout)
+        data, first_op = b'', None
+        try:
+            while True:
+                b0, b1 = self._read(2)
+                op, fin, n = b0 & 0x0F, b0 & 0x80, b1 & 0x7F
+                if n == 126:
+                    (n,) = struct.unpack('>H', self._read(2))
+                elif n == 127:
+                    (n,) = struct.unpack('>Q', self._read(8))
+                mask = self._read(4) if b1 & 0x80 else None
+                payload = self._read(n)
+                if mask:
+                    payload = bytes(c ^ mask[i % 4] for i, c in enumerate(payload))
+                if op == 0x9:                       # ping
+                    self._send_frame(0xA, payload)
+                    continue
+                if op == 0xA:
+                    continue
+                if op == 0x8:
+                    self.closed = True
+                    raise ConnectionError('server sent close')
+                if op != 0:
+                    first_op = op
+                data += payload
+                if fin:
+                    break
+        except socket.timeout:
+            return None
+        if first_op == 0x1:
+            return 'text', json.loads(data.decode('utf-8'))
+        return 'binary', data
+
+    def send(self, obj: dict) -> None:
+        self._send_frame(0x1, json.dumps(obj).encode('utf-8'))
+
+    # -- protocol --------------------------------------------------------------------------
+    def pump(self, timeout: Optional[float] = 0.1):
+        """Receive one message and record it (see the class doc); returns it (None: timeout)."""
+        m = self.recv(timeout)
+        if m is None:
+            return None
+        kind, body = m
+        if kind == 'text':
+            op = body.get('op')
+            if op == 'serverInfo':
+                self.server_info = body
+            elif op == 'advertise':
+                for ch in body.get('channels', []):
+                    self.channels[int(ch['id'])] = ch
+            elif op == 'unadvertise':
+                for cid in body.get('channelIds', []):
+                    self.channels.pop(int(cid), None)
+            elif op == 'status':
+                self.status.append(body)
+            elif op == 'parameterValues':
+                self.param_values.append(body)
+        elif body[:1] == b'\x01':                    # message data
+            sid, t = struct.unpack_from('<IQ', body, 1)
+            cid = self.subs.get(sid, -1)
+            self.counts[cid] = self.counts.get(cid, 0) + 1
+            if self.keep:
+                self.messages.append((cid, t, body[13:]))
+        elif body[:1] == b'\x02':                    # time
+            (self.time,) = struct.unpack_from('<Q', body, 1)
+        return m
+
+    def pump_until(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while not pred():
+            left = end - time.monotonic()
+            if left <= 0:
+                return bool(pred())
+            self.pump(min(left, 0.2))
+        return True
+
+    def channel_id(self, topic: str) -> Optional[int]:
+        for cid, ch in self.channels.items():
+            if ch['topic'] == topic:
+                return cid
+        return None
+
+    def subscribe(self, channel_ids) -> None:
+        subs = []
+        for cid in channel_ids:
+            self.subs[self._next_sub] = int(cid)
+            subs.append({'id': self._next_sub, 'channelId': int(cid)})
+            self._next_sub += 1
+        self.send({'op': 'subscribe', 'subscriptions': subs})
+
+    def request(self, op: str, timeout: float = 10.0, **fields) -> Optional[dict]:
+        """getParameters / setParameters with an id; waits for the answering parameterValues."""
+        rid = f'{op}-{time.monotonic_ns()}'
+        self.send(dict(op=op, id=rid, **fields))
+        found = []
+
+        def done():
+            found[:] = [p for p in self.param_values if p.get('id') == rid]
+            return bool(found)
+        self.pump_until(done, timeout)
+        return found[0] if found else None
+
+    def close(self) -> None:
+        try:
+            self._send_frame(0x8, struct.pack('>H', 1000))
+        except OSError:
+            pass
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+
+# ------------------------------------------------------------------------------------------
+# the node (rclpy from here on, imported lazily so that the helpers above stay plain Python)
+@functools.lru_cache(maxsize=None)
+def _node_class():
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    QOS_SAMPLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.BEST_EFFORT,
+                            durability=DurabilityPolicy.VOLATILE)
+
+    class FoxgloveLive(Node):
+        """``/fo_foxglove`` (module doc)."""
+
+        def __init__(self, **kw):
+            super().__init__('fo_foxglove', **kw)
+            import foxglove
+            from foxglove.websocket import Capability
+            from .common import QOS_LATCHED, QOS_EVENTS, decode_stamp
+            self._decode_stamp = decode_stamp
+            self.declare_parameter('port', 8765)
+            self.declare_parameter('host', '127.0.0.1')
+            self.declare_parameter('rate_hz', 100.0)
+            self.declare_parameter('message_backlog', 256)
+            self.declare_parameter('parameter_nodes', ['/fo_controller'])
+            self.declare_parameter('scene', True)
+            self.declare_parameter('call_timeout', 2.0)
+            gp = lambda n: self.get_parameter(n).value  # noqa: E731
+            self.rate_hz = float(gp('rate_hz'))
+            if not self.rate_hz > 0:
+                raise ValueError(f'rate_hz must be > 0, got {self.rate_hz}')
+            self.call_timeout = float(gp('call_timeout'))
+            self.param_nodes = [n if n.startswith('/') else '/' + n for n in gp('parameter_nodes')]
+            self._lock = threading.Lock()
+            self._resend = False                     # a client subscribed: re-send latched
+            self._status_q: List[Tuple[str, object]] = []
+            self._latched: Dict[str, Tuple[bytes, int]] = {}
+            self._types: Dict[str, int] = {}         # full parameter name -> ROS type
+            self.last_stamp = -1
+            self.stats = {'ticks': 0, 'logged': 0}
+            self.channels: Dict[str, object] = {}
+            for topic, (typ, _) in list(SAMPLED_TOPICS.items()) + list(EVENT_TOPICS.items()):
+                self._channel(topic, typ)
+            self.scene = None
+            if bool(gp('scene')):
+                self._scene_setup()
+            # samplers: subscriptions outside the executor's wait set (module doc)
+            from fo_robot_sim.bag import message_class as get_message
+            self.samplers = {}
+            for topic, (typ, stamped) in SAMPLED_TOPICS.items():
+                sub = self.create_subscription(get_message(typ), topic, lambda _d: None,
+                                               QOS_SAMPLE, raw=True)
+                self._subscriptions.remove(sub)
+                self.samplers[topic] = (sub, stamped)
+            for topic, (typ, latched) in EVENT_TOPICS.items():
+                self.create_subscription(get_message(typ), topic, self._event_cb(topic, latched),
+                                         QOS_LATCHED if latched else QOS_EVENTS, raw=True)
+            self._param_setup()
+            listener = _Listener(self)
+            self.server = foxglove.start_server(
+                name='fo-ros', host=str(gp('host')), port=int(gp('port')),
+                capabilities=[Capability.Parameters, Capability.Time], server_listener=listener,
+                message_backlog_size=int(gp('message_backlog')))
+            self.port = self.server.port
+            self.create_timer(1.0 / self.rate_hz, self._tick)
+            self.get_logger().info(
+                f'Foxglove WebSocket server on ws://{gp("host")}:{self.port} '
+                f'({self.rate_hz:g} Hz sampling, parameters of {", ".join(self.param_nodes)})')
+
+        # -- channels ---------------------------------------------------------------------
+        def _channel(self, topic, typ):
+            ch = self.channels.get(topic)
+            if ch is not None:
+                return ch
+            import foxglove
+            from fo_robot_sim.bag import message_definition
+            try:
+                schema = foxglove.Schema(name=typ, encoding='ros2msg',
+                                         data=message_definition(typ).encode('utf-8'))
+            except Exception as exc:
+                self.get_logger().warning(f'{topic}: no schema for {typ} ({exc}); not streamed')
+                self.channels[topic] = None
+                return None
+            ch = foxglove.Channel(topic, schema=schema, message_encoding='cdr')
+            self.channels[topic] = ch
+            return ch
+
+        def _log(self, topic, data, t, latched=False):
+            ch = self.channels.get(topic)
+            if ch is None:
+                return
+            if latched:
+                self._latched[topic] = (bytes(data), t)
+            ch.log(bytes(data), log_time=max(int(t), 0))
+            self.stats['logged'] += 1
+
+        def _scene_setup(self):
+            try:
+                from fo_robot_sim.bag import _Scene
+                from fo_robot_sim.model import Arm
+                from fo_robot_sim import tf as T
+                from rclpy.serialization import serialize_message
+                from std_msgs.msg import String
+                from fo_robot_sim.bag import exact_cdr
+            except Exception as exc:          # the 3D scene is optional
+                self.get_logger().warning(f'no 3D scene ({exc})')
+                return
+            self._Scene, self.arm = _Scene, Arm.rx60()
+            self.scene = _Scene(arm=self.arm)
+            self._scene_types = {_Scene.TOPIC_TF: T.TF_MESSAGE_TYPE,
+                                 _Scene.TOPIC_TF_STATIC: T.TF_MESSAGE_TYPE,
+                                 _Scene.TOPIC_URDF: 'std_msgs/msg/String',
+                                 _Scene.TOPIC_PATH: 'visualization_msgs/msg/Marker',
+                                 _Scene.TOPIC_REF_PATH: 'visualization_msgs/msg/Marker'}
+            for topic, typ in self._scene_types.items():
+                self._channel(topic, typ)
+            urdf = String(data=self.arm.urdf())
+            self._log(_Scene.TOPIC_URDF, exact_cdr(urdf, serialize_message(urdf)), 0, latched=True)
+            self._log(_Scene.TOPIC_TF_STATIC, T.tf_message_cdr(0, T.static_transforms(self.arm)), 0,
+                      latched=True)
+
+        def _scene_wanted(self):
+            return any(self.channels.get(t) is not None and self.channels[t].has_sinks()
+                       for t in (self._Scene.TOPIC_TF, self._Scene.TOPIC_PATH,
+                                 self._Scene.TOPIC_REF_PATH))
+
+        def _feed_scene(self, topic, data, t):
+            try:
+                out = self.scene.on_message(topic, data, t)
+            except Exception as exc:
+                self.get_logger().warning(f'3D scene off ({exc})', throttle_duration_sec=10.0)
+                return
+            for stopic, styp, cdr, lt, qos in out or ():
+                self._channel(stopic, styp)
+                self._log(stopic, cdr, lt, latched=stopic in (self._Scene.TOPIC_URDF,
+                                                               self._Scene.TOPIC_TF_STATIC))
+
+        # -- the sampling tick (rate_hz) --------------------------------------------------
+        @staticmethod
+        def _take_latest(sub):
+            last = None
+            with sub.handle:
+                while True:
+                    r = sub.handle.take_message(sub.msg_type, True)
+                    if r is None:
+                        return last
+                    last = r[0]
+
+        def _tick(self):
+            self.stats['ticks'] += 1
+            if self._status_q:
+                from foxglove import StatusLevel
+                with self._lock:
+                    q, self._status_q = self._status_q, []
+                for msg, level in q:
+                    self.server.publish_status(msg, getattr(StatusLevel, level))
+            if self._resend:
+                self._resend = False
+                for topic, (data, t) in list(self._latched.items()):
+                    self.channels[topic].log(data, log_time=max(t, 0))
+            scene = self.scene is not None and self._scene_wanted()
+            for topic, (sub, stamped) in self.samplers.items():
+                data = self._take_latest(sub)
+                if data is None:
+                    continue
+                if stamped:
+                    t = self._decode_stamp(data)
+                    if topic == '/joint_states':
+                        if t < self.last_stamp and self.scene is not None:   # reset: new episode
+                            self.scene = self._Scene(arm=self.arm)
+                        self.last_stamp = t
+                        self.server.broadcast_time(max(t, 0))
+                else:
+                    t = self.last_stamp
+                self._log(topic, data, t)
+                if scene and topic in self._Scene.INPUTS:
+                    self._feed_scene(topic, data, t)
+
+        def _event_cb(self, topic, latched):
+            def cb(data):
+                self._log(topic, data, self.last_stamp, latched=latched)
+            return cb
+
+        # -- parameters -------------------------------------------------------------------
+        def _param_setup(self):
+            from rcl_interfaces.msg import ParameterEvent
+            from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+            self._srv = {n: {'list': self.create_client(ListParameters, f'{n}/list_parameters'),
+                             'get': self.create_client(GetParameters, f'{n}/get_parameters'),
+                             'set': self.create_client(SetParameters, f'{n}/set_parameters')}
+                         for n in self.param_nodes}
+            from .common import QOS_EVENTS
+            self.create_subscription(ParameterEvent, '/parameter_events', self._on_param_event,
+                                     QOS_EVENTS)
+
+        def _call(self, node, kind, request):
+            """Service call from the server's thread while the executor spins the responses in
+            the main thread; None on timeout."""
+            cli = self._srv[node][kind]
+            end = time.monotonic() + self.call_timeout
+            while not cli.service_is_ready():
+                if time.monotonic() > end:
+                    return None
+                time.sleep(0.01)
+            fut = cli.call_async(request)
+            while not fut.done():
+                if time.monotonic() > end:
+                    cli.remove_pending_request(fut)
+                    return None
+                time.sleep(0.002)
+            return fut.result()
+
+        def _fox(self, full, value):
+            import foxglove
+            native, t = native_from_ros(value)
+            self._types[full] = t
+            if native is None:
+                return foxglove.Parameter(full)
+            hint = {_DOUBLE: foxglove.ParameterType.Float64,
+                    _DOUBLES: foxglove.ParameterType.Float64Array,
+                    _BYTES: foxglove.ParameterType.ByteArray}.get(t)
+            return foxglove.Parameter(full, value=native, type=hint)
+
+        def get_parameters(self, names) -> list:
+            from rcl_interfaces.srv import GetParameters, ListParameters
+            want: Dict[str, List[str]] = {}
+            if not names:
+                for n in self.param_nodes:
+                    r = self._call(n, 'list', ListParameters.Request())
+                    if r is not None:
+                        want[n] = list(r.result.names)
+            else:
+                for full in names:
+                    try:
+                        n, p = split_name(full, self.param_nodes)
+                    except KeyError:
+                        continue
+                    want.setdefault(n, []).append(p)
+            out = []
+            for n, ps in want.items():
+                r = self._call(n, 'get', GetParameters.Request(names=ps))
+                if r is None:
+                    continue
+                for p, v in zip(ps, r.values):
+                    out.append(self._fox(f'{n}.{p}', v))
+            return out
+
+        def set_parameters(self, params) -> list:
+            from rcl_interfaces.msg import Parameter, ParameterValue
+            from rcl_interfaces.srv import SetParameters
+            by_node: Dict[str, list] = {}
+            names = []
+            for fp in params:
+                try:
+                    n, p = split_name(fp.name, self.param_nodes)
+                    full = f'{n}.{p}'
+                    if full not in self._types:
+                        self.get_parameters([full])
+                    t, field, v = ros_from_native(fp.get_value(), self._types.get(full, _NOT_SET))
+                except (KeyError, ValueError) as exc:
+                    self._status(f'{fp.name}: refused: {exc}')
+                    continue
+                pv = ParameterValue(type=t)
+                setattr(pv, field, v)
+                by_node.setdefault(n, []).append(Parameter(name=p, value=pv))
+                names.append(full)
+            for n, ps in by_node.items():
+                r = self._call(n, 'set', SetParameters.Request(parameters=ps))
+                if r is None:
+                    self._status(f'{n}: set_parameters did not answer within '
+                                 f'{self.call_timeout:g} s')
+                    continue
+                for p, res in zip(ps, r.results):
+                    if not res.successful:
+                        self._status(f'{n}.{p.name}: refused by {n}: {res.reason}')
+                        self.get_logger().warning(f'{n}.{p.name} refused: {res.reason}')
+            return self.get_parameters(names) if names else []
+
+        def _status(self, msg, level='Error'):
+            with self._lock:
+                self._status_q.append((msg, level))
+
+        def _on_param_event(self, ev):
+            if ev.node not in self.param_nodes:
+                return
+            ps = [self._fox(f'{ev.node}.{p.name}', p.value)
+                  for p in list(ev.new_parameters) + list(ev.changed_parameters)]
+            if ps:
+                self.server.publish_parameter_values(ps)
+
+        def destroy_node(self):
+            try:
+                self.server.stop()
+            except Exception:
+                pass
+            for sub, _ in self.samplers.values():
+                try:
+                    sub.destroy()
+                except Exception:
+                    pass
+            return super().destroy_node()
+
+    class _Listener:
+        """foxglove.websocket.ServerListener: called on the SDK's threads."""
+
+        def __init__(self, owner):
+            self.owner = owner
+
+        def on_subscribe(self, client, channel):
+            self.owner._resend = True
+
+        def on_unsubscribe(self, client, channel):
+            return None
+
+        def on_get_parameters(self, client, param_names, request_id=None):
+            try:
+                return self.owner.get_parameters(list(param_names))
+            except Exception as exc:
+                self.owner._status(f'getParameters failed: {exc}')
+                return []
+
+        def on_set_parameters(self, client, parameters, request_id=None):
+            try:
+                return self.owner.set_parameters(list(parameters))
+            except Exception as exc:
+                self.owner._status(f'setParameters failed: {exc}')
+                return []
+
+        def on_parameters_subscribe(self, param_names):
+            return None
+
+        def on_parameters_unsubscribe(self, param_names):
+            return None
+
+    return FoxgloveLive
+
+
+def __getattr__(name):
+    if name == 'FoxgloveLive':
+        return _node_class()
+    raise AttributeError(name)
+
+
+def main(args=None) -> int:
+    from .common import run_node
+    cls = _node_class()
+    return run_node(cls, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
