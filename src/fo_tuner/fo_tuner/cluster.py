@@ -95,6 +95,26 @@ def task_key(settings: dict, ctype: str, run: int, out) -> str:
     return f"fo-tune-{ctype}-run{int(run)}-{h}"
 
 
+_SOURCE_DIGEST = None
+
+
+def source_digest() -> str:
+    """SHA-256 (16 hex digits) of the fo-ros Python sources as this process first saw them (a
+    worker started before an update keeps running the old code: restart the workers)."""
+    global _SOURCE_DIGEST
+    if _SOURCE_DIGEST is None:
+        import importlib.util
+        h = hashlib.sha256()
+        for pkg in ("fo_tuner", "fo_controllers", "fo_robot_sim"):
+            spec = importlib.util.find_spec(pkg)
+            for d in (spec.submodule_search_locations or []) if spec else []:
+                for f in sorted(Path(d).rglob("*.py")):
+                    h.update(f"{pkg}/{f.relative_to(d)}".encode())
+                    h.update(f.read_bytes())
+        _SOURCE_DIGEST = h.hexdigest()[:16]
+    return _SOURCE_DIGEST
+
+
 def worker_versions() -> dict:
     """Runs on each worker (``Client.run``): what a bit-identical result needs to be alike."""
     import platform
@@ -109,6 +129,7 @@ def worker_versions() -> dict:
         except Exception:
             v[pkg] = None
     v["machine"] = platform.machine()
+    v["source"] = source_digest()
     return v
 
 
@@ -182,9 +203,10 @@ def _check_workers(client, quiet=False) -> None:
     for addr, v in theirs.items():
         diff = {k: (v.get(k), mine.get(k)) for k in mine if v.get(k) != mine.get(k)}
         if diff and not quiet:
-            sys.stderr.write(f"fo-tune: worker {addr} differs from this machine "
-                             f"({', '.join(f'{k} {a} vs {b}' for k, (a, b) in diff.items())}): "
-                             f"its results may differ in the last bits\n")
+            what = ", ".join(f"{k} {a} vs {b}" for k, (a, b) in diff.items())
+            hint = " (restart the workers started before an update)" if "source" in diff else ""
+            sys.stderr.write(f"fo-tune: worker {addr} differs from this machine ({what}): its "
+                             f"results may differ in the last bits{hint}\n")
     if not theirs and not quiet:
         sys.stderr.write("fo-tune: the scheduler has no worker yet; the runs wait for one\n")
 
