@@ -200,3 +200,30 @@ def test_scene_auto_only_for_the_projects_arm(tmp_path):
     with pytest.raises(ValueError):
         bag.BagWriter(tmp_path / 'bad', scene='yes')
     assert yaml.safe_load((d / 'metadata.yaml').read_text())
+
+
+def test_scene_leaves_recorded_topics_alone(tmp_path):
+    """A topic the recording carries itself (e.g. a node publishing /tf) is not also derived."""
+    from std_msgs.msg import String
+    d = tmp_path / 'own'
+    with bag.BagWriter(d) as w:
+        w.write('/robot_description', String(data='<robot name="other"/>'), 0)
+        _write_states(w, 30)
+        w.write_serialized('/tf', tf.tf_message_cdr(0, tf.static_transforms(Arm.rx60())),
+                           40 * NS, type_name='tf2_msgs/msg/TFMessage')
+        _write_states(w, 30, start=40)
+    got = {}
+    for topic, m, _ in bag.read_bag(d, ['/robot_description', '/tf']):
+        got.setdefault(topic, []).append(m)
+    assert [m.data for m in got['/robot_description']] == ['<robot name="other"/>']
+    # /tf: derived until the recording brought its own, then only the recorded one
+    assert len(got['/tf']) == 3 + 1 + 0
+
+
+def _write_states(w, n, start=0):
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+    for k in range(start, start + n):
+        m = JointState(name=['joint_1', 'joint_2', 'joint_3'], position=[0.0, 0.1, 0.2])
+        m.header.stamp = Time(sec=0, nanosec=k * NS)
+        w.write('/joint_states', m, k * NS)

@@ -682,6 +682,8 @@ class _Scene:
         self.next_marker = 0
         self.next_point = {t: 0 for t in self.INPUTS}
         self.paths: Dict[str, Any] = {t: [] for t in self.INPUTS}    # [(stamp, xyz)]
+        self.owned: set = set()        # topics this scene writes
+        self.blocked: set = set()      # topics the recording carries itself: not written here
 
     @classmethod
     def make(cls, scene: Any) -> Optional['_Scene']:
@@ -986,6 +988,10 @@ class BagWriter:
             if self._closed:          # closed while we waited for the lock
                 self.dropped_after_close += 1
                 return
+            if self._scene is not None and topic in self._scene.owned:
+                # the recording has this topic itself (e.g. a node publishes /tf): it wins
+                self._scene.owned.discard(topic)
+                self._scene.blocked.add(topic)
             self._write_locked(topic, data, log_time, pub_time, type_name)
             if self._scene is not None and topic in _Scene.INPUTS:
                 self._scene_input(topic, data, log_time)
@@ -1022,7 +1028,15 @@ class BagWriter:
         if out is None:           # 'auto' and not the project's arm: no scene
             self._scene = None
             return
+        scene = self._scene
         for t2, type2, data2, lt2, qos2 in out:
+            if t2 in scene.blocked:
+                continue
+            if t2 not in scene.owned:
+                if t2 in self._file.topics:       # recorded from the graph already
+                    scene.blocked.add(t2)
+                    continue
+                scene.owned.add(t2)
             self._write_locked(t2, data2, lt2, lt2, type2, qos2)
 
     def _flush_locked(self, now: Optional[float] = None) -> None:
