@@ -4,6 +4,8 @@
     python benchmarks/bench_engine.py                 # engine and solve_ivp, all four types
     python benchmarks/bench_engine.py --protocol      # + wall time of the full default protocol
                                                       #   (fo-tune defaults, via the CLI code)
+    python benchmarks/bench_engine.py --robust-protocol --protocol-only   # fo-tune --robust
+    python benchmarks/bench_engine.py --protocol --protocol-only --no-prune   # without pruning
 
 Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
@@ -104,13 +106,17 @@ def _ivp_rate(ctype, seconds, gains):
     return 1.0 / full, itae, eng
 
 
-def _protocol(jobs):
+def _protocol(jobs, extra=()):
+    """Wall time of ``fo-tune --no-ros`` (defaults + ``extra``) and its episode / pruned counts."""
+    import json
     from fo_tuner import cli
     with tempfile.TemporaryDirectory() as d:
+        out = os.path.join(d, "res")
         t0 = time.perf_counter()
-        rc = cli.main(["--out", os.path.join(d, "res"), "--jobs", str(jobs), "--quiet", "--no-ros"])
+        rc = cli.main(["--out", out, "--jobs", str(jobs), "--quiet", "--no-ros", *extra])
         wall = time.perf_counter() - t0
-    return rc, wall
+        doc = json.load(open(os.path.join(out, "results.json")))
+    return rc, wall, doc
 
 
 def main(argv=None):
@@ -124,6 +130,13 @@ def main(argv=None):
                    help="comma-separated chunk widths to sweep (default: the engine's policy)")
     p.add_argument("--controllers", default="PID,FOPID,PTID,FOPTID")
     p.add_argument("--protocol", action="store_true", help="also time the default protocol")
+    p.add_argument("--robust-protocol", dest="robust_protocol", action="store_true",
+                   help="also time the robust protocol (fo-tune --robust: 4 types x 10 runs x "
+                        "101 x 30 x 8 scenarios = 969,600 episodes)")
+    p.add_argument("--no-prune", dest="prune", action="store_false",
+                   help="protocols without exact pruning (for comparison)")
+    p.add_argument("--protocol-only", dest="protocol_only", action="store_true",
+                   help="skip the per-type engine rates")
     p.add_argument("--jobs", type=int, default=2, help="--jobs of the protocol run")
     a = p.parse_args(argv)
     import numba
@@ -153,7 +166,7 @@ def main(argv=None):
     print(f"{'type':>7} {'engine eps/s':>13} {'(per CPU-s)':>12} {'diverged':>9} "
           f"{'10 s eps/s':>11} {'solve_ivp eps/s':>16} {'ratio':>10} "
           f"{'ITAE ivp / engine (window)':>28}")
-    for c in types:
+    for c in ([] if a.protocol_only else types):
         rate, rate_cpu, n, div = _engine_rate(c, a.batch, a.repeat)
         # the issue's target is stated for 10 s episodes: the same swarm on the first 10 s
         rate10 = _engine_rate(c, a.batch, a.repeat, duration=10.0)[0]
@@ -165,10 +178,23 @@ def main(argv=None):
         print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {rate10:11.0f} {ivp:16.4f} "
               f"{rate / ivp:10.3g} {itae_ivp:13.6g} / {itae_eng:<13.6g}")
         sys.stdout.flush()
+    extra = [] if a.prune else ["--no-prune"]
+    how = "exact pruning on" if a.prune else "no pruning"
     if a.protocol:
-        rc, wall = _protocol(a.jobs)
-        print(f"\ndefault protocol (4 types x 10 runs x 101 x 30 = 121,200 episodes, jobs "
-              f"{a.jobs}): {wall:.1f} s wall (rc {rc}), {121200 / wall:.0f} episodes/s")
+        for _ in range(a.repeat if a.protocol_only else 1):
+            rc, wall, _ = _protocol(a.jobs, extra)
+            print(f"\ndefault protocol (4 types x 10 runs x 101 x 30 = 121,200 episodes, jobs "
+                  f"{a.jobs}, {how}): {wall:.1f} s wall (rc {rc}), {121200 / wall:.0f} episodes/s")
+            sys.stdout.flush()
+    if a.robust_protocol:
+        for _ in range(a.repeat if a.protocol_only else 1):
+            rc, wall, doc = _protocol(a.jobs, ["--robust", *extra])
+            S = len(doc["robust"]["scenarios"])
+            n = 4 * 10 * 101 * 30 * S
+            print(f"\nrobust protocol (4 types x 10 runs x 101 x 30 x {S} scenarios = {n:,} "
+                  f"episodes, jobs {a.jobs}, {how}): {wall:.1f} s wall (rc {rc}), "
+                  f"{n / wall:.0f} episodes/s")
+            sys.stdout.flush()
 
 
 if __name__ == "__main__":

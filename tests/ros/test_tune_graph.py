@@ -1,5 +1,5 @@
 """``fo-tune`` (default: replay + progress topic) and ``fo-tune --evaluator graph``: candidates evaluated through the live ROS 2 graph give
-exactly the engine's tuning result; the best candidate is replayed and recorded; progress is
+exactly the engine's tuning result (with an actuation delay of 2 samples, ``--delay 2``); the best candidate is replayed and recorded; progress is
 published on /fo_tuner/progress (received here over DDS by another process)."""
 import json
 import os
@@ -49,7 +49,11 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path):
         engine = _tune(tmp_path / 'engine', ['--no-ros'], env)
         # the default: engine tuning with progress on /fo_tuner/progress and a recorded replay
         default = _tune(tmp_path / 'default', ['--bags', str(tmp_path / 'bags0')], env)
-        graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--bags', str(tmp_path / 'bags')], env)
+        # through the graph with an actuation delay of 2 samples (the simulator's
+        # actuation_delay): the same tuning as the engine's with --delay 2
+        engine2 = _tune(tmp_path / 'engine2', ['--no-ros', '--delay', '2'], env)
+        graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--delay', '2',
+                                           '--bags', str(tmp_path / 'bags')], env)
         time.sleep(0.5)
     finally:
         stop.set()
@@ -60,7 +64,9 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path):
     assert 'replay' not in engine
     assert default['controllers']['PID']['best'] == engine['controllers']['PID']['best']
     assert default['replay']['PID']['equals_engine']
-    e, g = engine['controllers']['PID'], graph['controllers']['PID']
+    e, g = engine2['controllers']['PID'], graph['controllers']['PID']
+    assert graph['settings']['delay'] == 2
+    assert e['best']['cost'] != engine['controllers']['PID']['best']['cost']   # the delay acts
     assert g['best']['x'] == e['best']['x']
     assert g['best']['cost'] == e['best']['cost']
     assert [r['convergence'] for r in g['runs']] == [r['convergence'] for r in e['runs']]
