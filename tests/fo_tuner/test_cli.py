@@ -247,3 +247,17 @@ def test_delay_and_robust_settings():
     assert {sp.armature for sp in specs} == {None, cli.TX40_ARMATURE}
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["--delay", "-1"])
+
+
+def test_cold_start_line(monkeypatch, capsys):
+    from fo_tuner import episode
+    calls = []
+    monkeypatch.setattr(episode, "engine_cached", lambda: False)
+    monkeypatch.setattr(episode, "warmup", lambda: calls.append(1))
+    cli._cold_start()
+    err = capsys.readouterr().err
+    assert calls == [1] and "compiling the engine kernels (first run only" in err
+    assert "compiled in" in err
+    monkeypatch.setattr(episode, "engine_cached", lambda: True)
+    cli._cold_start()
+    assert calls == [1] and capsys.readouterr().err == ""

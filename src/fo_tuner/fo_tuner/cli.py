@@ -687,11 +687,15 @@ def replay_best(settings, results, bag_dir, quiet=False) -> dict:
                                          bag_dir=str(bag_dir), **kw)
         out[ctype] = {"bag": g.get("bag"), "cost": float(g["cost"]), "itae": float(g["itae"]),
                       "mae": [float(v) for v in g["mae"]], "diverged": bool(g.get("diverged", False)),
-                      "equals_engine": bool(float(g["cost"]) == float(c["best"]["cost"])),
+                      # the engine's cost of the replayed (nominal) episode: with --robust the
+                      # best's cost is the robust one, its metrics' cost the nominal episode's
+                      "equals_engine": bool(float(g["cost"]) == float(
+                          c["best"]["metrics"].get("cost", c["best"]["cost"]))),
                       "real_time_factor": g.get("real_time_factor")}
         if not quiet:
             sys.stderr.write(f"fo-tune: replayed {ctype} best through the graph: J {g['cost']:.6g} "
-                             f"(engine {c['best']['cost']:.6g}), bag {g.get('bag')}\n")
+                             f"(engine {c['best']['metrics'].get('cost', c['best']['cost']):.6g})"
+                             f", bag {g.get('bag')}\n")
         graph_eval.publish_progress("replayed", controller=ctype, **{k: v for k, v in out[ctype].items()
                                                                      if k != "mae"})
     return out
