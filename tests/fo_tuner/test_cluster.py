@@ -204,3 +204,17 @@ def test_reproduce_passes_cluster_to_the_tuning(monkeypatch, tmp_path):
     seen.clear()
     reproduce.step_tune(reproduce.build_parser().parse_args(["--out", str(tmp_path)]))
     assert "--cluster" not in seen[0]
+
+
+def test_map_tasks_keeps_the_order_and_raises_the_task_error(local_cluster):
+    import math
+    address, _ = local_cluster
+    seen = []
+    items = [5, 10, 3, 0, 7]
+    got = cluster.map_tasks(math.factorial, items, address=address,
+                            progress=lambda d, n: seen.append((d, n)))
+    assert got == [math.factorial(i) for i in items]
+    assert seen[-1] == (5, 5) and len(seen) == 5
+    assert cluster.map_tasks(math.factorial, [], address=address) == []
+    with pytest.raises(ValueError):
+        cluster.map_tasks(math.factorial, [3, -1], address=address, key="fo-test-fact")

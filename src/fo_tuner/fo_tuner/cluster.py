@@ -29,7 +29,7 @@ from urllib.parse import urlparse
 from . import checkpoint as ck
 
 __all__ = ["ClusterError", "connect", "tune_pending", "run_task", "task_key", "worker_versions",
-           "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
+           "map_tasks", "source_digest", "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
 
 #: ``dask scheduler``'s default port
 DEFAULT_PORT = 8786
@@ -289,3 +289,50 @@ def tune_pending(settings: dict, pending: list, progress=None, client=None) -> d
         if own:
             client.close()
     return records
+
+
+def map_tasks(fn, items, address=None, client=None, key=None, progress=None) -> list:
+    """``[fn(item) for item in items]`` as one task per item on the cluster at ``address`` (or on
+    ``client``), results in the items' order. For independent batches (e.g. the Monte Carlo
+    batches of sampled plants): ``fn`` must be importable on the workers (a module-level
+    function of an installed package) and deterministic in its argument, so the list equals the
+    local one whichever worker ran what, also when a task is re-run after its worker died.
+    ``key``: a prefix for deterministic task keys (``<key>-<i>``); ``progress(done, total)``
+    after each result. Errors: :class:`ClusterError` (unreachable scheduler, a task lost with
+    its workers); an exception raised by ``fn`` is re-raised here."""
+    items = list(items)
+    if not items:
+        return []
+    own = client is None
+    if own:
+        if address is None:
+            raise ClusterError("map_tasks needs a scheduler address or a client")
+        client = connect(address)
+    try:
+        from distributed import as_completed
+        keys = [f"{key}-{i}" for i in range(len(items))] if key else None
+        futs = client.map(fn, items, key=keys, pure=key is None)
+        index = {fu.key: i for i, fu in enumerate(futs)}
+        results = [None] * len(items)
+        done = 0
+        try:
+            for fu in as_completed(futs, loop=client.loop):
+                try:
+                    results[index[fu.key]] = fu.result()
+                except Exception as exc:
+                    if type(exc).__name__ == "KilledWorker":
+                        raise ClusterError(f"task {fu.key} was lost with the workers that ran it "
+                                           f"({exc})") from None
+                    raise
+                done += 1
+                if progress is not None:
+                    progress(done, len(items))
+        except BaseException:
+            for fu in futs:
+                if not fu.done():
+                    fu.cancel()
+            raise
+        return results
+    finally:
+        if own:
+            client.close()
