@@ -10,9 +10,10 @@ Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncodin
 ``schemaName`` ``pkg/msg/Type``, the complete concatenated definition of
 :func:`fo_robot_sim.bag.message_definition`), payloads the DDS bytes as received:
 
-* sampled (``rate_hz``, 100 Hz wall clock, latest sample): ``/joint_states``,
-  ``/fo_reference/joint_reference``, ``/effort_controller/commands`` (torque),
-  ``/fo_controller/tracking_error``, ``/fo_disturbance/torque``;
+* sampled: ``/joint_states``, ``/effort_controller/commands`` (torque),
+  ``/fo_controller/tracking_error`` (the latest sample, ``rate_hz`` = 100 times per wall second);
+  ``/fo_reference/joint_reference``, ``/fo_disturbance/torque`` (published ahead of the sim in
+  bursts: one sample per 1/``rate_hz`` of sim time);
 * every message: ``/fo_sim/status``, ``/fo_controller/parameter_changes``;
 * the 3D scene, as in the bags (:class:`fo_robot_sim.bag._Scene`: ``/tf`` from the model's D-H
   chain at the sampled ``q``, ``/tf_static``, ``/robot_description`` = ``Arm.urdf()``,
@@ -29,7 +30,9 @@ A browser draws at most ~60 frames/s, and every reader of a per-step topic costs
 ~0.1-0.3 ms per message here (simulator module doc). So the 1 kHz topics are read through
 *samplers*: best-effort, keep-last-1 subscriptions that are not in the executor's wait set (no
 callback per message); a ``rate_hz`` timer takes the latest sample of each (older ones are
-overwritten inside DDS) and logs it if its stamp is new. Best effort: the publishers never
+overwritten inside DDS) and logs it. The reference and disturbance are published up to 250 steps
+ahead, in bursts, off the critical path: their samplers keep up to 1000 samples and the tick
+takes them all and logs those on the sim-time grid. Best effort: the publishers never
 retransmit to, or wait for, this reader. Messages leave through the SDK, whose per-client queue
 (``message_backlog``, 256) drops the oldest data message when a client does not read; the server
 runs on the SDK's own threads. A stalled or vanished client therefore costs nothing upstream.
@@ -80,6 +83,9 @@ SAMPLED_TOPICS = {
     '/fo_controller/tracking_error': ('std_msgs/msg/Float64MultiArray', False),
     '/fo_disturbance/torque': ('sensor_msgs/msg/JointState', True),
 }
+#: of those, the ones published ahead of the simulator in bursts (off the critical path): read
+#: whole and decimated on a sim-time grid (``rate_hz`` per sim second) instead of latest-only
+AHEAD_TOPICS = ('/fo_reference/joint_reference', '/fo_disturbance/torque')
 #: low-rate topics, every message: topic -> (type, latched)
 EVENT_TOPICS = {
     '/fo_sim/status': ('std_msgs/msg/String', True),
@@ -353,6 +359,9 @@ def _node_class():
     QOS_SAMPLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
                             durability=DurabilityPolicy.VOLATILE)
+    QOS_AHEAD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.BEST_EFFORT,
+                           durability=DurabilityPolicy.VOLATILE)
 
     class FoxgloveLive(Node):
         """``/fo_foxglove`` (module doc)."""
@@ -382,6 +391,8 @@ def _node_class():
             self._latched: Dict[str, Tuple[bytes, int]] = {}
             self._types: Dict[str, int] = {}         # full parameter name -> ROS type
             self.last_stamp = -1
+            self.grid_ns = max(1, int(round(1e9 / self.rate_hz)))
+            self._next_ahead = {t: 0 for t in AHEAD_TOPICS}
             self.stats = {'ticks': 0, 'logged': 0}
             self.channels: Dict[str, object] = {}
             for topic, (typ, _) in list(SAMPLED_TOPICS.items()) + list(EVENT_TOPICS.items()):
@@ -394,7 +405,8 @@ def _node_class():
             self.samplers = {}
             for topic, (typ, stamped) in SAMPLED_TOPICS.items():
                 sub = self.create_subscription(get_message(typ), topic, lambda _d: None,
-                                               QOS_SAMPLE, raw=True)
+                                               QOS_AHEAD if topic in AHEAD_TOPICS else QOS_SAMPLE,
+                                               raw=True)
                 self._subscriptions.remove(sub)
                 self.samplers[topic] = (sub, stamped)
             for topic, (typ, latched) in EVENT_TOPICS.items():
@@ -505,6 +517,9 @@ def _node_class():
                     self.channels[topic].log(data, log_time=max(t, 0))
             scene = self.scene is not None and self._scene_wanted()
             for topic, (sub, stamped) in self.samplers.items():
+                if topic in AHEAD_TOPICS:
+                    self._take_ahead(topic, sub, scene)
+                    continue
                 data = self._take_latest(sub)
                 if data is None:
                     continue
@@ -520,6 +535,26 @@ def _node_class():
                 self._log(topic, data, t)
                 if scene and topic in self._Scene.INPUTS:
                     self._feed_scene(topic, data, t)
+
+        def _take_ahead(self, topic, sub, scene):
+            """Everything queued; logs the samples on the sim-time grid (one per ``grid_ns``)."""
+            nxt = self._next_ahead[topic]
+            with sub.handle:
+                while True:
+                    r = sub.handle.take_message(sub.msg_type, True)
+                    if r is None:
+                        break
+                    data = r[0]
+                    t = self._decode_stamp(data)
+                    if t + 50 * self.grid_ns < nxt:         # time went back: a reset
+                        nxt = 0
+                    if t < nxt:
+                        continue
+                    nxt = (t // self.grid_ns + 1) * self.grid_ns
+                    self._log(topic, data, t)
+                    if scene and topic in self._Scene.INPUTS:
+                        self._feed_scene(topic, data, t)
+            self._next_ahead[topic] = nxt
 
         def _event_cb(self, topic, latched):
             def cb(data):
@@ -641,6 +676,11 @@ def _node_class():
             for sub, _ in self.samplers.values():
                 try:
                     sub.destroy()
+                except Exception:
+                    pass
+            for ch in self.channels.values():
+                try:
+                    ch is not None and ch.close()
                 except Exception:
                     pass
             return super().destroy_node()

@@ -1,0 +1,284 @@
+"""/fo_foxglove (fo_robot_sim.nodes.foxglove_live): the live Foxglove WebSocket server.
+
+A client written here to the Foxglove WebSocket protocol (``WsClient``: RFC 6455 framing over a
+plain socket, subprotocol ``foxglove.sdk.v1`` = the former ``foxglove.websocket.v1``) connects,
+reads the advertised channels, subscribes, decodes what arrives (CDR with rclpy's
+deserialisation; the advertised ros2msg schemas with mcap-ros2-support's parser), gets the
+controller's parameters, switches ``controller_type`` (seen at /fo_controller through its own
+get_parameters service) and sees the refusal of a bad value; a stalled client (subscribed to
+everything, never reading) does not slow the simulator.
+"""
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from fo_robot_sim.nodes import foxglove_live as F
+
+
+def _free_port():
+    s = socket.socket()
+    s.bind(('127.0.0.1', 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+# ------------------------------------------------------------------------------------------
+# plain Python parts
+def test_split_name():
+    nodes = ['/fo_controller', '/fo_sim']
+    assert F.split_name('/fo_controller.PID.Kp', nodes) == ('/fo_controller', 'PID.Kp')
+    assert F.split_name('/fo_sim.mode', nodes) == ('/fo_sim', 'mode')
+    assert F.split_name('controller_type', nodes) == ('/fo_controller', 'controller_type')
+    with pytest.raises(KeyError):
+        F.split_name('/other.x', nodes)
+
+
+def test_parameter_value_conversion():
+    from rcl_interfaces.msg import ParameterType as T, ParameterValue
+    cases = [('FOPID', T.PARAMETER_NOT_SET, T.PARAMETER_STRING, 'FOPID'),
+             (350, T.PARAMETER_DOUBLE, T.PARAMETER_DOUBLE, 350.0),      # Foxglove sends 350.0 as 350
+             (350, T.PARAMETER_INTEGER, T.PARAMETER_INTEGER, 350),
+             (True, T.PARAMETER_NOT_SET, T.PARAMETER_BOOL, True),
+             ([350, 5, 1.5], T.PARAMETER_NOT_SET, T.PARAMETER_DOUBLE_ARRAY, [350.0, 5.0, 1.5]),
+             ([350, 5, 2], T.PARAMETER_DOUBLE_ARRAY, T.PARAMETER_DOUBLE_ARRAY, [350.0, 5.0, 2.0]),
+             ([1, 2], T.PARAMETER_INTEGER_ARRAY, T.PARAMETER_INTEGER_ARRAY, [1, 2]),
+             (['a', 'b'], T.PARAMETER_NOT_SET, T.PARAMETER_STRING_ARRAY, ['a', 'b'])]
+    for value, want, typ, out in cases:
+        t, field, v = F.ros_from_native(value, want)
+        assert t == typ and v == out and type(v) is type(out), (value, t, v)
+        pv = ParameterValue(type=t)
+        setattr(pv, field, v)
+        back, bt = F.native_from_ros(pv)
+        assert bt == t and back == out
+    assert F.native_from_ros(ParameterValue()) == (None, T.PARAMETER_NOT_SET)
+    for bad in ([1, 'a'], [True, 1.0], {'a': 1}, None):
+        with pytest.raises(ValueError):
+            F.ros_from_native(bad)
+
+
+# ------------------------------------------------------------------------------------------
+# the node in this process (own rclpy context), fed by a publisher: sampling and the 3D scene
+def test_sampling_and_scene_in_process(ros_domain):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from rclpy.serialization import deserialize_message
+    from fo_robot_sim.nodes.common import FastExecutor, JointStateCodec, QOS_STREAM
+    from fo_robot_sim import tf as T
+    from fo_robot_sim.kinematics import fk
+    from fo_robot_sim.model import Arm
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    port = _free_port()
+    node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
+                                                            Parameter('rate_hz', value=50.0)])
+    pub_node = rclpy.create_node('fo_foxglove_test_pub', context=ctx)
+    pub = pub_node.create_publisher(JointState, '/joint_states', QOS_STREAM)
+    ex = FastExecutor([node, pub_node], context=ctx)
+    codec = JointStateCodec()
+    client = None
+    try:
+        client = F.WsClient(port=port, timeout=5.0)
+        assert client.protocol == 'foxglove.sdk.v1'
+        assert client.pump_until(lambda: client.channel_id('/tf') is not None
+                                 and client.channel_id('/joint_states') is not None, 5.0)
+        assert {'parameters', 'time'} <= set(client.server_info['capabilities'])
+        client.subscribe([client.channel_id(t) for t in ('/joint_states', '/tf', '/tf_static',
+                                                         '/robot_description')])
+        ex.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+        q = np.array([0.3, -0.4, 0.9])
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < 1.5:               # ~1 kHz for 1.5 s
+            codec.q[:] = q + 1e-4 * k
+            pub.publish(codec.encode(k * 1_000_000))
+            k += 1
+            ex.spin_once(0.001)
+        client.pump_until(lambda: False, 0.5)
+    finally:
+        if client is not None:
+            client.close()
+        ex.shutdown()
+        node.destroy_node()
+        pub_node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    by = {}
+    for cid, t, payload in client.messages:
+        by.setdefault(client.channels[cid]['topic'], []).append((t, payload))
+    js = by.get('/joint_states', [])
+    # decimated: 50 Hz of wall time out of ~1 kHz published (latest sample at each tick)
+    assert 20 <= len(js) <= 110 and len(js) < k / 5, (len(js), k)
+    stamps = [t for t, _ in js]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    msg = deserialize_message(js[-1][1], JointState)
+    assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == js[-1][0]
+    assert list(msg.name) == ['joint_1', 'joint_2', 'joint_3']
+    # /robot_description and /tf_static sent on subscription; /tf composes to fk(q)
+    assert b'<robot' in by['/robot_description'][0][1]
+    arm = Arm.rx60()
+    static = [(p, c, T.matrix_from_transform(x, r)) for _, p, c, x, r in
+              T.decode_tf_message(by['/tf_static'][0][1])]
+    by_stamp = {t: deserialize_message(p, JointState) for t, p in js}
+    checked = 0
+    for t, payload in by.get('/tf', []):
+        tfs = T.decode_tf_message(payload)
+        assert all(s == t for s, *_ in tfs)
+        if t not in by_stamp:
+            continue
+        edges = [(p, c, T.matrix_from_transform(x, r)) for _, p, c, x, r in tfs] + static
+        W = T.compose(edges, arm.tool_name)
+        np.testing.assert_allclose(W[:3, 3], fk(np.array(by_stamp[t].position), arm),
+                                   atol=1e-9, rtol=0)
+        checked += 1
+    assert checked >= 10
+
+
+# ------------------------------------------------------------------------------------------
+# the whole graph: fo-bringup --foxglove PORT
+@pytest.fixture(scope='module')
+def graph(ros_domain, tmp_path_factory):
+    port = _free_port()
+    logs = tmp_path_factory.mktemp('fox_logs')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--real-time-factor',
+           '1.0', '--controller', 'PID', '--foxglove', str(port), '--no-disturbance-node',
+           '--log-dir', str(logs)]
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    end = time.monotonic() + 150
+    while time.monotonic() < end:
+        line = p.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if 'Foxglove live view' in line:
+            break
+    try:
+        assert any('Foxglove live view' in ln for ln in lines), ''.join(lines)
+        yield SimpleNamespace(port=port, proc=p, domain=ros_domain, logs=logs)
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.communicate(timeout=40)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate()
+
+
+def _controller_type(domain):
+    """controller_type as /fo_controller's own get_parameters service reports it."""
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from fo_robot_sim.nodes.common import FastExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('fo_foxglove_test_check', context=ctx)
+    ex = FastExecutor([node], context=ctx)
+    try:
+        cli = node.create_client(GetParameters, '/fo_controller/get_parameters')
+        r = ex.call(cli, GetParameters.Request(names=['controller_type']), 20.0)
+        return r.values[0].string_value
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_live_graph_channels_messages_parameters(graph):
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message
+    from fo_robot_sim.bag import message_class
+    from fo_robot_sim import tf as T
+    c = F.WsClient(port=graph.port, timeout=10.0)
+    stalled = F.WsClient(port=graph.port, timeout=10.0, keep=False, recv_buffer=4096)
+    try:
+        want = set(F.SAMPLED_TOPICS) - {'/fo_disturbance/torque'} | {
+            '/tf', '/tf_static', '/robot_description', '/fo_scene/wrist_path',
+            '/fo_scene/reference_path', '/fo_sim/status'}
+        assert c.pump_until(lambda: want <= {ch['topic'] for ch in c.channels.values()}, 10.0), \
+            sorted(ch['topic'] for ch in c.channels.values())
+        factory = DecoderFactory()
+        for cid, ch in c.channels.items():       # as foxglove_bridge: CDR, ros2msg, pkg/msg/Type
+            assert ch['encoding'] == 'cdr' and ch['schemaEncoding'] == 'ros2msg', ch
+            assert '/msg/' in ch['schemaName']
+            dec = factory.decoder_for('cdr', Schema(id=cid, name=ch['schemaName'],
+                                                    encoding='ros2msg',
+                                                    data=ch['schema'].encode('utf-8')))
+            assert dec is not None
+        c.subscribe(list(c.channels))
+        assert c.pump_until(lambda: c.time is not None and c.time > 0, 30.0)
+
+        def sim_rate(wall):
+            t_wall0, t_sim0 = time.monotonic(), c.time
+            c.pump_until(lambda: False, wall)
+            return (c.time - t_sim0) * 1e-9 / (time.monotonic() - t_wall0)
+        rtf_alone = sim_rate(1.5)
+        # a stalled client subscribes to everything and never reads again: the graph goes on
+        stalled.pump_until(lambda: want <= {ch['topic'] for ch in stalled.channels.values()}, 10.0)
+        stalled.subscribe(list(stalled.channels))
+        c.messages.clear()
+        rtf_stalled = sim_rate(2.5)
+        print(f'paced 1x: {rtf_alone:.2f}x real time, {rtf_stalled:.2f}x with a stalled client')
+        assert rtf_stalled > 0.3 * rtf_alone and rtf_stalled > 0.05, (rtf_alone, rtf_stalled)
+        by = {}
+        for cid, t, payload in c.messages:
+            by.setdefault(c.channels[cid]['topic'], []).append((t, payload))
+        for topic in ('/joint_states', '/fo_reference/joint_reference',
+                      '/effort_controller/commands', '/fo_controller/tracking_error', '/tf',
+                      '/fo_scene/wrist_path', '/fo_scene/reference_path'):
+            assert by.get(topic), (topic, {k: len(v) for k, v in by.items()})
+        n_js = len(by['/joint_states'])
+        assert 50 <= n_js <= 2.5 * 110, n_js            # ~100 Hz, not 1 kHz
+        for topic, msgs in by.items():
+            ch = c.channels[next(i for i, x in c.channels.items() if x['topic'] == topic)]
+            dec = factory.decoder_for('cdr', Schema(id=c.channel_id(topic), name=ch['schemaName'],
+                                                    encoding='ros2msg',
+                                                    data=ch['schema'].encode('utf-8')))
+            for t, payload in msgs[-3:]:
+                dec(payload)                                    # the advertised schema decodes it
+                if ch['schemaName'] == T.TF_MESSAGE_TYPE:
+                    assert T.decode_tf_message(payload)
+                else:
+                    deserialize_message(payload, message_class(ch['schemaName']))
+        js = deserialize_message(by['/joint_states'][-1][1], message_class('sensor_msgs/msg/JointState'))
+        assert len(js.position) == 3 and np.all(np.isfinite(js.position))
+
+        # parameters: all of /fo_controller's, under foxglove_bridge's names
+        r = c.request('getParameters', parameterNames=[], timeout=15.0)
+        assert r is not None
+        params = {p['name']: p for p in r['parameters']}
+        assert params['/fo_controller.controller_type']['value'] == 'PID'
+        assert params['/fo_controller.PID.Kp'].get('type') == 'float64_array'
+        # switch: goes through /fo_controller's set_parameters, seen there
+        r = c.request('setParameters', timeout=15.0,
+                      parameters=[{'name': '/fo_controller.controller_type', 'value': 'FOPID'}])
+        assert r['parameters'] == [{'name': '/fo_controller.controller_type', 'value': 'FOPID'}]
+        assert _controller_type(graph.domain) == 'FOPID'
+        # a bad value: refused by the controller's own validation, reported, value unchanged
+        n_status = len(c.status)
+        r = c.request('setParameters', timeout=15.0,
+                      parameters=[{'name': '/fo_controller.controller_type', 'value': 'NOPE'}])
+        assert r['parameters'] == [{'name': '/fo_controller.controller_type', 'value': 'FOPID'}]
+        assert c.pump_until(lambda: len(c.status) > n_status, 5.0)
+        st = c.status[-1]
+        assert st['level'] == 2 and 'refused' in st['message'] and 'NOPE' in st['message'], st
+        assert _controller_type(graph.domain) == 'FOPID'
+        # a negative gain (the controller's range check), whole numbers sent as ints
+        r = c.request('setParameters', timeout=15.0,
+                      parameters=[{'name': '/fo_controller.FOPID.Kp', 'value': [-1, 2, 3]}])
+        assert r['parameters'][0]['value'] == params['/fo_controller.FOPID.Kp']['value']
+        assert c.pump_until(lambda: len(c.status) > n_status + 1, 5.0)
+        assert graph.proc.poll() is None
+    finally:
+        c.close()
+        stalled.close()
