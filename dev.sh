@@ -21,7 +21,7 @@ find_python() {
     echo "dev.sh: no Python 3.11-3.13 found (set FO_PYTHON)" >&2; return 1
 }
 
-setup() {
+install_deps() {
     local stamp="$VENV/.fo-ros-installed"
     local want
     want="$(cat requirements.txt requirements-test.txt src/*/setup.py src/*/package.xml | sha256sum | cut -d' ' -f1)"
@@ -40,6 +40,13 @@ setup() {
     "$VENV/bin/python" -m pip install -q -r requirements.txt -r requirements-test.txt 2>&1 | { grep -v "^WARNING: Location '" || true; }
     "$VENV/bin/python" -m pip install -q --no-deps -e src/fo_robot_sim -e src/fo_controllers -e src/fo_tuner 2>&1 | { grep -v "^WARNING: Location '" || true; }
     echo "$want" > "$stamp"
+}
+
+setup() {
+    install_deps
+    # compile (first run on this machine) or load every numba kernel into the shared cache, so
+    # that the first fo-tune and the graph's node processes start warm
+    "$VENV/bin/python" -m fo_tuner.precompile
 }
 
 activate() {

@@ -44,6 +44,7 @@ setup(
             'fo-reproduce = fo_tuner.reproduce:main',
             'fo-episode = fo_tuner.episode_cli:main',
             'tuner = fo_tuner.nodes.tuner:main',
+            'fo-precompile = fo_tuner.precompile:main',
         ],
     },
 )

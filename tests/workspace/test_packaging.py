@@ -5,6 +5,7 @@ working ``fo-tune`` and ``fo-bringup``."""
 import ast
 import os
 import re
+import shutil
 import subprocess
 import sys
 import venv
@@ -113,8 +114,13 @@ def test_fresh_venv_pip_install_alone(tmp_path):
     py = env_dir / 'bin' / 'python'
     env = {k: v for k, v in os.environ.items() if k not in ('VIRTUAL_ENV', 'PYTHONPATH', 'PYTHONHOME')}
     env['PATH'] = f"{env_dir / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    # from a copy: pip builds in the source tree, and a stale build/ there must not leak in
+    src = tmp_path / 'src'
+    for p in PACKAGES:
+        shutil.copytree(ROOT / 'src' / p, src / p,
+                        ignore=shutil.ignore_patterns('__pycache__', '*.egg-info', 'build'))
     r = subprocess.run([str(py), '-m', 'pip', 'install', '-q', '-c', str(ROOT / 'requirements.txt'),
-                        *(str(ROOT / 'src' / p) for p in PACKAGES)],
+                        *(str(src / p) for p in PACKAGES)],
                        capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     # nothing of this checkout's venv leaks in: the packages come from the fresh venv's site-packages

@@ -4,7 +4,11 @@ Public names: :func:`oustaloup_zpk`, :class:`FractionalOperator` (architecture c
 from :mod:`fo_controllers.laws` ``CONTROLLER_TYPES``, ``ControlLaw``, ``control_step``,
 ``pack_coef``, ``param_names``, ``bounds``, ``candidate_bounds``.
 """
-from .oustaloup import oustaloup_zpk
+from fo_robot_sim.numba_cache import install as _install_numba_cache
+
+_install_numba_cache()      # one numba cache for every install path (before any kernel module)
+
+from .oustaloup import oustaloup_zpk  # noqa: E402
 from .operator import FractionalOperator
 from .laws import (CONTROLLER_TYPES, ControlLaw, bounds, candidate_bounds, control_step,
                    new_state, pack_coef, param_names)

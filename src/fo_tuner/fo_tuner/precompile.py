@@ -1,0 +1,92 @@
+"""Compile (or load) every numba kernel of fo-ros once, ahead of the first run.
+
+``python -m fo_tuner.precompile`` (run by ``./dev.sh setup``; ``fo-precompile`` when installed)
+touches each compiled entry point the tools and the nodes call: the swarm engine, the plain
+episode loop, the plant step, the control step of the four laws, the controller's switch
+replay. With :mod:`fo_robot_sim.numba_cache` the results land in the one shared cache of this
+machine, so the first ``fo-tune``, the graph's node processes and a colcon or pip install of the
+same sources all load them instead of compiling (a cold engine compile is ~40-60 CPU-s).
+
+Prints one line when something had to be compiled (first run only), nothing when all loaded.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+
+def _kernels():
+    import numpy as np
+
+    from fo_controllers.laws import CONTROLLER_TYPES, ControlLaw, n_params
+    from fo_robot_sim import Arm
+    from fo_robot_sim.plant import Plant
+    from fo_tuner import episode
+
+    def engine():
+        episode.warmup()
+
+    def plain():
+        spec = episode.EpisodeSpec(duration=0.002)
+        x = np.zeros((1, 9))
+        x[0, 0::3] = 1.0
+        episode.run_episode(spec, 'PID', x)
+
+    def plant():
+        p = Plant(Arm.rx60())
+        z = np.zeros((1, 3))
+        p.step(z, z.copy(), z.copy())
+
+    def laws():
+        for c in CONTROLLER_TYPES:
+            law = ControlLaw(c, np.ones((1, 3, n_params(c))))     # lam = mu = n = 1: valid
+            law.step(np.zeros((1, 3)), np.zeros((1, 3)))
+
+    def switching():
+        try:
+            from fo_controllers import switching as sw
+        except ImportError:
+            return
+        if hasattr(sw, 'warmup'):
+            sw.warmup()
+
+    return [('engine', engine), ('plain loop', plain), ('plant', plant), ('laws', laws),
+            ('switch replay', switching)]
+
+
+def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
+    """Compile or load every kernel; returns the seconds it took."""
+    from fo_tuner.episode import engine_cached
+    t0 = time.perf_counter()
+    announced = False
+
+    def announce():
+        stream.write('fo-ros: compiling the numba kernels (first run on this machine only, about '
+                     '1 CPU-minute; later runs load them from the shared cache) ...\n')
+        stream.flush()
+        return True
+
+    if stream is not None and not engine_cached():
+        announced = announce()
+    for name, fn in _kernels():
+        t = time.perf_counter()
+        fn()
+        if time.perf_counter() - t > 2.0 and not announced and stream is not None:
+            announced = announce()
+    total = time.perf_counter() - t0
+    if stream is not None and (announced or not quiet_if_cached):
+        stream.write(f'fo-ros: kernels ready in {total:.1f} s\n')
+    return total
+
+
+def main(argv=None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(prog='fo-precompile', description=__doc__.split('\n\n')[0])
+    ap.add_argument('-v', '--verbose', action='store_true', help='print the time even when all was cached')
+    a = ap.parse_args(argv)
+    precompile(quiet_if_cached=not a.verbose)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
