@@ -71,10 +71,14 @@ def local_cluster(tmp_path_factory):
              "--scheduler-file", str(sfile)], cwd=d, env=env, start_new_session=True,
             stdout=subprocess.DEVNULL, stderr=open(d / "scheduler.log", "w")))
         deadline = time.monotonic() + 60
-        while not sfile.exists() and time.monotonic() < deadline:
+        address = None
+        while address is None and time.monotonic() < deadline:
             assert procs[0].poll() is None, (d / "scheduler.log").read_text()
-            time.sleep(0.1)
-        address = json.loads(sfile.read_text())["address"]
+            try:                                    # the file may exist before it is written
+                address = json.loads(sfile.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.1)
+        assert address, (d / "scheduler.log").read_text()
         workers = {}
         for i in range(2):
             p = subprocess.Popen(

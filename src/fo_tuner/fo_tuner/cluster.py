@@ -29,7 +29,7 @@ from urllib.parse import urlparse
 from . import checkpoint as ck
 
 __all__ = ["ClusterError", "connect", "tune_pending", "run_task", "task_key", "worker_versions",
-           "map_tasks", "source_digest", "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
+           "map_tasks", "source_digest", "warm_engine", "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
 
 #: ``dask scheduler``'s default port
 DEFAULT_PORT = 8786
@@ -191,6 +191,31 @@ def _per_host(client) -> dict:
     return per
 
 
+def warm_engine() -> bool:
+    """On a worker: load the engine from numba's on-disk cache, compiling it first when the
+    cache lacks it (True when it had it)."""
+    from .episode import engine_cached, warmup
+    cached = engine_cached()
+    warmup()
+    return cached
+
+
+def _warm_hosts(client, quiet=False) -> None:
+    """Compile the engine once per worker machine (on one of its workers) before the runs start,
+    so that its other worker processes load it from the cache instead of all compiling it."""
+    first = {}
+    for addr, info in client.scheduler_info(n_workers=-1).get("workers", {}).items():
+        first.setdefault(info.get("host"), addr)
+    futs = [client.submit(warm_engine, workers=[a], pure=False, allow_other_workers=True)
+            for a in first.values()]
+    if futs and not quiet:
+        sys.stderr.write(f"fo-tune: loading the engine on {len(futs)} worker machines (compiled "
+                         f"where their numba cache lacks it, ~45 s once) ...\n")
+        sys.stderr.flush()
+    for fu in futs:
+        fu.result()
+
+
 def _check_workers(client, quiet=False) -> None:
     """Every worker imports fo_tuner with the client's numpy / numba / fo-ros versions (else the
     results could differ in the last bits, or the tasks would fail one by one)."""
@@ -228,6 +253,7 @@ def tune_pending(settings: dict, pending: list, progress=None, client=None) -> d
     try:
         from distributed import as_completed
         _check_workers(client, quiet=quiet)
+        _warm_hosts(client, quiet=quiet)
         topic = f"{PROGRESS_TOPIC}-{client.id}"
         if progress is not None:
             lock = threading.Lock()
