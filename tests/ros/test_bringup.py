@@ -1,6 +1,7 @@
 """fo-bringup: one command starts the four node processes; SIGINT stops them all cleanly and
 leaves a finalised bag (sim-time log times); the launch file is valid Python."""
 import ast
+import json
 import os
 import py_compile
 import signal
@@ -138,3 +139,95 @@ def test_paced_mode_runs_at_the_real_time_factor(ros_domain, tmp_path):
     assert line, out
     wall = float(line[0].split(' after ')[1].split(' s wall')[0])
     assert 1.9 <= wall <= 8.0, line[0]
+
+
+def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path):
+    """``fo-bringup --mode paced`` without ``--duration`` keeps running past the trajectory's
+    12 s (the reference loops its last period) until Ctrl-C, with the shipped per-type gains,
+    while ``controller_type`` is switched four times (PID -> FOPTID -> PTID -> FOPID -> PID, as
+    ``ros2 param set`` does): no divergence, the error back near the new law's own envelope
+    0.3 s after each switch and still tracking after 12 s; the end report counts deadlines."""
+    import rclpy
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray, String
+
+    from fo_controllers.params_file import read_params_file
+    from fo_tuner import episode as ep
+    gains = read_params_file(ROOT / 'src' / 'fo_controllers' / 'config' / 'fo_controller.yaml')['sets']
+    env_of = {ct: np.abs(ep.run_episode(ep.EpisodeSpec(), ct, g.reshape(-1), record=True).e[0]).max(0)
+              for ct, g in gains.items()}
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--no-disturbance-node',
+           '--controller', 'PID', '--log-dir', str(tmp_path / 'logs')]
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    node = rclpy.create_node('switcher', context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ks, es, states = [], [], []
+
+    def on_log(m):                            # rows [k, e(3), de(3), u(3)], 100 steps a message
+        rows = np.asarray(m.data, dtype=np.float64).reshape(-1, 10)
+        ks.extend(int(v) for v in rows[:, 0])
+        es.extend(rows[:, 1:4])
+    node.create_subscription(Float64MultiArray, '/fo_controller/command_log', on_log, 1000)
+    from fo_robot_sim.nodes.common import QOS_LATCHED
+    node.create_subscription(String, '/fo_sim/status', lambda m: states.append(json.loads(m.data)['state']),
+                             QOS_LATCHED)
+    cli = node.create_client(SetParameters, '/fo_controller/set_parameters')
+    lines = []
+    switches = [(3000, 'FOPTID'), (6000, 'PTID'), (9000, 'FOPID'), (11000, 'PID')]
+    done_at = []
+    try:
+        end = time.monotonic() + 150
+        while time.monotonic() < end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'running:' in line:
+                break
+        assert any('running:' in ln for ln in lines), ''.join(lines)
+        assert cli.wait_for_service(timeout_sec=30.0)
+        end = time.monotonic() + 60
+        todo = list(switches)
+        while time.monotonic() < end and (not ks or ks[-1] < 13500):
+            ex.spin_once(timeout_sec=0.05)
+            if todo and ks and ks[-1] >= todo[0][0]:
+                _, ct = todo.pop(0)
+                fut = cli.call_async(SetParameters.Request(
+                    parameters=[Parameter('controller_type', value=ct).to_parameter_msg()]))
+                ex.spin_until_future_complete(fut, timeout_sec=10.0)
+                assert fut.result().results[0].successful, fut.result().results[0].reason
+                done_at.append((ks[-1], ct))
+            assert p.poll() is None, ''.join(lines) + p.stdout.read()
+        if not (ks and ks[-1] >= 13500):
+            logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
+                           for n in ('fo_sim', 'fo_controller') if (tmp_path / 'logs' / f'{n}.log').exists())
+            raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+        lines.append(out)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    text = ''.join(lines)
+    assert p.returncode == 0, text
+    assert 'diverged' not in states, text
+    assert 'sim deadlines:' in text, text
+    k = np.array(ks)
+    e = np.abs(np.array(es))
+    order = np.argsort(k, kind='stable')
+    k, e = k[order], e[order]
+    assert len(done_at) == len(switches)
+    bounds = [(k0 + 300, k1, ct) for (k0, ct), (k1, _) in zip(done_at, done_at[1:] + [(k[-1] + 1, None)])]
+    for lo, hi, ct in bounds:                 # from 0.3 s after each switch to the next one
+        sel = (k >= lo) & (k < hi)
+        assert sel.any()
+        assert np.all(e[sel].max(0) <= 2.0 * env_of[ct]), (ct, e[sel].max(0), env_of[ct])
+    assert (k > 12000).sum() > 1000           # running and tracking after the trajectory's 12 s

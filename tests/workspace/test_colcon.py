@@ -47,6 +47,46 @@ def test_ros2_run_layout(workspace):
 
 def test_launch_and_params_installed(workspace):
     assert list((workspace / 'fo_robot_sim' / 'share' / 'fo_robot_sim' / 'launch').glob('*.launch.py'))
+    # the controller's parameter file is installed with its package, and is the shipped one
+    cfg = workspace / 'fo_controllers' / 'share' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
+    src = ROOT / 'src' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
+    assert cfg.is_file() and cfg.read_bytes() == src.read_bytes()
+    assert (ROOT / 'ros_ws' / 'config' / 'fo_controller.yaml').read_bytes() == src.read_bytes()
+
+
+_LAUNCH_PARAMS = r"""
+import sys, types
+class _Any:                                 # stands in for the launch API (not in the venv)
+    def __init__(self, *a, **k): pass
+    def __call__(self, *a, **k): return _Any()
+    def __getattr__(self, name): return _Any()
+for name in ('launch', 'launch.actions', 'launch.event_handlers', 'launch.events',
+             'launch.substitutions', 'launch_ros', 'launch_ros.actions'):
+    m = types.ModuleType(name)
+    m.__getattr__ = lambda attr: _Any
+    sys.modules[name] = m
+ns = {'__name__': 'fo_graph_launch'}
+exec(compile(open(sys.argv[1]).read(), sys.argv[1], 'exec'), ns)
+print(ns['_DEFAULT_PARAMS'])
+"""
+
+
+def test_launch_file_resolves_the_installed_params(workspace):
+    """What ``ros2 launch fo_robot_sim fo_graph.launch.py`` passes to the controller by default:
+    the installed launch file, run in the sourced workspace (``launch`` itself stubbed: it is
+    not in the venv), names the parameter file of the colcon install, and that file exists and
+    loads (one gain set per type)."""
+    launch = workspace / 'fo_robot_sim' / 'share' / 'fo_robot_sim' / 'launch' / 'fo_graph.launch.py'
+    script = 'source "{}/setup.bash"; "{}" -c "$0" "{}"'.format(workspace, sys.executable, launch)
+    r = subprocess.run(['bash', '-c', script, _LAUNCH_PARAMS], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    path = Path(r.stdout.strip().splitlines()[-1])
+    assert path == workspace / 'fo_controllers' / 'share' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
+    assert path.is_file()
+    from fo_controllers.params_file import read_params_file
+    d = read_params_file(path)
+    assert sorted(d['sets']) == ['FOPID', 'FOPTID', 'PID', 'PTID'] and not d['flat']
 
 
 def test_setup_bash_and_ros2_run_resolution(workspace):

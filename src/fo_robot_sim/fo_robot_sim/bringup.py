@@ -4,7 +4,11 @@
 Starts ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` as separate
 processes (``python -m <module> --ros-args ...``), waits until they have discovered each other,
 starts the simulator, and stops everything cleanly when the episode is over (``--duration`` of
-sim time reached, or the simulator reports divergence) or on Ctrl-C / SIGTERM: children get
+sim time reached, or the simulator reports divergence) or on Ctrl-C / SIGTERM. Without
+``--duration`` the graph stays up until Ctrl-C: the simulator runs without end and the reference
+repeats the last period of its path seamlessly (``/fo_reference`` ``loop``), so a user can keep
+switching controllers (``ros2 param set /fo_controller controller_type FOPTID``); a divergence
+is then reported and the graph waits for ``/fo_sim/reset``. On exit: children get
 SIGINT, then SIGTERM after ``--grace`` s, then SIGKILL; each child also has
 ``PR_SET_PDEATHSIG = SIGTERM``, so none is orphaned even if this process is killed.
 
@@ -21,6 +25,7 @@ Examples::
     fo-bringup --mode lockstep --duration 5 --controller FOPID --record demo
     fo-bringup --mode paced --real-time-factor 1 --trajectory figure_eight --disturbance
     fo-bringup --params ros_ws/config/fo_controller.yaml --friction
+    fo-bringup --mode paced --controller FOPTID          # until Ctrl-C
 
 Library use: :class:`Graph` (start / wait_ready / stop of the four processes), :class:`Recorder`
 (a recorder attached to any rclpy node), :func:`find_params_file`.
@@ -46,6 +51,8 @@ NODE_MODULES = {
     'fo_disturbance': 'fo_robot_sim.nodes.disturbance',
     'fo_controller': 'fo_controllers.nodes.controller',
 }
+#: started only when asked for (``--foxglove``): the live Foxglove WebSocket server
+OPTIONAL_MODULES = {'fo_foxglove': 'fo_robot_sim.nodes.foxglove_live'}
 
 
 def find_params_file() -> Optional[str]:
@@ -104,7 +111,7 @@ class Graph:
         self._logs = []
 
     def command(self, name) -> List[str]:
-        cmd = [sys.executable, '-m', NODE_MODULES[name], '--ros-args']
+        cmd = [sys.executable, '-m', {**NODE_MODULES, **OPTIONAL_MODULES}[name], '--ros-args']
         if name == 'fo_controller' and self.params_file:
             cmd += ['--params-file', str(self.params_file)]
         for k, v in self.node_params.get(name, {}).items():
@@ -346,8 +353,15 @@ def build_parser():
     ap.add_argument('--real-time-factor', '--rtf', type=float, default=1.0, dest='rtf',
                     help='paced mode: sim seconds per wall second (default 1.0)')
     ap.add_argument('--duration', type=float, default=None,
-                    help='seconds of sim time (default: the trajectory length, 12 s)')
+                    help='seconds of sim time, then stop (default: run until Ctrl-C, the reference '
+                         'looping the last period of its path)')
+    ap.add_argument('--delay', type=int, default=0, metavar='SAMPLES',
+                    help='actuation delay: the command of step k is applied at step k + SAMPLES '
+                         '(the simulator\'s actuation_delay; default 0)')
     ap.add_argument('--record', metavar='NAME', default=None, help='record a bag to BAG_DIR/NAME/')
+    ap.add_argument('--foxglove', nargs='?', const=8765, type=int, default=None, metavar='PORT',
+                    help='also start the live Foxglove WebSocket server /fo_foxglove on PORT '
+                         '(default 8765; fo_robot_sim.nodes.foxglove_live)')
     ap.add_argument('--bag-dir', default='bags', help='parent folder of the bags (default bags/)')
     ap.add_argument('--controller', default=None, metavar='TYPE',
                     help='PID | FOPID | PTID | FOPTID (overrides the params file)')
@@ -358,6 +372,9 @@ def build_parser():
     ap.add_argument('--disturbance', action='store_true', help='enable the Eq. 31 disturbance')
     ap.add_argument('--no-disturbance-node', action='store_true',
                     help='do not start /fo_disturbance at all (no disturbance; one process fewer)')
+    ap.add_argument('--rt-priority', type=int, default=20, metavar='P',
+                    help='paced mode: SCHED_FIFO priority of the simulator and the controller where '
+                         'permitted (as ros2_control\'s controller manager; 0: off; default 20)')
     ap.add_argument('--grace', type=float, default=5.0, help='s to wait after SIGINT per child')
     ap.add_argument('--log-dir', default=None, help='child output to LOG_DIR/<node>.log')
     ap.add_argument('--keep-alive', action='store_true',
@@ -369,18 +386,28 @@ def build_parser():
 
 def node_params_for(args) -> Dict[str, Dict]:
     from fo_robot_sim.trajectory import DEFAULT_DURATION
-    duration = float(args.duration if args.duration is not None else DEFAULT_DURATION)
+    forever = args.duration is None
+    duration = DEFAULT_DURATION if forever else float(args.duration)
     p = {
-        'fo_sim': {'mode': args.mode, 'real_time_factor': float(args.rtf), 'duration': duration,
+        'fo_sim': {'mode': args.mode, 'real_time_factor': float(args.rtf),
+                   'duration': 0.0 if forever else duration,
                    'trajectory': args.trajectory, 'friction': bool(args.friction),
                    'autostart': False,
                    'disturbance_sync': 'never' if args.no_disturbance_node else 'always'},
-        'fo_reference': {'trajectory': args.trajectory, 'duration': duration},
+        'fo_reference': {'trajectory': args.trajectory, 'duration': duration, 'loop': forever},
         'fo_disturbance': {'enabled': bool(args.disturbance)},
         'fo_controller': {'lockstep': args.mode == 'lockstep'},
     }
     if args.controller:
         p['fo_controller']['controller_type'] = args.controller
+    if getattr(args, 'foxglove', None) is not None:
+        p['fo_foxglove'] = {'port': int(args.foxglove)}
+    if getattr(args, 'delay', 0):
+        p['fo_sim']['actuation_delay'] = int(args.delay)
+    rt = int(getattr(args, 'rt_priority', 0) or 0)
+    if args.mode == 'paced' and rt > 0:
+        p['fo_sim']['rt_priority'] = rt
+        p['fo_controller']['rt_priority'] = rt
     return p
 
 
@@ -410,10 +437,20 @@ def main(argv=None) -> int:
             print(f'fo-bringup: unknown controller {args.controller!r}; one of {CONTROLLER_TYPES}',
                   file=sys.stderr)
             return 2
+    if args.delay < 0:
+        print('fo-bringup: --delay must be >= 0 samples', file=sys.stderr)
+        return 2
     nodes = [n for n in NODE_MODULES if not (n == 'fo_disturbance' and args.no_disturbance_node)]
     if args.no_disturbance_node and args.disturbance:
         print('fo-bringup: --disturbance needs the disturbance node', file=sys.stderr)
         return 2
+    if args.foxglove is not None:
+        import importlib.util
+        if importlib.util.find_spec('foxglove') is None:
+            print('fo-bringup: --foxglove needs the foxglove-sdk package (pip install foxglove-sdk)',
+                  file=sys.stderr)
+            return 2
+        nodes.append('fo_foxglove')
 
     common.init_rclpy()
     common._install_signals()
@@ -457,13 +494,21 @@ def main(argv=None) -> int:
                 ex.spin_once(0.05)
             ex.spin_until(lambda: all(s.get_publisher_count() > 0 for s in rec.subs.values()), 2.0)
         resp = call_service(ex, node, SetBool, '/fo_sim/run', SetBool.Request(data=True))
-        say(f'running: {resp.message}')
+        say(f'running: {resp.message}' + (' (no --duration: until Ctrl-C)' if args.duration is None else ''))
+        if args.foxglove is not None:
+            say(f'Foxglove live view: ws://localhost:{args.foxglove} (Open connection -> Foxglove '
+                'WebSocket)')
         t0 = time.monotonic()
+        told = None
         while not stop_requested():
             ex.spin_once(0.05)
             st = status.get('state')
-            if st in ('done', 'diverged') and not args.keep_alive:
+            if st in ('done', 'diverged') and not args.keep_alive and args.duration is not None:
                 break
+            if st == 'diverged' and told != status.get('episode'):
+                told = status.get('episode')
+                say(f"sim diverged at step {status.get('step')}: {status.get('reason')}; the graph stays "
+                    f"up: ros2 service call /fo_sim/reset std_srvs/srv/Trigger (Ctrl-C to stop)")
             if graph.failed():
                 print('fo-bringup: node exited: ' + ', '.join(graph.failed()), file=sys.stderr)
                 rc = 1
@@ -476,6 +521,11 @@ def main(argv=None) -> int:
                 + (f" -- {status.get('reason')}" if status.get('reason') else ''))
         if status.get('timing') and not args.quiet:
             say('sim timing: ' + ', '.join(f'{k} {v:.0f}' for k, v in status['timing'].items()))
+        dl = status.get('deadline')
+        if dl:
+            say(f"sim deadlines: {dl['misses']} of {dl['steps']} steps without their command, "
+                f"{dl['late_commands']} late commands (max {dl['late_max_ms']:.2f} ms, "
+                f"mean {dl['late_mean_ms']:.2f} ms)")
         if status.get('state') == 'diverged':
             rc = 3
     except KeyboardInterrupt:

@@ -1,16 +1,23 @@
 """ROS 2 launch file of the fo-ros node graph (for full Jazzy installs with ``ros2 launch``).
 
+    ros2 launch fo_robot_sim fo_graph.launch.py                 # until Ctrl-C
     ros2 launch fo_robot_sim fo_graph.launch.py mode:=lockstep duration:=12.0 \\
         controller_type:=FOPID trajectory:=circle friction:=false disturbance:=true \\
-        params_file:=/path/to/fo_controller.yaml record:=demo
+        params_file:=/path/to/fo_controller.yaml record:=demo actuation_delay:=2
+    ros2 launch fo_robot_sim fo_graph.launch.py mode:=paced foxglove:=true   # live view, ws://localhost:8765
 
 Starts the same four processes as ``ros2 run fo_robot_sim bringup`` (which is what works on
 pip-only installs without ``launch``): ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance``,
 ``/fo_controller``, with ``autostart`` on for the simulator (lockstep waits for the controller,
 re-sending its first state until answered). ``record:=NAME`` adds ``ros2 bag record -a -s mcap``
 into ``bags/NAME`` (wall-clock log times, unlike the bring-up's recorder, which logs sim time).
-The simulator exits when the episode is done (``exit_on_done``) and the launch then shuts
-everything down.
+By default (``duration:=0``) the graph stays up until Ctrl-C: the simulator runs without end
+and the reference repeats the last period of its path seamlessly, so that the controller can be
+switched at will (``ros2 param set /fo_controller controller_type FOPTID``). With
+``duration:=S`` the simulator exits when the episode is done (``exit_on_done``) and the launch
+then shuts everything down. The controller's parameters come from the file installed with
+``fo_controllers`` (``share/fo_controllers/config/fo_controller.yaml``: one tuned gain set per
+type) unless ``params_file:=`` names another.
 """
 import os
 
@@ -31,13 +38,16 @@ except Exception:  # not installed as an ament package
 ARGS = {
     'mode': ('lockstep', 'lockstep | paced'),
     'real_time_factor': ('1.0', 'paced mode: sim seconds per wall second'),
-    'duration': ('12.0', 'seconds of sim time per episode'),
+    'duration': ('0', 'seconds of sim time, then exit (0: run until Ctrl-C, the reference looping)'),
+    'actuation_delay': ('0', 'samples between a command and its application'),
     'trajectory': ('circle', 'circle | figure_eight'),
     'friction': ('false', 'Coulomb + viscous joint friction in the plant'),
     'disturbance': ('false', 'Eq. 31 disturbance torque'),
     'controller_type': ('PID', 'PID | FOPID | PTID | FOPTID'),
     'params_file': (_DEFAULT_PARAMS, 'controller parameter YAML (fo_controller: ros__parameters:)'),
     'record': ('', 'bag name under bags/ (empty: no recording)'),
+    'foxglove': ('false', 'also start the live Foxglove WebSocket server /fo_foxglove'),
+    'foxglove_port': ('8765', 'port of the Foxglove WebSocket server'),
 }
 
 
@@ -45,14 +55,18 @@ def _nodes(context):
     cfg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
     truth = {'true': True, 'false': False}
     lockstep = cfg['mode'] == 'lockstep'
+    duration = float(cfg['duration'])
+    forever = duration <= 0
     sim = Node(package='fo_robot_sim', executable='simulator', name='fo_sim', output='screen',
                parameters=[{'mode': cfg['mode'], 'real_time_factor': float(cfg['real_time_factor']),
-                            'duration': float(cfg['duration']), 'trajectory': cfg['trajectory'],
+                            'duration': 0.0 if forever else duration, 'trajectory': cfg['trajectory'],
                             'friction': truth.get(cfg['friction'].lower(), False),
                             'disturbance_sync': 'always', 'autostart': True,
-                            'exit_on_done': True}])
+                            'actuation_delay': int(cfg['actuation_delay']),
+                            'exit_on_done': not forever}])
     ref = Node(package='fo_robot_sim', executable='reference', name='fo_reference', output='screen',
-               parameters=[{'trajectory': cfg['trajectory'], 'duration': float(cfg['duration'])}])
+               parameters=[{'trajectory': cfg['trajectory'], 'duration': 12.0 if forever else duration,
+                            'loop': forever}])
     dist = Node(package='fo_robot_sim', executable='disturbance', name='fo_disturbance',
                 output='screen',
                 parameters=[{'enabled': truth.get(cfg['disturbance'].lower(), False)}])
@@ -63,6 +77,9 @@ def _nodes(context):
     actions = [ref, dist, ctrl, sim,
                RegisterEventHandler(OnProcessExit(target_action=sim,
                                                   on_exit=[EmitEvent(event=Shutdown(reason='simulator exited'))]))]
+    if truth.get(cfg['foxglove'].lower(), False):
+        actions.append(Node(package='fo_robot_sim', executable='foxglove_live', name='fo_foxglove',
+                            output='screen', parameters=[{'port': int(cfg['foxglove_port'])}]))
     if cfg['record']:
         actions.append(ExecuteProcess(cmd=['ros2', 'bag', 'record', '-a', '-s', 'mcap', '-o',
                                            os.path.join('bags', cfg['record'])], output='screen'))

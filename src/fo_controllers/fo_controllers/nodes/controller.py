@@ -43,7 +43,8 @@ switching ``controller_type`` switches to that type's set. ``oustaloup_N`` (int 
 ``oustaloup_wb``, ``oustaloup_wh`` (0 < wb < wh < pi/dt rad/s, shared by the types); ``dt``
 (1e-3, fixed); ``lockstep`` (true); ``bumpless_tau`` (s, default 0.05; 0 = no offset);
 ``publish_tracking_error`` (true); ``log_every`` (100); ``history_window`` (steps of input
-history kept for the bumpless replay, default 131072 = 131 s; :mod:`fo_controllers.switching`).
+history kept for the bumpless replay, default 131072 = 131 s; :mod:`fo_controllers.switching`);
+``rt_priority`` (0; > 0: SCHED_FIFO where permitted, set by ``fo-bringup --mode paced``).
 
 The flat ``Kp Ki Kd Kt lam mu n`` of the former interface stay, as **aliases of the active
 type's set**: writing ``Kp`` writes ``<active type>.Kp``; reading it shows the active type's
@@ -202,6 +203,7 @@ class ControllerNode(Node):
         self.declare_parameter('publish_tracking_error', True)
         self.declare_parameter('log_every', 100)
         self.declare_parameter('history_window', _switching.DEFAULT_WINDOW)
+        self.declare_parameter('rt_priority', 0)     # > 0: SCHED_FIFO where permitted (paced)
 
         self.dt = float(self.get_parameter('dt').value)
         self.dt_ns = dt_to_ns(self.dt)
@@ -291,6 +293,10 @@ class ControllerNode(Node):
         self._err = Float64ArrayCodec(3)
         self._warmup()
         self.get_logger().info(f'{ctype} controller, {self._sets[ctype]}')
+        rt = int(self.get_parameter('rt_priority').value)
+        if rt > 0:
+            from fo_robot_sim.nodes.common import set_realtime
+            self.get_logger().info('scheduling: ' + set_realtime(rt))
 
     # ------------------------------------------------------------------ law
     def _warmup(self):

@@ -409,6 +409,33 @@ def env_domain_note() -> str:
                                        os.environ.get('RMW_IMPLEMENTATION', 'default'))
 
 
+def set_realtime(priority: int) -> str:
+    """Put every thread of this process (rclpy's and the DDS threads included) under
+    ``SCHED_FIFO`` at ``priority`` (1-99), as ros2_control's controller manager does for its
+    loop; returns a one-line description. Where not permitted (no CAP_SYS_NICE / rtprio limit)
+    nothing changes and the line says so. The kernel's RT throttling
+    (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves the rest of the machine 5 % of
+    each second."""
+    priority = int(priority)
+    if priority <= 0:
+        return 'SCHED_OTHER (rt_priority 0)'
+    if not hasattr(os, 'sched_setscheduler'):
+        return 'SCHED_FIFO not available on this platform: running SCHED_OTHER'
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    done = 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
+            done += 1
+        except (OSError, ValueError) as exc:
+            if done == 0:
+                return f'SCHED_FIFO {priority} not permitted ({exc.__class__.__name__}: {exc}): running SCHED_OTHER'
+    return f'SCHED_FIFO priority {min(priority, 99)} on {done} of {len(tids)} threads'
+
+
 def finite(x) -> bool:
     return all(math.isfinite(v) for v in x)
 

@@ -16,9 +16,17 @@ state of that step, and this node is off the lockstep loop's critical path. The 
 of ``fo_tuner.episode``, hence the same bits.
 
 Parameters: ``trajectory`` ('circle' | 'figure_eight'), ``dt`` (1e-3), ``duration`` (12.0 s),
-``lookahead`` (250 steps; keep it above the simulator's ``tick_every``), ``clock_topic``.
-Changing ``trajectory`` or ``duration`` recomputes the series (published from the next clock
-jump on, i.e. the simulator's reset).
+``loop`` (false), ``lookahead`` (250 steps; keep it above the simulator's ``tick_every``),
+``clock_topic``. Changing ``trajectory``, ``duration`` or ``loop`` recomputes the series
+(published from the next clock jump on, i.e. the simulator's reset).
+
+``loop = true`` (a graph that stays up: ``fo-bringup`` without ``--duration``, the launch file
+by default): the series goes on past ``duration`` for ever, repeating its last whole period of
+the path (4 s circle, 6 s figure-eight; after the 1 s start ramp the path parameter advances
+at constant speed, so sample ``k`` and ``k + period/dt`` are the same point and the repetition
+is seamless: q, dq, ddq continuous). Stamps keep counting sim time ``k dt``, so the reference,
+the disturbance (a function of t) and the simulator agree about time; the controller sees one
+long episode.
 """
 from __future__ import annotations
 
@@ -41,37 +49,61 @@ class ReferenceNode(Node):
         self.declare_parameter('trajectory', 'circle')
         self.declare_parameter('dt', 1e-3)
         self.declare_parameter('duration', 12.0)
+        self.declare_parameter('loop', False)
         self.declare_parameter('lookahead', 250)
         self.declare_parameter('clock_topic', TOPIC_SIM_TICK)
         self.dt = float(self.get_parameter('dt').value)
         self.dt_ns = dt_to_ns(self.dt)
         self.pub = self.create_publisher(JointState, TOPIC_REFERENCE, QOS_STREAM)
         self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
-        self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value))
+        self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value),
+                   bool(self.get_parameter('loop').value))
         self.add_on_set_parameters_callback(self._on_params)
         self.create_subscription(Clock, self.get_parameter('clock_topic').value, self._on_clock,
                                  QOS_CLOCK, raw=True)
         self.get_logger().info(f'trajectory {self.name!r}: {self.q.shape[0]} samples, dt {self.dt}')
 
-    def _load(self, name, duration):
+    def _load(self, name, duration, loop=False):
         from fo_robot_sim.trajectory import DEFAULT_DURATION, get_trajectory
         dur = duration if duration > 0 else DEFAULT_DURATION
-        traj = get_trajectory(name, dt=self.dt, duration=dur)
         n = int(round(dur / self.dt))
+        traj = get_trajectory(name, dt=self.dt, duration=dur)
+        period = 0
+        if loop:
+            omega = float(traj.meta.get('omega', 0.0))
+            t_ramp = float(traj.meta.get('t_ramp', 1.0))
+            if not omega > 0:
+                raise ValueError(f'trajectory {name!r} has no period to loop')
+            period = int(round(2.0 * math.pi / omega / self.dt))
+            need = int(math.ceil(t_ramp / self.dt)) + period
+            if n < need:                  # at least the ramp and one whole period
+                n = need
+                traj = get_trajectory(name, dt=self.dt, duration=n * self.dt)
         self.name = name
         self.q = np.ascontiguousarray(np.asarray(traj.q, dtype=np.float64)[:n])
         self.dq = np.ascontiguousarray(np.asarray(traj.dq, dtype=np.float64)[:n])
         ddq = getattr(traj, 'ddq', None)
         self.ddq = (np.zeros_like(self.q) if ddq is None
                     else np.ascontiguousarray(np.asarray(ddq, dtype=np.float64)[:n]))
-        self.streamer.n = self.q.shape[0]
+        self.n = self.q.shape[0]
+        self.looping = bool(loop)        # (not "loop": run_node calls node.loop)
+        self.period = period               # steps; the loop repeats samples n - period .. n - 1
+        self.streamer.n = 2 ** 62 if loop else self.n
         self.streamer.restart()
         self._gen = getattr(self, '_gen', 0) + 1
-        self._js = JointStateCodec(JOINT_NAMES, frame_id=f'{name}:{dur:g}:{self._gen}')
+        self._js = JointStateCodec(JOINT_NAMES, frame_id=f'{name}:{dur:g}{":loop" if loop else ""}:{self._gen}')
+
+    def index(self, k):
+        """Sample of step ``k`` (looped past the end when ``loop``)."""
+        if k < self.n:
+            return k
+        k0 = self.n - self.period
+        return k0 + (k - k0) % self.period
 
     def _on_params(self, params):
         name = self.name
         dur = float(self.get_parameter('duration').value)
+        loop = bool(self.get_parameter('loop').value)
         for p in params:
             if p.name == 'trajectory':
                 from fo_robot_sim.trajectory import trajectory_names
@@ -83,6 +115,10 @@ class ReferenceNode(Node):
                 if not (isinstance(p.value, float) and math.isfinite(p.value)):
                     return SetParametersResult(successful=False, reason='duration must be a float')
                 dur = float(p.value)
+            elif p.name == 'loop':
+                if not isinstance(p.value, bool):
+                    return SetParametersResult(successful=False, reason='loop must be a bool')
+                loop = p.value
             elif p.name == 'lookahead':
                 if not (isinstance(p.value, int) and p.value >= 0):
                     return SetParametersResult(successful=False, reason='lookahead must be an int >= 0')
@@ -90,7 +126,7 @@ class ReferenceNode(Node):
             elif p.name == 'dt':
                 return SetParametersResult(successful=False, reason='dt is fixed at start-up')
         try:
-            self._load(name, dur)
+            self._load(name, dur, loop)
         except Exception as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -100,9 +136,10 @@ class ReferenceNode(Node):
 
     def _publish(self, k):
         js = self._js
-        js.q[:] = self.q[k]
-        js.dq[:] = self.dq[k]
-        js.tau[:] = self.ddq[k]
+        i = k if k < self.n else self.index(k)
+        js.q[:] = self.q[i]
+        js.dq[:] = self.dq[i]
+        js.tau[:] = self.ddq[i]
         self.pub.publish(js.encode(k * self.dt_ns))
 
 

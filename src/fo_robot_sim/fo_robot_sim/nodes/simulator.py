@@ -43,6 +43,18 @@ The controller answers a repeated stamp with its cached command, it does not ste
 received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
 one). If the loop falls more than ``max_lag`` s behind, it re-anchors the wall clock (logged).
 
+Actuation delay (``actuation_delay`` = d samples, default 0; as ``fo_tuner.episode``'s
+``EpisodeSpec.delay``): the command stamped k is applied at step k + d, ``tau_k = u_{k-d} + d_k``,
+with u = 0 for k < d (the delay line starts at zeros at every reset). Lockstep still waits for
+the command stamped k before step k (so a delayed graph episode is as deterministic as an
+undelayed one, and equals the engine's bit for bit); paced mode delays the held command by d
+steps. The controller's metrics (e_k, u_k as computed) are unchanged.
+
+Deadlines (paced): step k is due at ``t0 + (k + 1) dt / real_time_factor``; a step taken before
+the command stamped k has arrived is a *deadline miss* (the held older command is applied), and
+a command that arrives after its step is *late* by (arrival - step time). Counts, max and mean
+lateness are in ``/fo_sim/status`` (``deadline``) and in the end-of-run log line.
+
 Divergence: a non-finite command, or after a step a non-finite state or ``|dq| > dq_limit``
 (``dq_limit_factor`` x the arm's joint speed limits, as ``fo_tuner.episode``) stops the stepping,
 logs an error and publishes ``diverged`` with the reason; the node keeps running (reset to go on).
@@ -60,7 +72,9 @@ Parameters: ``mode``, ``real_time_factor`` (1.0), ``dt`` (1e-3), ``substeps`` (1
 ``initial_velocity`` (empty: from the trajectory), ``friction`` (false), ``dq_limit_factor``
 (10), ``disturbance_sync`` (auto|always|never), ``autostart`` (true), ``resend_timeout`` (1.0 s),
 ``max_lag`` (0.1 s), ``tick_every`` (100), ``exit_on_done`` (false: stay up for the next
-reset). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
+reset), ``actuation_delay`` (0 samples; applies at the next reset), ``rt_priority`` (0; > 0:
+``SCHED_FIFO`` at that priority for all threads where permitted, else a log line and
+SCHED_OTHER -- ``fo-bringup --mode paced`` sets it, see ``nodes.common.set_realtime``). ``trajectory``, ``duration``, ``friction``, ``initial_*``, ``mode``,
 ``real_time_factor`` and ``dq_limit_factor`` may be changed while running; they apply at the next
 reset (``mode``/``real_time_factor`` at once).
 """
@@ -117,6 +131,8 @@ class SimulatorNode(Node):
         d('max_lag', 0.1)
         d('tick_every', 100)
         d('exit_on_done', False)
+        d('actuation_delay', 0)
+        d('rt_priority', 0)          # > 0: SCHED_FIFO at this priority where permitted (paced)
         self.add_on_set_parameters_callback(self._on_params)
 
         from fo_robot_sim.model import Arm
@@ -181,6 +197,10 @@ class SimulatorNode(Node):
         self.get_logger().info(
             f'mode={self.mode} dt={self.dt} duration={self.duration} trajectory={self.trajectory} '
             f'friction={self.friction} steps/episode={self.n_steps or "unlimited"}')
+        rt = int(self.get_parameter('rt_priority').value)
+        if rt > 0:
+            from .common import set_realtime
+            self.get_logger().info('scheduling: ' + set_realtime(rt))
         if bool(self.get_parameter('autostart').value):
             self._start()
 
@@ -205,6 +225,10 @@ class SimulatorNode(Node):
                 a = list(v)
                 if len(a) != 3 or not all(math.isfinite(x) for x in a):
                     return SetParametersResult(successful=False, reason=f'{p.name}: 3 finite values')
+            if p.name == 'actuation_delay' and (isinstance(v, bool) or not isinstance(v, int) or v < 0
+                                                or v > 100000):
+                return SetParametersResult(successful=False,
+                                           reason='actuation_delay must be an integer number of samples in [0, 100000]')
             if p.name == 'dq_limit_factor' and not (isinstance(v, float) and v > 0):
                 return SetParametersResult(successful=False, reason='dq_limit_factor must be > 0')
         for p in params:
@@ -236,6 +260,8 @@ class SimulatorNode(Node):
         self.trajectory = str(g('trajectory'))
         self.friction = bool(g('friction'))
         self.n_steps = int(round(self.duration / self.dt)) if self.duration > 0 else 0
+        self.delay = int(g('actuation_delay'))
+        self._ring = np.zeros((max(self.delay, 1), 3))     # u of the last `delay` steps
         self.dq_lim = self._dq_lim_nominal * float(g('dq_limit_factor'))
         self._lim = [float(v) for v in self.dq_lim]
         self.P = self._plant_params(self.friction)
@@ -295,6 +321,11 @@ class SimulatorNode(Node):
         self._rx_perf = time.perf_counter()
         self._stats['n'] = 0
         self._last_pub_perf = time.perf_counter()
+        if hasattr(self, '_ring'):
+            self._ring[...] = 0.0
+        self._latest_stamp = -1           # paced: stamp of the latest stamped command
+        self._step_wall = np.zeros(4096)  # paced: monotonic time each step k was taken (ring)
+        self._dl = {'misses': 0, 'late': 0, 'late_max_s': 0.0, 'late_sum_s': 0.0}
 
     def _update_dist_sync(self):
         mode = self.get_parameter('disturbance_sync').value
@@ -311,7 +342,27 @@ class SimulatorNode(Node):
                 'n_steps': self.n_steps, 'diverged': self.diverged, 'done': self.done,
                 'reason': self.reason, 'trajectory': self.trajectory, 'friction': self.friction,
                 'disturbance_sync': self._wait_dist, 'q': self.q[:, 0].tolist(),
-                'dq': self.dq[:, 0].tolist(), 'timing': self._timing()}
+                'dq': self.dq[:, 0].tolist(), 'timing': self._timing(),
+                'actuation_delay': getattr(self, 'delay', 0), 'deadline': self._deadline()}
+
+    def _deadline(self):
+        d = getattr(self, '_dl', None)
+        if d is None or self.mode != 'paced':
+            return None
+        return {'steps': self.k, 'misses': d['misses'], 'late_commands': d['late'],
+                'late_max_ms': d['late_max_s'] * 1e3,
+                'late_mean_ms': d['late_sum_s'] / max(d['late'], 1) * 1e3}
+
+    def _end_line(self, state):
+        t = self._timing()
+        msg = (f'{state} at step {self.k} (t = {self.k * self.dt:.3f} s), episode {self.episode}, '
+               f'mean step {t["mean_step_us"]:.0f} us')
+        dl = self._deadline()
+        if dl is not None:
+            msg += (f'; deadlines: {dl["misses"]} of {dl["steps"]} steps missed, '
+                    f'{dl["late_commands"]} late commands (max {dl["late_max_ms"]:.2f} ms, '
+                    f'mean {dl["late_mean_ms"]:.2f} ms)')
+        return msg
 
     def _timing(self):
         st = self._stats
@@ -443,6 +494,7 @@ class SimulatorNode(Node):
         self.diverged = True
         self.reason = reason
         self.get_logger().error(f'diverged at step {self.k} (t = {self.k * self.dt:.3f} s): {reason}')
+        self.get_logger().info(self._end_line('diverged'))
         self._publish_status('diverged')
 
     def _step(self, u, d):
@@ -455,7 +507,12 @@ class SimulatorNode(Node):
             return False
         # tau = u + d[k] exactly as fo_tuner.episode (d = 0.0 when there is no disturbance)
         self._d1[:] = 0.0 if d is None else as_f64(d)
-        np.add(self.u, self.dvec, out=self.tau)
+        if self.delay:                  # tau_k = u_{k-delay} + d_k, then store u_k
+            slot = self._ring[self.k % self.delay]
+            np.add(slot, self._d1, out=self._tau1)
+            slot[:] = u1
+        else:
+            np.add(self.u, self.dvec, out=self.tau)
         self._plant_step(self.q, self.dq, self.tau, self.P, self.dt, self.substeps)
         self.k += 1
         self._steps_since_beat += 1
@@ -475,6 +532,7 @@ class SimulatorNode(Node):
         if self.n_steps and self.k >= self.n_steps:
             self.done = True
             self._publish_status('done')
+            self.get_logger().info(self._end_line('done'))
             return False
         return True
 
@@ -483,6 +541,16 @@ class SimulatorNode(Node):
         if self.mode != 'lockstep':
             if len(eff) == 3:
                 self._latest_cmd = eff.copy()
+                k = ns // self.dt_ns
+                if k > self._latest_stamp:
+                    self._latest_stamp = k
+                if k < self.k and self.running and self.k - k <= self._step_wall.size:
+                    late = time.monotonic() - self._step_wall[k % self._step_wall.size]
+                    dl = self._dl
+                    dl['late'] += 1
+                    dl['late_sum_s'] += late
+                    if late > dl['late_max_s']:
+                        dl['late_max_s'] = late
             return
         if not self.running or self.done or self.diverged:
             return
@@ -540,6 +608,9 @@ class SimulatorNode(Node):
                     if kk != max(older):
                         del self._dist[kk]
         u = self._latest_cmd if self._latest_cmd is not None else (0.0, 0.0, 0.0)
+        if self._latest_stamp != self.k:
+            self._dl['misses'] += 1                  # stepped without the command of this step
+        self._step_wall[self.k % self._step_wall.size] = time.monotonic()
         if self._step(u, d):
             self._publish_state()
 
