@@ -2,6 +2,8 @@
 
     python benchmarks/bench_graph.py [--duration 12] [--episodes 3] [--controller PID]
                                      [--disturbance] [--domain 77] [--pingpong]
+                                     [--mode lockstep|paced|both] [--rtf 1.0]
+                                     [--foxglove [--clients read,stalled]]
 
 Starts the graph (fo_tuner.graph_eval -> fo_robot_sim.bringup.Graph) on its own ROS_DOMAIN_ID,
 runs the episodes, and prints per episode the real-time factor (sim seconds / wall seconds,
@@ -10,6 +12,18 @@ breakdown (mean wait for the command = the round trip through the controller, an
 its publishes), then the median. ``--pingpong`` first measures a bare two-process JointState
 ping-pong with the same executor and raw CDR (the floor the graph cannot beat on this machine).
 Compare numbers only from the same machine and load (``uptime`` is printed).
+
+``--mode paced`` (or ``both``) also runs paced episodes at ``--rtf`` (default 1x: the loop then
+has to keep the wall clock): the figure is the achieved real-time factor and the simulator's own
+busy time per step spent publishing (state + clock, us: what a reader more costs the loop).
+
+``--foxglove``: the cost of the live view. Each round runs the episodes without it, then with
+``/fo_foxglove`` (fo_robot_sim.nodes.foxglove_live, a process of its own, started and stopped
+per arm so that its DDS readers exist only then) and one client per ``--clients`` entry, a
+separate process speaking the ws-protocol (``WsClient``): ``read`` subscribes to every channel
+and reads all the time; ``stalled`` subscribes to every channel with a 4 KiB receive buffer and
+never reads. Arms alternate within a round, so a change of the host's load hits all of them; the
+summary gives each arm's median and its cost relative to the baseline (target: <= 10 %).
 """
 from __future__ import annotations
 
@@ -71,6 +85,102 @@ def pingpong(n=5000):
         b.wait()
 
 
+CLIENT = r'''
+import json, signal, sys, time
+from fo_robot_sim.nodes.foxglove_live import WsClient
+port, mode = int(sys.argv[1]), sys.argv[2]
+t0 = time.monotonic()
+while True:
+    try:
+        c = WsClient(port=port, keep=False, recv_buffer=4096 if mode == 'stalled' else None)
+        break
+    except OSError:
+        if time.monotonic() - t0 > 60:
+            raise
+        time.sleep(0.2)
+c.pump_until(lambda: len(c.channels) >= 12, 10)
+c.subscribe(list(c.channels))
+print('subscribed', len(c.channels), flush=True)
+stop = []
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+t1 = time.monotonic()
+while not stop:
+    if mode == 'stalled':
+        time.sleep(0.05)
+        continue
+    try:
+        c.pump(0.05)
+    except (ConnectionError, OSError):
+        break
+print(json.dumps({'mode': mode, 'closed': c.closed, 'messages': sum(c.counts.values()),
+                  'per_s': sum(c.counts.values()) / (time.monotonic() - t1)}), flush=True)
+'''
+
+
+class LiveView:
+    """/fo_foxglove and its clients as processes on this ROS domain (the --foxglove arm)."""
+
+    def __init__(self, clients, port=None):
+        import socket
+        if port is None:
+            s = socket.socket()
+            s.bind(('127.0.0.1', 0))
+            port = s.getsockname()[1]
+            s.close()
+        self.port = port
+        env = dict(os.environ)
+        self.node = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.nodes.foxglove_live',
+                                      '--ros-args', '-p', f'port:={port}'], env=env,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.clients = [subprocess.Popen([sys.executable, '-c', CLIENT, str(port), m], env=env,
+                                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                         text=True) for m in clients]
+        for c in self.clients:
+            line = c.stdout.readline()
+            if not line.startswith('subscribed'):
+                raise RuntimeError(f'Foxglove client did not subscribe: {line!r}')
+        time.sleep(2.0)                  # the node's readers discover the publishers
+
+    def stop(self):
+        out = []
+        for c in self.clients:
+            c.terminate()
+            try:
+                o, _ = c.communicate(timeout=10)
+                import json
+                out.append(json.loads(o.strip().splitlines()[-1]))
+            except Exception:
+                c.kill()
+                c.wait()
+        self.node.send_signal(2)
+        try:
+            self.node.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.node.kill()
+            self.node.wait()
+        return out
+
+
+def paced_episode(sess, duration, rtf, timeout=120.0):
+    """One paced episode at ``rtf``: (achieved real-time factor, simulator timing dict)."""
+    import json
+    from std_srvs.srv import SetBool, Trigger
+    node, ex = sess.node, sess.ex
+    node.set_params(ex, 'fo_sim', {'mode': 'paced', 'real_time_factor': float(rtf),
+                                   'duration': float(duration), 'trajectory': 'circle'})
+    node.set_params(ex, 'fo_reference', {'trajectory': 'circle', 'duration': float(duration)})
+    node.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False))
+    node.call(ex, Trigger, '/fo_controller/reset')
+    episode = json.loads(node.call(ex, Trigger, '/fo_sim/reset', timeout=120.0).message)['episode']
+    t0 = time.monotonic()
+    node.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=True))
+    ex.spin_until(lambda: node.status.get('episode') == episode
+                  and node.status.get('state') in ('done', 'diverged'), timeout)
+    wall = time.monotonic() - t0
+    st = dict(node.status)
+    return st.get('step', 0) * 1e-3 / wall, st.get('timing', {}), st
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--duration', type=float, default=12.0, help='sim seconds per episode')
@@ -79,6 +189,12 @@ def main(argv=None):
     ap.add_argument('--disturbance', action='store_true')
     ap.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default: 80 + pid %% 20)')
     ap.add_argument('--pingpong', action='store_true')
+    ap.add_argument('--mode', choices=('lockstep', 'paced', 'both'), default='lockstep')
+    ap.add_argument('--rtf', type=float, default=1.0, help='paced episodes: real-time factor')
+    ap.add_argument('--foxglove', action='store_true',
+                    help='A/B: without and with the live Foxglove server (+ clients)')
+    ap.add_argument('--clients', default='read,stalled',
+                    help='--foxglove arms, comma separated: read | stalled | read+stalled ...')
     args = ap.parse_args(argv)
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -99,28 +215,81 @@ def main(argv=None):
     graph_eval.session()
     print(f'graph up in {time.monotonic() - t0:.1f} s')
     rtf = []
+    arms = ['none'] + ([a for a in args.clients.split(',') if a] if args.foxglove else [])
+    modes = ['lockstep', 'paced'] if args.mode == 'both' else [args.mode]
+    res = {(a, m): [] for a in arms for m in modes}
     try:
         for i in range(args.episodes):
-            r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
-                                             disturbance=args.disturbance)
-            sess = graph_eval.session()
-            tm = sess.node.status.get('timing', {})
-            from std_srvs.srv import Trigger
-            import json
-            cs = json.loads(sess.node.call(sess.ex, Trigger, '/fo_controller/get_status').message)
-            rtf.append(r['real_time_factor'])
-            print(f"episode {i + 1}: {r['steps_completed']} steps in {r['wall_s']:.2f} s wall = "
-                  f"{r['real_time_factor']:.2f}x real time ({r['steps_completed'] / r['wall_s']:.0f} "
-                  f"steps/s); ITAE {r['itae']:.6g}; sim: round trip "
-                  f"{tm.get('mean_wait_for_command_us', float('nan')):.0f} us, publish state "
-                  f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
-                  f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us, step "
-                  f"{tm.get('mean_step_us', float('nan')):.0f} us; controller: state->command "
-                  f"{cs.get('mean_state_to_command_us', float('nan')):.0f} us, step "
-                  f"{cs.get('mean_step_us', float('nan')):.0f} us", flush=True)
+            for arm in arms:
+                live = None
+                if arm != 'none':
+                    live = LiveView(arm.split('+'))
+                try:
+                    for mode in modes:
+                        if mode == 'paced':
+                            f, tm, st = paced_episode(graph_eval.session(), args.duration, args.rtf)
+                            busy = sum(tm.get(k, float('nan')) for k in
+                                       ('mean_publish_state_us', 'mean_publish_clock_us'))
+                            res[arm, mode].append((f, busy))
+                            print(f"round {i + 1} [{arm}] paced {args.rtf:g}x: {st.get('step')} steps,"
+                                  f" {f:.3f}x real time; sim per step: publish state "
+                                  f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
+                                  f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us", flush=True)
+                            continue
+                        r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
+                                                         disturbance=args.disturbance)
+                        res[arm, mode].append((r['real_time_factor'], float('nan')))
+                        sess = graph_eval.session()
+                        tm = sess.node.status.get('timing', {})
+                        from std_srvs.srv import Trigger
+                        import json
+                        cs = json.loads(sess.node.call(sess.ex, Trigger,
+                                                       '/fo_controller/get_status').message)
+                        if arm == 'none':
+                            rtf.append(r['real_time_factor'])
+                        print(f"round {i + 1} [{arm}] " if args.foxglove else '', end='')
+                        _episode_line(i, r, tm, cs)
+                finally:
+                    if live is not None:
+                        for c in live.stop():
+                            print(f"    client {c['mode']}: {c['messages']} messages "
+                                  f"({c['per_s']:.0f}/s){' (disconnected by the server)' if c['closed'] else ''}")
     finally:
         graph_eval.shutdown()
-    print(f'median real-time factor: {statistics.median(rtf):.2f}x  (load {os.getloadavg()[0]:.2f})')
+    if rtf:
+        print(f'median real-time factor: {statistics.median(rtf):.2f}x  (load {os.getloadavg()[0]:.2f})')
+    if args.foxglove or args.mode != 'lockstep':
+        print('summary (median over rounds; cost relative to no live view):')
+        for mode in modes:
+            base = res['none', mode]
+            for arm in arms:
+                v = res[arm, mode]
+                if not v:
+                    continue
+                f = statistics.median(a for a, _ in v)
+                f0 = statistics.median(a for a, _ in base)
+                line = f'  {mode:8s} {arm:14s} {f:.3f}x real time'
+                if mode == 'paced':
+                    b, b0 = statistics.median(b for _, b in v), statistics.median(b for _, b in base)
+                    line += f', sim busy {b:.0f} us/step'
+                    if arm != 'none':
+                        line += f' (cost {100 * (b / b0 - 1):+.1f} % busy, {100 * (1 - f / f0):+.1f} % speed)'
+                elif arm != 'none':
+                    line += f' (cost {100 * (1 - f / f0):+.1f} %)'
+                print(line)
+        print(f'  (load {os.getloadavg()[0]:.2f})')
+
+
+def _episode_line(i, r, tm, cs):
+    print(f"episode {i + 1}: {r['steps_completed']} steps in {r['wall_s']:.2f} s wall = "
+          f"{r['real_time_factor']:.2f}x real time ({r['steps_completed'] / r['wall_s']:.0f} "
+          f"steps/s); ITAE {r['itae']:.6g}; sim: round trip "
+          f"{tm.get('mean_wait_for_command_us', float('nan')):.0f} us, publish state "
+          f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
+          f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us, step "
+          f"{tm.get('mean_step_us', float('nan')):.0f} us; controller: state->command "
+          f"{cs.get('mean_state_to_command_us', float('nan')):.0f} us, step "
+          f"{cs.get('mean_step_us', float('nan')):.0f} us", flush=True)
 
 
 if __name__ == '__main__':

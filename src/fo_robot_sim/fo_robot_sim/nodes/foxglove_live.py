@@ -188,7 +188,9 @@ class WsClient:
             if not chunk:
                 raise ConnectionError('server closed during the handshake')
             buf += chunk
-        head, self._buf = buf.split(b'\r\n\r\n', 1)
+        head, rest = buf.split(b'\r\n\r\n', 1)
+        self._buf = bytearray(rest)
+        self._frag = (None, b'')
         lines = head.decode('latin-1').split('\r\n')
         if ' 101 ' not in lines[0] + ' ':
             raise ConnectionError(f'handshake refused: {lines[0]}')
@@ -209,6 +211,7 @@ class WsClient:
         self.time: Optional[int] = None
         self._next_sub = 1
         self.closed = False
+        self.close_reason = None
 
     # -- framing ---------------------------------------------------------------------------
     def _send_frame(self, opcode: int, payload: bytes) -> None:
@@ -225,31 +228,42 @@ class WsClient:
         body = (int.from_bytes(payload, 'little') ^ int.from_bytes(m, 'little')).to_bytes(n, 'little') if n else b''
         self.sock.sendall(head + mask + body)
 
-    def _read(self, n: int) -> bytes:
-        while len(self._buf) < n:
-            chunk = self.sock.recv(max(65536, n - len(self._buf)))
+    def _need(self, end: int) -> None:
+        while len(self._buf) < end:
+            chunk = self.sock.recv(max(65536, end - len(self._buf)))
             if not chunk:
                 raise ConnectionError('server closed the connection')
             self._buf += chunk
-        out, self._buf = self._buf[:n], self._buf[n:]
-        return out
+
+    def _frame(self):
+        """(opcode, fin, payload) of the frame at the start of the buffer, reading as needed; the
+        frame is consumed only once complete, so a timeout midway loses nothing."""
+        self._need(2)
+        b0, b1 = self._buf[0], self._buf[1]
+        n, o = b1 & 0x7F, 2
+        if n == 126:
+            self._need(4)
+            (n,), o = struct.unpack_from('>H', self._buf, 2), 4
+        elif n == 127:
+            self._need(10)
+            (n,), o = struct.unpack_from('>Q', self._buf, 2), 10
+        mask = None
+        if b1 & 0x80:
+            self._need(o + 4)
+            mask, o = bytes(self._buf[o:o + 4]), o + 4
+        self._need(o + n)
+        payload = bytes(self._buf[o:o + n])
+        del self._buf[:o + n]
+        if mask:
+            payload = bytes(c ^ mask[i % 4] for i, c in enumerate(payload))
+        return b0 & 0x0F, b0 & 0x80, payload
 
     def recv(self, timeout: Optional[float] = None):
         """One message: ``('text', dict)`` or ``('binary', bytes)``; None on timeout."""
         self.sock.settimeout(timeout)
-        data, first_op = b'', None
         try:
             while True:
-                b0, b1 = self._read(2)
-                op, fin, n = b0 & 0x0F, b0 & 0x80, b1 & 0x7F
-                if n == 126:
-                    (n,) = struct.unpack('>H', self._read(2))
-                elif n == 127:
-                    (n,) = struct.unpack('>Q', self._read(8))
-                mask = self._read(4) if b1 & 0x80 else None
-                payload = self._read(n)
-                if mask:
-                    payload = bytes(c ^ mask[i % 4] for i, c in enumerate(payload))
+                op, fin, payload = self._frame()
                 if op == 0x9:                       # ping
                     self._send_frame(0xA, payload)
                     continue
@@ -257,14 +271,18 @@ class WsClient:
                     continue
                 if op == 0x8:
                     self.closed = True
-                    raise ConnectionError('server sent close')
+                    code = struct.unpack('>H', payload[:2])[0] if len(payload) >= 2 else None
+                    self.close_reason = (code, payload[2:].decode('utf-8', 'replace'))
+                    raise ConnectionError(f'server sent close {self.close_reason}')
                 if op != 0:
-                    first_op = op
-                data += payload
+                    self._frag = (op, b'')
+                first_op, data = self._frag
+                self._frag = (first_op, data + payload)
                 if fin:
                     break
         except socket.timeout:
             return None
+        (first_op, data), self._frag = self._frag, (None, b'')
         if first_op == 0x1:
             return 'text', json.loads(data.decode('utf-8'))
         return 'binary', data
