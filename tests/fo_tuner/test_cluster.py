@@ -150,13 +150,18 @@ def test_killed_worker_mid_run_gives_identical_results(local_cluster, reference,
             for cp in cps:
                 if (out / "runs" / cp.name).exists():
                     continue
+                try:
+                    it = json.loads(cp.read_text())["iteration"]
+                except (OSError, ValueError, KeyError):
+                    continue
+                if it >= 3:                                     # the run is about to end
+                    continue
                 ctype, run = cp.stem.rsplit("_run", 1)
                 key = cluster.task_key(settings, ctype, int(run), out.resolve())
                 for addr, keys in client.processing().items():
                     if key in keys and addr in pids:
                         pg = os.getpgid(pids[addr])
                         assert pg in workers                    # one of our dask workers
-                        it = json.loads(cp.read_text())["iteration"]
                         os.killpg(pg, signal.SIGKILL)           # the worker machine dies
                         killed = (ctype, int(run), it, addr)
                         break
