@@ -227,3 +227,14 @@ def _write_states(w, n, start=0):
         m = JointState(name=['joint_1', 'joint_2', 'joint_3'], position=[0.0, 0.1, 0.2])
         m.header.stamp = Time(sec=0, nanosec=k * NS)
         w.write('/joint_states', m, k * NS)
+
+
+def test_scene_starts_over_when_sim_time_goes_back(tmp_path):
+    d = tmp_path / 'again'
+    with bag.BagWriter(d) as w:
+        _write_states(w, 1)
+        _write_states(w, 30)             # the first state re-sent (documented): nothing new
+        _write_states(w, 25)             # a new episode from t = 0
+    stamps = [tf.decode_tf_message(bytes(x))[0][0]
+              for _, x, _ in bag.read_bag(d, ['/tf'], decode='raw')]
+    assert stamps == [0, 10 * NS, 20 * NS, 0, 10 * NS, 20 * NS]

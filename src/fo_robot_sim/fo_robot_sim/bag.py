@@ -683,7 +683,14 @@ class _Scene:
         self.next_point = {t: 0 for t in self.INPUTS}
         self.paths: Dict[str, Any] = {t: [] for t in self.INPUTS}    # [(stamp, xyz)]
         self.owned: set = set()        # topics this scene writes
+        self.last_stamp = 0
         self.blocked: set = set()      # topics the recording carries itself: not written here
+
+    def _restart(self) -> None:
+        self.next_tf = self.next_marker = 0
+        self.next_point = {t: 0 for t in self.INPUTS}
+        self.paths = {t: [] for t in self.INPUTS}
+        self.last_stamp = 0
 
     @classmethod
     def make(cls, scene: Any) -> Optional['_Scene']:
@@ -721,6 +728,8 @@ class _Scene:
         T, fk = self._tf, self._fk
         if self.started:                  # most joint states produce nothing: stamp only
             stamp = self._decode_stamp(data)
+            if topic == '/joint_states' and stamp < self.last_stamp - self.tf_period:
+                self._restart()           # sim time went back (a new episode): start over
             if stamp < self.next_point[topic] and (topic != '/joint_states' or (
                     stamp < self.next_tf and stamp < self.next_marker)):
                 return []
@@ -735,6 +744,8 @@ class _Scene:
             out += start
         if not self.started or pos.shape != (self.arm.n,):
             return out
+        if topic == '/joint_states':
+            self.last_stamp = stamp
         if stamp >= self.next_point[topic]:
             self.next_point[topic] = (stamp // self.point_period + 1) * self.point_period
             path = self.paths[topic]
