@@ -192,3 +192,25 @@ def test_switch_on_a_diverged_history_does_not_raise(gains):
     sw.reset()
     assert sw.pending is None and sw.k == 0 and sw.hist.n == 0 and not sw.offset_on
     assert int(sw.coef[0, laws.H_TYPE, 0]) == TYPES.index('PTID')
+
+
+def test_background_replay_gives_the_same_bits_as_one_replay(data, gains):
+    """The node's mode: a long history is replayed in a thread while the old law runs on; the
+    switch happens at the first step after it finished, with the steps recorded meanwhile
+    replayed on top: bit for bit the synchronous switch at that same step."""
+    ks = 6000
+    bg = Loop(data, LawSwitcher(_coef('PID', gains['PID']), background=True)).run(ks)
+    bg.sw.request(_coef('FOPTID', gains['FOPTID']))
+    job = bg.sw._job
+    assert job is not None
+    bg.run(ks + 3)                                   # the old law answers meanwhile
+    job['done'].wait(10.0)
+    bg.run(ks + 1000)
+    info = bg.sw.last_switch
+    assert info['background'] and info['replayed'] == info['step'] >= ks + 3
+    sync = Loop(data, LawSwitcher(_coef('PID', gains['PID']))).run(info['step'])
+    sync.sw.request(_coef('FOPTID', gains['FOPTID']))
+    sync.run(ks + 1000)
+    assert sync.sw.last_switch['step'] == info['step'] and not sync.sw.last_switch['background']
+    assert np.array_equal(bg.U[:ks + 1000], sync.U[:ks + 1000])
+    assert np.array_equal(bg.sw.state, sync.sw.state)

@@ -25,6 +25,15 @@ change of orders or band, which needs a replay anyway; the replay costs nothing 
 the write of 6 numbers into the ring, and a few ms once at the switch (12 s of history, FOPTID:
 see ``tests/fo_controllers/test_switching.py``, ``test_replay_cost``).
 
+Off the control path (``background=True``, what the node uses)
+----------------------------------------------------------------
+A long history costs ~0.3 us a step to replay (FOPTID, B = 1): 40 ms for a full 131 s window,
+which a paced 1 kHz loop would feel as 40 missed deadlines. With ``background`` the replay of
+the steps recorded so far runs in a thread (the kernel releases the GIL) while the old law
+keeps running; at the first step after it has finished, the few steps recorded meanwhile are
+replayed on top (the same sequential loop: the state is bit for bit that of one replay) and
+the switch happens there. Histories shorter than ``SYNC_STEPS`` are replayed at once.
+
 Bounded history (a graph that runs for hours)
 ---------------------------------------------
 The inputs are kept in a ring of ``window`` steps (default 2**17 = 131 s at 1 ms: 6.3 MB), with
@@ -44,6 +53,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import threading
 
 import numba
 import numpy as np
@@ -58,9 +68,11 @@ DEFAULT_WINDOW = 1 << 17
 #: the integrator states are snapshotted every BLOCK steps (the replay starts at a snapshot)
 BLOCK = 1024
 _ROWS = (_laws.S_I1, _laws.S_I2, _laws.S_DP)
+#: histories up to this many steps are replayed synchronously (~1 ms)
+SYNC_STEPS = 4096
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', nogil=True)
 def _replay(E, DE, coef, state, u):
     """Run ``control_step`` on every row of ``E``, ``DE`` (K, 3, 1): ``state`` in place."""
     for k in range(E.shape[0]):
@@ -168,14 +180,22 @@ class History:
         self.DE[i] = de
         self.n = n + 1
 
-    def span(self):
+    def span(self, n=None, slack=0):
         """``(start, init, E, DE)``: the first replayed step, its integrator rows (3, 3) and the
-        inputs of steps start .. n-1 in order."""
-        n, W = self.n, self.window
-        start = 0 if n <= W else -(-(n - W) // BLOCK) * BLOCK
+        inputs of steps start .. n-1 in order (n: default all recorded). ``slack``: start at
+        least that many steps after the oldest entry (so that a reader in another thread has
+        that many steps before the ring overwrites what it reads)."""
+        n = self.n if n is None else int(n)
+        W = self.window
+        start = 0 if n + slack <= W else -(-(n + slack - W) // BLOCK) * BLOCK
         init = self.snap[(start // BLOCK) % self.snap.shape[0]].copy()
         idx = np.arange(start, n) % W
         return start, init, self.E[idx], self.DE[idx]
+
+    def inputs(self, a, b):
+        """Inputs of steps a .. b-1 (still in the ring)."""
+        idx = np.arange(a, b) % self.window
+        return self.E[idx], self.DE[idx]
 
 
 class LawSwitcher:
@@ -186,7 +206,7 @@ class LawSwitcher:
     switch the output is bit for bit that of the plain kernel (the offset branch is not taken).
     """
 
-    def __init__(self, coef, dt=1e-3, bumpless_tau=0.05, window=DEFAULT_WINDOW):
+    def __init__(self, coef, dt=1e-3, bumpless_tau=0.05, window=DEFAULT_WINDOW, background=False):
         self.dt = float(dt)
         self.bumpless_tau = float(bumpless_tau)
         self.coef = np.ascontiguousarray(coef)
@@ -198,6 +218,8 @@ class LawSwitcher:
         self.pending = None
         self.k = 0                    # steps taken in this episode
         self.last_switch = None
+        self.background = bool(background)
+        self._job = None              # background replay: [thread, n0, start, state, error]
 
     # ---------------------------------------------------------------- episode
     def reset(self, coef=None):
@@ -206,6 +228,7 @@ class LawSwitcher:
         if coef is None and self.pending is not None:
             coef = self.pending
         self.pending = None
+        self._job = None              # a running replay thread finishes on its own, unused
         if coef is not None:
             self.coef = np.ascontiguousarray(coef)
             self.state = np.ascontiguousarray(_laws.new_state(self.coef))
@@ -223,16 +246,37 @@ class LawSwitcher:
             self.coef = coef
             self.state = np.ascontiguousarray(_laws.new_state(coef))
             self.pending = None
+            self._job = None
             self.last_switch = {'step': 0, 'bumpless': False, 'offset': [0.0, 0.0, 0.0],
                                 'replayed': 0}
             return
         self.pending = coef
+        self._job = None
+        if self.background and self.hist.n > SYNC_STEPS:
+            slack = BLOCK
+            n0 = self.hist.n
+            job = {'n0': n0, 'done': threading.Event()}
+            hist = self.hist
+
+            def work():
+                try:
+                    start, init, E, DE = hist.span(n0, slack)
+                    job['start'], job['state'] = start, replay(coef, E, DE, init)
+                except Exception as exc:      # reported at the switch; it then replays in line
+                    job['error'] = exc
+                job['done'].set()
+            _check_cache()
+            job['thread'] = threading.Thread(target=work, name='fo-replay', daemon=True)
+            self._job = job
+            job['thread'].start()
 
     # ---------------------------------------------------------------- step
     def step(self, e, de, u):
         """One control step: ``u`` (3, 1) from ``e``, ``de`` (3, 1)."""
         if self.pending is not None:
-            self._switch(e, de)
+            job = self._job
+            if job is None or job['done'].is_set():
+                self._switch(e, de)
         self.hist.push(e, de, self.state)
         _laws.control_step(e, de, self.coef, self.state, u)
         if self.offset_on:
@@ -247,8 +291,20 @@ class LawSwitcher:
     def _switch(self, e, de):
         new_coef = self.pending
         self.pending = None
-        start, init, E, DE = self.hist.span()
-        new_state = replay(new_coef, E, DE, init)
+        job, self._job = self._job, None
+        n = self.hist.n
+        if (job is not None and 'state' in job
+                and n - job['n0'] < BLOCK):          # the ring still holds what it read
+            start, new_state = job['start'], job['state']
+            E, DE = self.hist.inputs(job['n0'], n)   # recorded meanwhile: on top, in order
+            if E.shape[0]:
+                _replay(np.ascontiguousarray(E), np.ascontiguousarray(DE), new_coef, new_state,
+                        np.zeros((3, 1)))
+            replayed = n - start
+        else:
+            start, init, E, DE = self.hist.span()
+            new_state = replay(new_coef, E, DE, init)
+            replayed = E.shape[0]
         replay_ok = bool(np.all(np.isfinite(new_state)))
         if not replay_ok:      # a diverged history: keep at least the integrators (finite ones)
             new_state = np.ascontiguousarray(_laws.new_state(new_coef))
@@ -269,6 +325,7 @@ class LawSwitcher:
             self.offset_on = False
         self.coef, self.state = new_coef, new_state
         self.last_switch = {'step': self.k, 'bumpless': self.offset_on,
-                            'offset': self.offset[:, 0].tolist(), 'replayed': int(E.shape[0]),
+                            'offset': self.offset[:, 0].tolist(), 'replayed': int(replayed),
+                            'background': job is not None,
                             'replay_from': int(start), 'replay_finite': replay_ok,
                             'window_exact': start == 0}

@@ -249,7 +249,8 @@ class ControllerNode(Node):
         self._sync_params()            # the aliases and sets as parameters (no callback yet)
         coef = self._make_law(self._law_cfg())    # raises on a bad combination (e.g. band)
         self.sw = _switching.LawSwitcher(coef, self.dt, self.bumpless_tau,
-                                         int(self.get_parameter('history_window').value))
+                                         int(self.get_parameter('history_window').value),
+                                         background=True)      # long replays off the loop
         self.ctype = ctype             # the type of the law in use
         self._pending_type = None
         self._switch_count = 0
@@ -554,8 +555,9 @@ class ControllerNode(Node):
         np.subtract(dqr, dq, out=de1)
         sw = self.sw
         if sw.pending is not None:
-            sw.step(e, de, u)                 # the switch: replay + offset (switching.py)
-            self._switched(k)
+            sw.step(e, de, u)                 # the switch, once its replay is ready (switching.py)
+            if sw.pending is None:
+                self._switched(k)
         else:
             sw.step(e, de, u)
         self._refs.pop(k, None)
