@@ -122,3 +122,89 @@ def test_controller_accepts_good_values_and_config_round_trip():
     cfg = dict(DEFAULTS, controller_type='FOPTID', **config_from_params('FOPTID', x))
     assert np.array_equal(params_from_config(cfg).reshape(-1), x)
     assert list(config_from_params('FOPTID', x)) == list(param_names('FOPTID'))
+
+
+@pytest.fixture()
+def ctx(ros_domain):
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def _node(ctx, *args):
+    from fo_controllers.nodes.controller import ControllerNode
+    return ControllerNode(context=ctx, cli_args=['--ros-args', *args] if args else None)
+
+
+def test_controller_loads_the_params_file_fo_tune_writes(ctx, tmp_path):
+    """Tune (tiny budget), then ``ros2 run fo_controllers controller --ros-args --params-file
+    <out>/fo_controller.yaml``: every tuned type's set is loaded as it is, the active one runs."""
+    import json
+    from fo_controllers.laws import pack_coef
+    from fo_tuner import cli
+    out = tmp_path / 'tune'
+    assert cli.main(['--no-ros', '--controllers', 'PID,FOPTID', '--runs', '1', '--iterations', '2',
+                     '--population', '6', '--jobs', '1', '--quiet', '--out', str(out)]) == 0
+    res = json.loads((out / 'results.json').read_text())
+    path = out / 'fo_controller.yaml'
+    assert path.is_file()
+    n = _node(ctx, '--params-file', str(path), '-p', 'controller_type:=FOPTID')
+    try:
+        for ct in ('PID', 'FOPTID'):
+            x = np.asarray(res['controllers'][ct]['best']['x'])
+            from fo_controllers.laws import param_names
+            P = len(param_names(ct))
+            for i, name in enumerate(param_names(ct)):
+                assert list(n.get_parameter(f'{ct}.{name}').value) == x.reshape(3, P)[:, i].tolist()
+        assert n.ctype == 'FOPTID'
+        want = pack_coef('FOPTID', np.asarray(res['controllers']['FOPTID']['best']['x']))
+        assert np.array_equal(n.coef, want)                 # the tuned candidate, bit for bit
+        assert list(n.get_parameter('Kp').value) == n._sets['FOPTID']['Kp']   # alias
+    finally:
+        n.destroy_node()
+
+
+def test_controller_per_type_sets_and_flat_aliases(ctx, tmp_path):
+    from rclpy.parameter import Parameter
+    from fo_controllers.nodes.controller import TYPE_DEFAULTS
+    # an old-style file: flat gains go into the active type's set
+    old = tmp_path / 'old.yaml'
+    old.write_text('fo_controller:\n  ros__parameters:\n    controller_type: PTID\n'
+                   '    Kp: [10.0, 20.0, 30.0]\n    Kt: [1.0, 2.0, 3.0]\n    lam: [0.5, 0.5, 0.5]\n')
+    n = _node(ctx, '--params-file', str(old))
+    try:
+        assert n._sets['PTID']['Kp'] == [10.0, 20.0, 30.0] and n._sets['PTID']['Kt'] == [1.0, 2.0, 3.0]
+        assert n._sets['FOPTID'] == TYPE_DEFAULTS['FOPTID']          # lam: no effect on PTID
+        assert list(n.get_parameter('lam').value) == [0.5, 0.5, 0.5]
+        # ros2 param set controller_type FOPTID: that type's own set, aliases re-synced
+        [r] = n.set_parameters([Parameter('controller_type', value='FOPTID')])
+        assert r.successful and n.ctype == 'FOPTID'           # no step yet: applied at once
+        n._sync_params()
+        assert list(n.get_parameter('Kp').value) == TYPE_DEFAULTS['FOPTID']['Kp']
+        # ros2 param set Kd ...: writes the active type's set (and its namespaced parameter)
+        [r] = n.set_parameters([Parameter('Kd', value=[5, 6, 7])])        # integers accepted
+        assert r.successful and n._sets['FOPTID']['Kd'] == [5.0, 6.0, 7.0]
+        n._sync_params()
+        assert list(n.get_parameter('FOPTID.Kd').value) == [5.0, 6.0, 7.0]
+        # another type's set is stored for later, the running law does not change
+        coef = n.coef.copy()
+        [r] = n.set_parameters([Parameter('PID.Ki', value=[1.0, 2.0, 3.0])])
+        assert r.successful and np.array_equal(n.coef, coef) and n._sets['PID']['Ki'] == [1.0, 2.0, 3.0]
+        # the old interface: a type change with flat gains gives the new type the flat values
+        r = n.set_parameters_atomically([Parameter('controller_type', value='PID'),
+                                         Parameter('Kp', value=[7.0, 8.0, 9.0])])
+        assert r.successful
+        assert n._sets['PID'] == {'Kp': [7.0, 8.0, 9.0], 'Ki': TYPE_DEFAULTS['FOPTID']['Ki'],
+                                  'Kd': [5.0, 6.0, 7.0]}
+        # refusals with a reason, settings kept
+        for name, value, why in (('FOPTID.lam', [0.5, 2.5, 0.5], 'FOPTID.lam[1]'),
+                                 ('PID.Kd', [float('nan'), 1.0, 1.0], 'not finite'),
+                                 ('controller_type', 'PIDX', 'unknown controller_type'),
+                                 ('Kp', [1.0, 2.0], '3 values')):
+            [r] = n.set_parameters([Parameter(name, value=value)])
+            assert not r.successful and why in r.reason, (name, r.reason)
+        assert n._type == 'PID' and n._sets['PID']['Kp'] == [7.0, 8.0, 9.0]
+    finally:
+        n.destroy_node()
