@@ -214,3 +214,23 @@ def test_background_replay_gives_the_same_bits_as_one_replay(data, gains):
     assert sync.sw.last_switch['step'] == info['step'] and not sync.sw.last_switch['background']
     assert np.array_equal(bg.U[:ks + 1000], sync.U[:ks + 1000])
     assert np.array_equal(bg.sw.state, sync.sw.state)
+
+
+def test_cold_start_is_detected(tmp_path):
+    """The nodes print a 'compiling ... (first run)' line when numba's cache is empty: the
+    check says False on an empty cache dir and True on the warm one (no compile here)."""
+    import os
+    import subprocess
+    import sys
+    code = ('from fo_controllers.switching import kernels_cached; '
+            'from fo_robot_sim.nodes.simulator import plant_kernels_cached; '
+            'print(kernels_cached(), plant_kernels_cached())')
+    cold = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)))
+    assert cold.returncode == 0 and cold.stdout.split() == ['False', 'False'], cold.stderr
+    from fo_controllers.switching import kernels_cached, warmup
+    from fo_robot_sim.nodes.simulator import plant_kernels_cached
+    warmup()
+    d = ep.episode_data(ep.EpisodeSpec(duration=0.002))
+    plant_step(d.q0[:, None].copy(), d.dq0[:, None].copy(), np.zeros((3, 1)), d.P, 1e-3, 1)
+    assert kernels_cached() and plant_kernels_cached()

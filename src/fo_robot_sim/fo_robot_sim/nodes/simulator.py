@@ -101,6 +101,18 @@ from .common import (IDLE_WAIT_S, JOINT_NAMES, QOS_CLOCK, QOS_LATCHED, QOS_STREA
 _INF = math.inf
 
 
+def plant_kernels_cached() -> bool:
+    """True when numba's on-disk cache holds the plant kernel the simulator steps with
+    (``fo_robot_sim.plant.plant_step`` and what it calls); False on a cold start."""
+    try:
+        from fo_robot_sim import plant as _plant
+        fns = [getattr(_plant, n) for n in ('plant_step', 'plant_step_ptr') if hasattr(_plant, n)]
+        return bool(fns) and all(len(f._cache._cache_file._load_index()) > 0
+                                 for f in fns if hasattr(f, '_cache'))
+    except Exception:
+        return False
+
+
 def _speed_limits(arm):
     v = getattr(arm, 'dq_max', None)
     if v is not None:
@@ -296,10 +308,18 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ state
     def _warmup(self):
-        # compile / load the njit kernel now, not at the first lockstep step
+        # compile / load the njit kernel now, not at the first lockstep step; say so on a cold
+        # start (numba's on-disk cache empty: the compile takes tens of seconds once)
+        cached = plant_kernels_cached()
+        t0 = time.perf_counter()
+        if not cached:
+            self.get_logger().info('compiling the plant kernels (first run: numba cache empty; '
+                                   'takes ~10-30 s once, cached on disk after)')
         q = np.ascontiguousarray(self.q0.reshape(3, 1)) if hasattr(self, 'q0') else np.zeros((3, 1))
         self._plant_step(q.copy(), np.zeros((3, 1)), np.zeros((3, 1)), self._plant_params(False),
                          self.dt, self.substeps)
+        if not cached:
+            self.get_logger().info(f'plant kernels compiled in {time.perf_counter() - t0:.1f} s')
 
     def _reset_state(self):
         self.q[:, 0] = self.q0
