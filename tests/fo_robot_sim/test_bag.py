@@ -418,8 +418,8 @@ CHILD = textwrap.dedent('''
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
     d, mode = sys.argv[1], sys.argv[2]
-    w = bag.BagWriter(d, flush_interval_s=0.2, scene=False)
-    if mode != 'kill':
+    w = bag.BagWriter(d, flush_interval_s=0.2, scene=(mode == 'kill-scene'))
+    if not mode.startswith('kill'):
         import signal   # a test runner started in the background may hand down SIGINT ignored
         signal.signal(signal.SIGINT, signal.default_int_handler)
         bag.install_signal_handlers(w)
@@ -517,7 +517,7 @@ def test_fo_bag_recover_and_info_after_sigkill(tmp_path):
     """The user's path: a recording is SIGKILLed; ``fo-bag info`` says so; ``fo-bag recover``
     repairs it; rosbags and mcap-ros2-support read the result; ``fo-bag info`` counts it."""
     d = tmp_path / 'cli'
-    p = _spawn(d, 'kill')
+    p = _spawn(d, 'kill-scene')          # with the 3D scene (/tf, built-in TFMessage schema)
     time.sleep(1.0)
     p.send_signal(signal.SIGKILL)
     p.communicate(timeout=10)
@@ -539,6 +539,7 @@ def test_fo_bag_recover_and_info_after_sigkill(tmp_path):
                 if reader.deserialize(raw, c.msgtype) is not None)
     assert n == before == sum(counts.values())
     assert _counts(bag.read_bag(d)) == counts              # mcap-ros2-support decoder
+    assert counts['/tf'] >= 1 and counts['/robot_description'] == 1
     r = _fo_bag('info', d)
     assert r.returncode == 0 and 'NOT FINALISED' not in r.stdout
     assert f'Messages:          {before}' in r.stdout
