@@ -213,7 +213,7 @@ def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path):
     nop = tmp_path / "nop"
     assert cli.main([*ROBUST, "--no-prune", "--out", str(nop)]) == 0
     assert _load(nop)["controllers"] == doc["controllers"]
-    # interrupted right after the checkpoint of iteration 1 (as a kill would), then resumed
+    # interrupted after the tell of iteration 2 (as a kill would), then resumed
     out = tmp_path / "int"
     settings = cli.settings_from_args(cli.build_parser().parse_args([*ROBUST, "--out", str(out)]))
 
@@ -226,7 +226,8 @@ def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path):
 
     with pytest.raises(Stop):
         cli.tune_run(settings, "PID", 0, out, stop_at_2)
-    assert json.loads((out / "checkpoints" / "PID_run0.json").read_text())["iteration"] == 1
+    # the checkpoint of the first tell (the next ones come CHECKPOINT_INTERVAL s later)
+    assert json.loads((out / "checkpoints" / "PID_run0.json").read_text())["iteration"] < 2
     assert cli.main([*ROBUST, "--out", str(out)]) == 0
     assert _deterministic(_load(out)) == _deterministic(doc)
     # the worst case is another objective (another run key: the folder is refused)

@@ -10,8 +10,9 @@ Seeds: run ``r`` of controller type ``c`` uses the integer seed drawn from
 run's result depends neither on scheduling, on ``--jobs`` nor on which other types or runs are
 tuned alongside it.
 
-Checkpoints: after every iteration ``<out>/checkpoints/<ctype>_run<r>.json`` (the optimiser's
-``state_dict``, atomic write); a complete run leaves ``<out>/runs/<ctype>_run<r>.json``. Starting
+Checkpoints: ``<out>/checkpoints/<ctype>_run<r>.json`` (the optimiser's ``state_dict``, atomic
+write) after the first tell, then after an iteration when 0.5 s have passed since the last write
+(``CHECKPOINT_INTERVAL``) and after the last; a complete run leaves ``<out>/runs/<ctype>_run<r>.json``. Starting
 again with the same ``--out`` (after a crash, SIGKILL included) keeps the complete runs, resumes
 the others from their last checkpoint and ends with exactly the numbers of an uninterrupted
 tuning. ``--fresh`` discards what the folder holds.
@@ -315,6 +316,11 @@ def derive_seed(root_seed: int, ctype: str, run: int) -> int:
 _OBJECTIVES = {}
 #: test hook: seconds to sleep after each checkpoint (environment FO_TUNE_ITERATION_DELAY)
 _DELAY = float(os.environ.get("FO_TUNE_ITERATION_DELAY", "0") or 0)
+#: a run's checkpoint is written after its first tell, then after any iteration that ends at
+#: least this many seconds after the previous write (environment FO_TUNE_CHECKPOINT_INTERVAL; 0:
+#: after every iteration). A kill loses at most this much work; the resumed run recomputes it
+#: bit for bit. (Writing the JSON after every iteration cost ~2 ms, ~8 CPU-s of the protocol.)
+CHECKPOINT_INTERVAL = float(os.environ.get("FO_TUNE_CHECKPOINT_INTERVAL", "0.5") or 0)
 
 
 def _objective(settings, ctype):
@@ -436,10 +442,19 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
     total = settings["iterations"] + 1
     t0 = time.perf_counter()
     prune = bool(settings.get("prune", True)) and settings.get("evaluator", "engine") == "engine"
+    last_write = -np.inf
     while not opt.done:
         X = opt.ask()
         # exact pruning: a candidate that cannot change the optimiser's state stops early
         opt.tell(f(X, opt.prune_thresholds()) if prune else f(X))
+        now = time.perf_counter()
+        if now - last_write < CHECKPOINT_INTERVAL and not opt.done:
+            if progress is not None:
+                progress(ctype, run, len(opt.history), total, opt.best_f)
+            if _DELAY > 0:                  # test hook: widen the window for a kill -9
+                time.sleep(_DELAY)
+            continue
+        last_write = now
         ck.atomic_write_json(cp, {
             "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run), "seed": seed,
             "run_key": key, "settings": rs, "iteration": opt.iteration,

@@ -208,15 +208,27 @@ def default_speed_limits(arm=None) -> np.ndarray:
     return RX60_SPEED_LIMITS.copy()
 
 
-def _call_flexible(fn, *args, **kw):
-    """Call fn with only the keyword arguments its signature accepts."""
+@functools.lru_cache(maxsize=64)
+def _accepted(fn):
+    """Keyword names fn accepts (None: any); inspect.signature costs ~0.7 ms a call."""
     try:
         params = inspect.signature(fn).parameters
     except (TypeError, ValueError):
-        return fn(*args, **kw)
+        return None
     if any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        return None
+    return frozenset(params)
+
+
+def _call_flexible(fn, *args, **kw):
+    """Call fn with only the keyword arguments its signature accepts."""
+    try:
+        names = _accepted(fn)
+    except TypeError:                 # unhashable callable
+        names = None
+    if names is None:
         return fn(*args, **kw)
-    return fn(*args, **{k: v for k, v in kw.items() if k in params})
+    return fn(*args, **{k: v for k, v in kw.items() if k in names})
 
 
 def _disturbance_series(t, scale=None):
