@@ -42,9 +42,9 @@ the law-independent integrator states (``I1``, ``I2``, previous ``de``) snapshot
 is exact. Later it starts at the oldest snapshot still in the ring, with the integrators exact
 (from the snapshot) but the new law's Oustaloup section states at zero: each section's error
 then decays as ``c^W`` over the W replayed steps. The slowest pole (the band's low corner
-``wb``, default 0.01 rad/s, i.e. a time constant up to ~100 s) keeps ``exp(-wb' W dt)`` of its
-initial-state error; for the default band the lowest pole lies at ``wb (wh/wb)^(0.5/(2N+1))``..
-(~0.015 - 0.03 rad/s for N = 5), so after 131 s 2-14 % of that one section's start-of-window
+``wb``, default 0.01 rad/s, lowest pole wb' a little above it) keeps ``exp(-wb' W dt)`` of its
+initial-state error; for the default band and N = 5 the lowest pole lies at 0.015 - 0.023 rad/s (time constant
+43 - 66 s, depending on the order), so after 131 s 5-14 % of that one section's start-of-window
 state is missing: a small, slowly decaying torque error that the loop rejects like a load
 disturbance. (A lockstep episode of the tuner, 12 s, is always inside the window: exact.)
 """
