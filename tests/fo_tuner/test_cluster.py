@@ -227,3 +227,28 @@ def test_map_tasks_keeps_the_order_and_raises_the_task_error(local_cluster):
     assert cluster.map_tasks(math.factorial, [], address=address) == []
     with pytest.raises(ValueError):
         cluster.map_tasks(math.factorial, [3, -1], address=address, key="fo-test-fact")
+
+
+def test_montecarlo_batches_on_the_cluster_equal_the_local_run(local_cluster):
+    mc = pytest.importorskip("fo_tuner.montecarlo")
+    import numpy as np
+    from fo_controllers.laws import candidate_bounds
+    from fo_tuner.episode import EpisodeSpec
+    address, _ = local_cluster
+    ctrl = {}
+    for c in ("PID", "FOPTID"):
+        lo, hi = (np.asarray(v, float) for v in candidate_bounds(c))
+        ctrl[c] = (c, lo + 0.3 * (hi - lo))
+    base = EpisodeSpec(trajectory="figure_eight", duration=0.5)
+    kw = dict(n=6, seed=3, base=base, batch=2)
+    local = mc.run_montecarlo(ctrl, **kw)
+    seen = []
+    got = cluster.run_montecarlo(ctrl, address=address, per_task=3,   # rounded up to 4 = 2 batches
+                                 progress=lambda d, n: seen.append((d, n)), **kw)
+    assert seen[-1] == (2, 2)
+    assert got.labels == local.labels and got.ctypes == local.ctypes
+    assert got.samples == local.samples and got.meta == local.meta
+    for name in ("itae", "mae", "rms_torque", "diverged", "cost"):
+        a, b = getattr(got, name), getattr(local, name)
+        assert a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    assert got.summary() == local.summary()

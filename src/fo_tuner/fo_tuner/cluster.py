@@ -29,7 +29,7 @@ from urllib.parse import urlparse
 from . import checkpoint as ck
 
 __all__ = ["ClusterError", "connect", "tune_pending", "run_task", "task_key", "worker_versions",
-           "map_tasks", "source_digest", "warm_engine", "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
+           "map_tasks", "run_montecarlo", "montecarlo_task", "source_digest", "warm_engine", "DEFAULT_PORT", "CONNECT_TIMEOUT_S"]
 
 #: ``dask scheduler``'s default port
 DEFAULT_PORT = 8786
@@ -362,3 +362,61 @@ def map_tasks(fn, items, address=None, client=None, key=None, progress=None) -> 
     finally:
         if own:
             client.close()
+
+
+# ----------------------------------------------------------------------------------------------
+# Monte Carlo batches (fo_tuner.montecarlo) as tasks
+
+def _slice_samples(samples: dict, s0: int, s1: int) -> dict:
+    """Plants s0..s1-1 of a ``montecarlo.sample_plants`` dict (the per-plant arrays sliced)."""
+    n = int(samples["n"])
+    out = {}
+    for k, v in samples.items():
+        if k == "n":
+            out[k] = s1 - s0
+        elif hasattr(v, "__len__") and not isinstance(v, (str, bytes)) and len(v) == n:
+            out[k] = v[s0:s1]
+        else:
+            out[k] = v
+    return out
+
+
+def montecarlo_task(args):
+    """On a worker: ``montecarlo.run_montecarlo`` of one slice of the sampled plants."""
+    from .montecarlo import run_montecarlo as local
+    controllers, samples, base, armature, batch = args
+    return local(controllers, samples=samples, base=base, armature=armature, batch=batch)
+
+
+def run_montecarlo(controllers, address=None, client=None, n=1000, seed=0, base=None,
+                   armature=None, samples=None, batch=100, per_task=None, progress=None):
+    """:func:`fo_tuner.montecarlo.run_montecarlo` with its plants split over cluster tasks.
+
+    The plants are cut into slices of ``per_task`` (a multiple of ``batch``, default
+    ``batch``), so every engine call is the one a local run makes (same plants, same lanes): the
+    merged result equals the local one bit for bit. Results of the slices are joined along the
+    plant axis in order."""
+    import dataclasses
+
+    import numpy as np
+
+    from . import montecarlo as mc
+    samples = samples if samples is not None else mc.sample_plants(n, seed)
+    batch = max(int(batch), 1)
+    per = batch if per_task is None else max(1, -(-int(per_task) // batch)) * batch
+    S = int(samples["n"])
+    items = [(controllers, _slice_samples(samples, s0, min(s0 + per, S)), base, armature, batch)
+             for s0 in range(0, S, per)]
+    parts = map_tasks(montecarlo_task, items, address=address, client=client,
+                      progress=progress)
+    first = parts[0]
+    kw = {}
+    for f in dataclasses.fields(first):
+        v = getattr(first, f.name)
+        if isinstance(v, np.ndarray) and v.ndim >= 2:        # (labels, plants, ...)
+            kw[f.name] = np.concatenate([getattr(p, f.name) for p in parts], axis=1)
+        else:
+            kw[f.name] = v
+    plain = getattr(mc, "_plain", None)
+    kw["samples"] = plain(samples) if plain else samples
+    return type(first)(**kw)
