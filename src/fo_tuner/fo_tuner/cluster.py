@@ -388,9 +388,10 @@ def montecarlo_task(args):
     return local(controllers, samples=samples, base=base, armature=armature, batch=batch)
 
 
-def run_montecarlo(controllers, address=None, client=None, n=1000, seed=0, base=None,
-                   armature=None, samples=None, batch=100, per_task=None, progress=None):
-    """:func:`fo_tuner.montecarlo.run_montecarlo` with its plants split over cluster tasks.
+def run_montecarlo(controllers, n=1000, seed=0, base=None, armature=None, samples=None,
+                   batch=100, *, address=None, client=None, per_task=None, progress=None):
+    """:func:`fo_tuner.montecarlo.run_montecarlo` (same arguments first) with its plants split
+    over tasks on the cluster at ``address`` (or on ``client``).
 
     The plants are cut into slices of ``per_task`` (a multiple of ``batch``, default
     ``batch``), so every engine call is the one a local run makes (same plants, same lanes): the
