@@ -23,7 +23,9 @@ per arm so that its DDS readers exist only then) and one client per ``--clients`
 separate process speaking the ws-protocol (``WsClient``): ``read`` subscribes to every channel
 and reads all the time; ``stalled`` subscribes to every channel with a 4 KiB receive buffer and
 never reads. Arms alternate within a round, so a change of the host's load hits all of them; the
-summary gives each arm's median and its cost relative to the baseline (target: <= 10 %).
+summary gives each arm's median and its cost relative to the baseline (target: <= 10 %), and
+the CPU time all processes spent per second of sim time (from /proc: a figure that a loaded,
+shared host disturbs far less than wall-clock speed).
 """
 from __future__ import annotations
 
@@ -161,6 +163,31 @@ class LiveView:
         return out
 
 
+def cpu_s(pid):
+    """User + system CPU seconds of a process (0 if gone)."""
+    try:
+        f = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def cpu_snapshot(live):
+    """{process: CPU s} of the graph's processes and of the live view's."""
+    sess = graph_eval_session()
+    out = {n: cpu_s(p.pid) for n, p in (sess.graph.procs.items() if sess.graph else ())}
+    out['bench (tuner node)'] = cpu_s(os.getpid())
+    if live is not None:
+        out['fo_foxglove'] = cpu_s(live.node.pid)
+        out['clients'] = sum(cpu_s(c.pid) for c in live.clients)
+    return out
+
+
+def graph_eval_session():
+    from fo_tuner import graph_eval
+    return graph_eval.session()
+
+
 def paced_episode(sess, duration, rtf, timeout=120.0):
     """One paced episode at ``rtf``: (achieved real-time factor, simulator timing dict)."""
     import json
@@ -226,11 +253,12 @@ def main(argv=None):
                     live = LiveView(arm.split('+'))
                 try:
                     for mode in modes:
+                        c0 = cpu_snapshot(live)
                         if mode == 'paced':
                             f, tm, st = paced_episode(graph_eval.session(), args.duration, args.rtf)
                             busy = sum(tm.get(k, float('nan')) for k in
                                        ('mean_publish_state_us', 'mean_publish_clock_us'))
-                            res[arm, mode].append((f, busy))
+                            res[arm, mode].append((f, busy, _cpu_line(c0, live, args.duration)))
                             print(f"round {i + 1} [{arm}] paced {args.rtf:g}x: {st.get('step')} steps,"
                                   f" {f:.3f}x real time; sim per step: publish state "
                                   f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
@@ -238,7 +266,8 @@ def main(argv=None):
                             continue
                         r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
                                                          disturbance=args.disturbance)
-                        res[arm, mode].append((r['real_time_factor'], float('nan')))
+                        res[arm, mode].append((r['real_time_factor'], float('nan'),
+                                               _cpu_line(c0, live, args.duration)))
                         sess = graph_eval.session()
                         tm = sess.node.status.get('timing', {})
                         from std_srvs.srv import Trigger
@@ -266,18 +295,35 @@ def main(argv=None):
                 v = res[arm, mode]
                 if not v:
                     continue
-                f = statistics.median(a for a, _ in v)
-                f0 = statistics.median(a for a, _ in base)
+                f = statistics.median(a[0] for a in v)
+                f0 = statistics.median(a[0] for a in base)
+                g = statistics.median(a[2][0] + a[2][1] for a in v)
+                g0 = statistics.median(a[2][0] + a[2][1] for a in base)
                 line = f'  {mode:8s} {arm:14s} {f:.3f}x real time'
                 if mode == 'paced':
-                    b, b0 = statistics.median(b for _, b in v), statistics.median(b for _, b in base)
+                    b, b0 = statistics.median(a[1] for a in v), statistics.median(a[1] for a in base)
                     line += f', sim busy {b:.0f} us/step'
                     if arm != 'none':
                         line += f' (cost {100 * (b / b0 - 1):+.1f} % busy, {100 * (1 - f / f0):+.1f} % speed)'
                 elif arm != 'none':
                     line += f' (cost {100 * (1 - f / f0):+.1f} %)'
+                line += f'; CPU {g:.0f} ms per sim s' + (f' ({100 * (g / g0 - 1):+.1f} %)'
+                                                        if arm != 'none' else '')
                 print(line)
-        print(f'  (load {os.getloadavg()[0]:.2f})')
+        print(f'  (load {os.getloadavg()[0]:.2f}; CPU: all graph processes, the bench\'s tuner '
+              'node and the live view with its clients)')
+
+
+def _cpu_line(c0, live, duration):
+    """Prints the CPU time per second of sim time of each process in the last episode;
+    returns (graph's own, live view's) ms per sim second."""
+    c1 = cpu_snapshot(live)
+    d = {k: 1e3 * (c1.get(k, 0.0) - v) / duration for k, v in c0.items()}
+    lv = d.pop('fo_foxglove', 0.0) + d.pop('clients', 0.0)
+    g = sum(d.values())
+    print('    CPU ms per sim s: ' + ', '.join(f'{k} {v:.0f}' for k, v in d.items())
+          + (f'; live view {lv:.0f}' if live is not None else ''))
+    return g, lv
 
 
 def _episode_line(i, r, tm, cs):

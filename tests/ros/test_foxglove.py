@@ -66,7 +66,7 @@ def test_parameter_value_conversion():
 
 # ------------------------------------------------------------------------------------------
 # the node in this process (own rclpy context), fed by a publisher: sampling and the 3D scene
-def test_sampling_and_scene_in_process(ros_domain):
+def test_topics_sampling_and_scene_in_process(ros_domain):
     import rclpy
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
@@ -79,7 +79,8 @@ def test_sampling_and_scene_in_process(ros_domain):
     rclpy.init(context=ctx, domain_id=ros_domain)
     port = _free_port()
     node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
-                                                            Parameter('rate_hz', value=50.0)])
+                                                            Parameter('rate_hz', value=50.0),
+                                                            Parameter('source', value='topics')])
     pub_node = rclpy.create_node('fo_foxglove_test_pub', context=ctx)
     pub = pub_node.create_publisher(JointState, '/joint_states', QOS_STREAM)
     ex = FastExecutor([node, pub_node], context=ctx)
@@ -139,6 +140,76 @@ def test_sampling_and_scene_in_process(ros_domain):
                                    atol=1e-9, rtol=0)
         checked += 1
     assert checked >= 10
+
+
+def test_log_source_rebuilds_the_per_step_topics(ros_domain):
+    """source = log (the default): /joint_states, the torque and the error on the sim-time grid
+    from /fo_controller/command_log (rows k, e, de, u) and the reference, with no reader on the
+    lockstep loop's per-step topics."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from fo_robot_sim.nodes.common import (FastExecutor, JointStateCodec, QOS_STREAM,
+                                           encode_float64_matrix)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    port = _free_port()
+    node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
+                                                            Parameter('scene', value=False)])
+    assert node.source == 'log' and set(node.samplers) == set(F.AHEAD_TOPICS)
+    pn = rclpy.create_node('fo_foxglove_test_log', context=ctx)
+    pub_ref = pn.create_publisher(JointState, '/fo_reference/joint_reference', QOS_STREAM)
+    pub_log = pn.create_publisher(Float64MultiArray, '/fo_controller/command_log', QOS_STREAM)
+    ex = FastExecutor([node, pn], context=ctx)
+    rng = np.random.default_rng(3)
+    N = 400
+    q, dq = rng.normal(size=(N, 3)), rng.normal(size=(N, 3))
+    qr, dqr = q + 0.01 * rng.normal(size=(N, 3)), dq + 0.01 * rng.normal(size=(N, 3))
+    u = 100 * rng.normal(size=(N, 3))
+    rows = np.column_stack([np.arange(N), qr - q, dqr - dq, u])
+    ref = JointStateCodec()
+    client = None
+    try:
+        client = F.WsClient(port=port, timeout=5.0)
+        client.pump_until(lambda: client.channel_id('/joint_states') is not None, 5.0)
+        topics = ('/joint_states', '/effort_controller/commands', '/fo_controller/tracking_error')
+        client.subscribe([client.channel_id(t) for t in topics])
+        client.pump_until(lambda: False, 0.3)
+        ex.spin_until(lambda: pub_ref.get_subscription_count() > 0
+                      and pub_log.get_subscription_count() > 0, 5.0)
+        for b0 in range(0, N, 100):             # the reference ahead, then the controller's log
+            for k in range(b0, b0 + 100):
+                ref.q[:], ref.dq[:] = qr[k], dqr[k]
+                pub_ref.publish(ref.encode(k * 1_000_000))
+            ex.spin_once(0.01)
+            pub_log.publish(encode_float64_matrix(rows[b0:b0 + 100], ('steps', 'k_e_de_u')))
+            ex.spin_until(lambda: False, 0.05)
+        client.pump_until(lambda: sum(client.counts.values()) >= 3 * N // 10, 3.0)
+    finally:
+        if client is not None:
+            client.close()
+        ex.shutdown()
+        node.destroy_node()
+        pn.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    by = {}
+    for cid, t, payload in client.messages:
+        by.setdefault(client.channels[cid]['topic'], []).append((t, payload))
+    grid = np.arange(0, N, 10)                  # 100 per second of sim time
+    for topic in topics:
+        assert [t for t, _ in by[topic]] == list(grid * 1_000_000), topic
+    for (t, p), k in zip(by['/joint_states'], grid):
+        m = deserialize_message(p, JointState)
+        assert list(m.name) == ['joint_1', 'joint_2', 'joint_3']
+        np.testing.assert_allclose(m.position, q[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(m.velocity, dq[k], rtol=0, atol=1e-12)
+        assert np.array_equal(m.effort, u[k - 1] if k else np.zeros(3))   # no disturbance here
+    for (t, p), k in zip(by['/effort_controller/commands'], grid):
+        assert np.array_equal(deserialize_message(p, Float64MultiArray).data, u[k])
+    for (t, p), k in zip(by['/fo_controller/tracking_error'], grid):
+        assert np.array_equal(deserialize_message(p, Float64MultiArray).data, qr[k] - q[k])
 
 
 # ------------------------------------------------------------------------------------------

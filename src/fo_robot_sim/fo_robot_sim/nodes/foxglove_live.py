@@ -8,12 +8,11 @@ lockstep loop's critical path. Open Foxglove -> *Open connection* -> *Foxglove W
 
 Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncoding: ros2msg``,
 ``schemaName`` ``pkg/msg/Type``, the complete concatenated definition of
-:func:`fo_robot_sim.bag.message_definition`), payloads the DDS bytes as received:
+:func:`fo_robot_sim.bag.message_definition`):
 
-* sampled: ``/joint_states``, ``/effort_controller/commands`` (torque),
-  ``/fo_controller/tracking_error`` (the latest sample, ``rate_hz`` = 100 times per wall second);
-  ``/fo_reference/joint_reference``, ``/fo_disturbance/torque`` (published ahead of the sim in
-  bursts: one sample per 1/``rate_hz`` of sim time);
+* ``/joint_states``, ``/effort_controller/commands`` (torque), ``/fo_controller/tracking_error``,
+  ``/fo_reference/joint_reference``, ``/fo_disturbance/torque``: one sample per 1/``rate_hz``
+  of sim time (100 Hz: 10 ms, the bags' /tf rate), see below;
 * every message: ``/fo_sim/status``, ``/fo_controller/parameter_changes``;
 * the 3D scene, as in the bags (:class:`fo_robot_sim.bag._Scene`: ``/tf`` from the model's D-H
   chain at the sampled ``q``, ``/tf_static``, ``/robot_description`` = ``Arm.urdf()``,
@@ -21,21 +20,34 @@ Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncodin
   and ``/tf_static`` are sent at start and again whenever a client subscribes (the
   transient-local behaviour a ROS user expects).
 
-Message log times and the server time (``time`` capability) are sim time (the latest joint
-state's stamp), as foxglove_bridge does with ``use_sim_time``.
+Message log times and the server time (``time`` capability) are sim time (the sample's stamp),
+as foxglove_bridge does with ``use_sim_time``.
 
 Decimation, and why the graph never waits for this node
 -------------------------------------------------------
 A browser draws at most ~60 frames/s, and every reader of a per-step topic costs its publisher
-~0.1-0.3 ms per message here (simulator module doc). So the 1 kHz topics are read through
-*samplers*: best-effort, keep-last-1 subscriptions that are not in the executor's wait set (no
-callback per message); a ``rate_hz`` timer takes the latest sample of each (older ones are
-overwritten inside DDS) and logs it. The reference and disturbance are published up to 250 steps
-ahead, in bursts, off the critical path: their samplers keep up to 1000 samples and the tick
-takes them all and logs those on the sim-time grid. Best effort: the publishers never
-retransmit to, or wait for, this reader. Messages leave through the SDK, whose per-client queue
-(``message_backlog``, 256) drops the oldest data message when a client does not read; the server
-runs on the SDK's own threads. A stalled or vanished client therefore costs nothing upstream.
+~0.1-0.3 ms per message here (simulator module doc; measured again with
+``benchmarks/bench_graph.py --foxglove``: a reader on /joint_states doubled the simulator's
+publish time and cost the lockstep loop 20-30 %). So this node reads none of the lockstep loop's
+per-step topics (``source = log``, the default):
+
+* ``/fo_controller/command_log`` (the controller's rows ``[k, e, de, u]``, one message per 100
+  steps): its rows on the sim-time grid give ``/effort_controller/commands`` (``u``) and
+  ``/fo_controller/tracking_error`` (``e``), the same values the controller published;
+* ``/fo_reference/joint_reference`` and ``/fo_disturbance/torque`` are published ahead of the
+  simulator in bursts, off the critical path: read whole through *samplers* (best-effort
+  subscriptions outside the executor's wait set, emptied by a timer: no callback per message)
+  and logged on the grid;
+* ``/joint_states`` is rebuilt on the grid: ``q = q_ref - e``, ``dq = dq_ref - de`` (the
+  controller's own definitions; equal to the simulator's values to rounding, ~1e-16 rad), effort
+  = ``u + d`` of the step before (the torque the simulator applied, without an actuation delay).
+
+``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
+emptied ``rate_hz`` times per *wall* second (for a graph without our controller; it costs the
+lockstep loop as above). Best effort everywhere: no publisher retransmits to, or waits for, this
+node. Messages leave through the SDK, whose per-client queue (``message_backlog``, 256) drops
+the oldest data message when a client does not read; the server runs on the SDK's own threads.
+A stalled or vanished client therefore costs nothing upstream.
 
 Parameters (Foxglove's Parameters panel; capability ``parameters``)
 -------------------------------------------------------------------
@@ -49,8 +61,8 @@ and the panel gets the unchanged value. Changes from elsewhere (``ros2 param set
 reach subscribed clients through ``/parameter_events``.
 
 Node parameters: ``port`` (8765; 0: any free port, printed), ``host`` (127.0.0.1), ``rate_hz``
-(100.0), ``message_backlog`` (256), ``parameter_nodes``, ``scene`` (true), ``call_timeout``
-(2.0 s).
+(100.0), ``source`` (log | topics), ``message_backlog`` (256), ``parameter_nodes``, ``scene``
+(true), ``call_timeout`` (2.0 s), ``dt`` (1e-3 s, the simulator's step).
 
 :class:`WsClient` is a minimal client of the protocol (standard library only), used by the
 tests and ``benchmarks/bench_graph.py --foxglove``.
@@ -67,6 +79,8 @@ import struct
 import threading
 import time
 from typing import Dict, List, Optional, Tuple
+
+import numpy as np
 
 __all__ = ['FoxgloveLive', 'main', 'WsClient', 'SAMPLED_TOPICS', 'EVENT_TOPICS', 'split_name',
            'native_from_ros', 'ros_from_native', 'SUBPROTOCOLS']
@@ -373,6 +387,7 @@ class WsClient:
 def _node_class():
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from .common import decode_float64_multiarray, decode_joint_state
 
     QOS_SAMPLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -397,11 +412,17 @@ def _node_class():
             self.declare_parameter('parameter_nodes', ['/fo_controller'])
             self.declare_parameter('scene', True)
             self.declare_parameter('call_timeout', 2.0)
+            self.declare_parameter('source', 'log')
+            self.declare_parameter('dt', 1e-3)
             gp = lambda n: self.get_parameter(n).value  # noqa: E731
             self.rate_hz = float(gp('rate_hz'))
             if not self.rate_hz > 0:
                 raise ValueError(f'rate_hz must be > 0, got {self.rate_hz}')
             self.call_timeout = float(gp('call_timeout'))
+            self.source = str(gp('source'))
+            if self.source not in ('log', 'topics'):
+                raise ValueError(f"source must be 'log' or 'topics', got {self.source!r}")
+            self.dt_ns = int(round(float(gp('dt')) * 1e9))
             self.param_nodes = [n if n.startswith('/') else '/' + n for n in gp('parameter_nodes')]
             self._lock = threading.Lock()
             self._resend = False                     # a client subscribed: re-send latched
@@ -422,6 +443,8 @@ def _node_class():
             from fo_robot_sim.bag import message_class as get_message
             self.samplers = {}
             for topic, (typ, stamped) in SAMPLED_TOPICS.items():
+                if self.source == 'log' and topic not in AHEAD_TOPICS:
+                    continue
                 sub = self.create_subscription(get_message(typ), topic, lambda _d: None,
                                                QOS_AHEAD if topic in AHEAD_TOPICS else QOS_SAMPLE,
                                                raw=True)
@@ -430,6 +453,17 @@ def _node_class():
             for topic, (typ, latched) in EVENT_TOPICS.items():
                 self.create_subscription(get_message(typ), topic, self._event_cb(topic, latched),
                                          QOS_LATCHED if latched else QOS_EVENTS, raw=True)
+            if self.source == 'log':
+                from .common import JOINT_NAMES, Float64ArrayCodec, JointStateCodec
+                self._js = JointStateCodec(JOINT_NAMES)
+                self._cmd, self._err = Float64ArrayCodec(3), Float64ArrayCodec(3)
+                self._ref: Dict[int, tuple] = {}        # grid k -> (q_ref, dq_ref)
+                self._dist: Dict[int, object] = {}      # k (one before a grid point) -> d
+                self._prev_u = np.zeros(3)
+                self._last_k = -1
+                self.create_subscription(get_message('std_msgs/msg/Float64MultiArray'),
+                                         '/fo_controller/command_log', self._on_command_log,
+                                         QOS_EVENTS, raw=True)
             self._param_setup()
             listener = _Listener(self)
             self.server = foxglove.start_server(
@@ -437,10 +471,14 @@ def _node_class():
                 capabilities=[Capability.Parameters, Capability.Time], server_listener=listener,
                 message_backlog_size=int(gp('message_backlog')))
             self.port = self.server.port
-            self.create_timer(1.0 / self.rate_hz, self._tick)
+            # log: the tick only empties the samplers of the ahead topics (and the command log
+            # does it too): 25 Hz is plenty; topics: it is the sampling
+            self.create_timer(1.0 / (min(self.rate_hz, 25.0) if self.source == 'log'
+                                     else self.rate_hz), self._tick)
             self.get_logger().info(
                 f'Foxglove WebSocket server on ws://{gp("host")}:{self.port} '
-                f'({self.rate_hz:g} Hz sampling, parameters of {", ".join(self.param_nodes)})')
+                f'(source {self.source}, {self.rate_hz:g} Hz sampling, parameters of '
+                f'{", ".join(self.param_nodes)})')
 
         # -- channels ---------------------------------------------------------------------
         def _channel(self, topic, typ):
@@ -566,13 +604,72 @@ def _node_class():
                     t = self._decode_stamp(data)
                     if t + 50 * self.grid_ns < nxt:         # time went back: a reset
                         nxt = 0
+                    if self.source == 'log' and topic == '/fo_disturbance/torque' and \
+                            (t + self.dt_ns) % self.grid_ns == 0:
+                        self._dist[t // self.dt_ns] = decode_joint_state(data)[4].copy()
                     if t < nxt:
                         continue
                     nxt = (t // self.grid_ns + 1) * self.grid_ns
+                    if self.source == 'log' and topic == '/fo_reference/joint_reference':
+                        _, _, qr, dqr, _ = decode_joint_state(data)
+                        self._ref[t // self.dt_ns] = (qr.copy(), dqr.copy())
                     self._log(topic, data, t)
                     if scene and topic in self._Scene.INPUTS:
                         self._feed_scene(topic, data, t)
             self._next_ahead[topic] = nxt
+
+        def _on_command_log(self, data):
+            """``source = log``: rows [k, e, de, u] of 100 steps; the grid rows become
+            /joint_states (q = q_ref - e, dq = dq_ref - de, effort = u + d of the step before),
+            /effort_controller/commands (u) and /fo_controller/tracking_error (e)."""
+            try:
+                _, flat = decode_float64_multiarray(data)
+                rows = np.asarray(flat).reshape(-1, 10)
+            except Exception:
+                return
+            if not rows.shape[0]:
+                return
+            scene = self.scene is not None and self._scene_wanted()
+            for topic, (sub, _) in self.samplers.items():   # the references up to now
+                self._take_ahead(topic, sub, scene)
+            g = max(1, self.grid_ns // self.dt_ns)
+            ks = rows[:, 0].astype(np.int64)
+            if ks[0] < self._last_k:                            # a reset: a new episode
+                self._prev_u = np.zeros(3)
+                if self.scene is not None:
+                    self.scene = self._Scene(arm=self.arm)
+            for i in np.flatnonzero(ks % g == 0):
+                k = int(ks[i])
+                e, de, u = rows[i, 1:4], rows[i, 4:7], rows[i, 7:10]
+                u_prev = rows[i - 1, 7:10] if i > 0 else self._prev_u
+                t = k * self.dt_ns
+                self._cmd.data[:] = u
+                self._log('/effort_controller/commands', self._cmd.encode(), t)
+                self._err.data[:] = e
+                self._log('/fo_controller/tracking_error', self._err.encode(), t)
+                ref = self._ref.pop(k, None)
+                if ref is None:
+                    continue
+                js = self._js
+                np.subtract(ref[0], e, out=js.q)
+                np.subtract(ref[1], de, out=js.dq)
+                d = self._dist.pop(k - 1, None)
+                js.tau[:] = u_prev if (d is None or k == 0) else u_prev + d
+                if k == 0:
+                    js.tau[:] = 0.0
+                b = js.encode(t)
+                self.last_stamp = t
+                self._log('/joint_states', b, t)
+                self.server.broadcast_time(t)
+                if scene:
+                    self._feed_scene('/joint_states', b, t)
+            self._prev_u = rows[-1, 7:10].copy()
+            self._last_k = int(ks[-1])
+            k = self._last_k
+            for dct in (self._ref, self._dist):
+                if len(dct) > 4000:
+                    for kk in [kk for kk in dct if kk < k - 2000 or kk > k + 2000]:
+                        del dct[kk]
 
         def _event_cb(self, topic, latched):
             def cb(data):
