@@ -208,3 +208,39 @@ def test_controller_per_type_sets_and_flat_aliases(ctx, tmp_path):
         assert n._type == 'PID' and n._sets['PID']['Kp'] == [7.0, 8.0, 9.0]
     finally:
         n.destroy_node()
+
+
+def test_reference_loops_its_last_period_seamlessly(ctx):
+    from fo_robot_sim.nodes.reference import ReferenceNode
+    from fo_robot_sim.trajectory import get_trajectory
+    n = ReferenceNode(context=ctx, cli_args=['--ros-args', '-p', 'loop:=true', '-p', 'duration:=5.0'])
+    try:
+        assert n.looping and n.period == 4000 and n.n == 5000 and n.streamer.n > 10 ** 9
+        assert [n.index(k) for k in (0, 4999, 5000, 8999, 9000, 123456)] == \
+            [0, 4999, 1000, 4999, 1000, 1000 + (123456 - 1000) % 4000]
+        long = get_trajectory('circle', dt=1e-3, duration=14.0)
+        k = np.arange(5000, 14000)
+        idx = np.array([n.index(int(i)) for i in k])
+        np.testing.assert_allclose(n.q[idx], long.q[k], rtol=0, atol=1e-12)     # the path itself
+        np.testing.assert_allclose(n.dq[idx], long.dq[k], rtol=0, atol=1e-12)
+    finally:
+        n.destroy_node()
+
+
+def test_simulator_actuation_delay_line(ctx):
+    """actuation_delay = 2: tau_k = u_{k-2} + d_k, zeros before (as EpisodeSpec.delay)."""
+    from fo_robot_sim.nodes.simulator import SimulatorNode
+    n = SimulatorNode(context=ctx, cli_args=['--ros-args', '-p', 'autostart:=false',
+                                             '-p', 'actuation_delay:=2', '-p', 'duration:=1.0'])
+    try:
+        applied = []
+        for k in range(5):
+            assert n._step([k + 1.0, 0.0, 0.0], [0.5, 0.0, 0.0])
+            applied.append(float(n.tau[0, 0]))
+        assert applied == [0.5, 0.5, 1.5, 2.5, 3.5]
+        from rclpy.parameter import Parameter
+        [r] = n.set_parameters([Parameter('actuation_delay', value=-1)])
+        assert not r.successful and 'actuation_delay' in r.reason
+        assert n.status()['actuation_delay'] == 2 and n.status()['deadline'] is None   # lockstep
+    finally:
+        n.destroy_node()
