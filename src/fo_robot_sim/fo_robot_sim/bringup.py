@@ -57,13 +57,16 @@ OPTIONAL_MODULES = {'fo_foxglove': 'fo_robot_sim.nodes.foxglove_live'}
 
 def find_params_file() -> Optional[str]:
     """The default controller parameter file: ``ros_ws/config/fo_controller.yaml`` of the
-    source tree (or the installed share directory), if it exists."""
+    source tree (a link to ``src/fo_controllers/config/``), else the one installed with
+    fo_controllers (colcon: ``<prefix>/share/fo_controllers/config/`` on AMENT_PREFIX_PATH; pip:
+    the same under ``sys.prefix``), if it exists."""
     here = Path(__file__).resolve()
     for up in here.parents:
         cand = up / 'ros_ws' / 'config' / 'fo_controller.yaml'
         if cand.is_file():
             return str(cand)
-    for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) + [sys.prefix]
+    for p in prefixes:
         if p:
             cand = Path(p) / 'share' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
             if cand.is_file():
