@@ -207,3 +207,73 @@ def test_ranksum_against_scipy_reference_values():
     # Mann-Whitney U for fully separated samples of 5 and 5: U = 0, exact one-sided p = 1/C(10,5).
     u, p = report.ranksum_less([1, 2, 3, 4, 5], [6, 7, 8, 9, 10])
     assert u == 0 and p == pytest.approx(1 / 252)
+
+
+# --- margins, robust protocol and Monte Carlo, side by side ---------------------------------------
+def _side_by_side(data, n_mc=50, foptid_worse=False):
+    rng = np.random.default_rng(3)
+    scen = [{'delay': d, 'inertia_scale': js, 'friction': fr} for d in (0, 2) for js in (0.8, 1.25)
+            for fr in (False, True)]
+    data['margins'], data['scenarios'] = {}, {'stat': 'mean', 'scenarios': scen, 'types': {}}
+    data['robust'] = {'tests': {}, 'per_run': {}}
+    for proto, dm in (('nominal', 1), ('robust', 6)):
+        data['margins'][proto] = {}
+        for c in TYPES:
+            joints = [{'gain_margin_db': 6.0 + j, 'phase_margin_deg': 40.0 + j, 'crossover_rad_s': 90.0,
+                       'delay_margin_ms': 7.0} for j in range(3)]
+            joints[0]['gain_margin_db'] = 'inf'
+            data['margins'][proto][c] = {'time': {'delay_margin': dm, 'delay_margin_ms': float(dm)},
+                                         'frequency': {'joints': joints, 'delay_margin_samples': dm + 1},
+                                         'agree': True}
+    for test in data['tests']:
+        data['robust']['tests'][test] = {c: {'metrics': dict(data['tests'][test][c]['metrics'], diverged=False)}
+                                         for c in TYPES}
+    for c in TYPES:
+        data['scenarios']['types'][c] = {
+            p: {'robust_cost': 2.0 if p == 'robust' else 3e5,
+                'per_scenario': [{'scenario': s, 'cost': 2e6 if (p == 'nominal' and s['delay']) else 1.0 + i,
+                                  'diverged': bool(p == 'nominal' and s['delay'])} for i, s in enumerate(scen)]}
+            for p in ('nominal', 'robust')}
+    labels = ['%s %s' % (c, p) for p in ('nominal', 'robust') for c in TYPES]
+    itae = rng.random((8, n_mc)) + 1.0
+    div = np.zeros((8, n_mc), bool)
+    div[labels.index('PID nominal'), :10] = True
+    if foptid_worse:
+        div[labels.index('FOPTID nominal'), :30] = True
+    data['montecarlo'] = {'n': n_mc, 'labels': labels, 'ctypes': [l.split()[0] for l in labels],
+                          'itae': itae.tolist(), 'mae': (rng.random((8, n_mc, 3)) * 0.01).tolist(),
+                          'diverged': div.tolist(), 'summary': {}, 'compare': {}}
+    from fo_tuner import montecarlo as MC
+    r = MC.MonteCarloResult(labels, data['montecarlo']['ctypes'], {}, itae, np.asarray(data['montecarlo']['mae']),
+                            np.zeros((8, n_mc, 3)), div, itae)
+    data['montecarlo']['summary'] = r.summary()
+    for p in ('nominal', 'robust'):
+        a, b = 'FOPTID ' + p, 'PID ' + p
+        data['montecarlo']['compare'][p] = {m: {'ab': MC.compare(r, a, b, m), 'ba': MC.compare(r, b, a, m)}
+                                            for m in ('itae', 'mae')}
+    return data
+
+
+def test_margins_robust_montecarlo_side_by_side(tmp_path):
+    data = _side_by_side(_data())
+    out = report.build_report(data, str(tmp_path))
+    for f in ('scenarios', 'montecarlo'):
+        p = tmp_path / 'figures' / (f + '.png')
+        assert p.is_file() and p.stat().st_size > 5000, f
+    rows = list(csv.DictReader(open(tmp_path / 'tables' / 'margins.csv')))
+    assert len(rows) == 8 and rows[0]['j1 GM (dB)'] == 'inf'
+    assert {r['delay margin, time domain (samples)'] for r in rows} == {'1', '6'}
+    prot = list(csv.DictReader(open(tmp_path / 'tables' / 'protocols.csv')))
+    assert [r['protocol'] for r in prot[:2]] == ['nominal', 'robust'] and len(prot) == 8
+    assert prot[0]['scenarios diverged'] == '4/8' and prot[1]['scenarios diverged'] == '0/8'
+    sc = list(csv.DictReader(open(tmp_path / 'tables' / 'scenarios.csv')))
+    assert len(sc) == 8 and sc[-1]['PID nominal'] == 'diverged'
+    mc = {r['controller']: r for r in csv.DictReader(open(tmp_path / 'tables' / 'montecarlo.csv'))}
+    assert mc['PID nominal']['success rate'] == '80.0 %' and mc['FOPTID nominal']['success rate'] == '100.0 %'
+    claims = {c['id']: c for c in out['claims']}
+    assert claims['C11']['verdict'] == 'confirmed'        # PID fails on 20 % of the plants, FOPTID on none
+    assert claims['C11r']['verdict'] != 'confirmed'       # no difference in the robust protocol
+    md = (tmp_path / 'index.md').read_text()
+    assert 'Stability margins' in md and 'Monte Carlo robustness' in md and 'robust protocol' in md
+    worse = {c['id']: c for c in report.evaluate_claims(_side_by_side(_data(), foptid_worse=True))}
+    assert worse['C11']['verdict'] == 'refuted'

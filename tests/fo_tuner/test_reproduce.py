@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 TYPES = ('PID', 'FOPID', 'PTID', 'FOPTID')
 TESTS = ('tuning', 'trajectory', 'disturbance', 'disturbance_scaled', 'friction')
 SMALL = ['--runs', '2', '--iterations', '2', '--population', '6', '--duration', '3', '--seed', '7',
-         '--jobs', '1']
+         '--jobs', '1', '--mc-samples', '4', '--no-margins']   # margins: test_margins_and_montecarlo_wiring
 
 
 def _run(args, env_extra=None, timeout=900):
@@ -52,12 +52,20 @@ def test_every_output_exists(job):
     for t in ('table1', 'itae', 'table3', 'tests', 'claims', 'disturbance'):
         assert (rep / 'tables' / (t + '.csv')).is_file(), t
     assert 'report' in r.stdout and 'Foxglove' in r.stdout
+    # both protocols ran; the robust one is compared and the Monte Carlo is in the report
+    assert (out / 'tuning_robust' / 'results.json').is_file()
+    for f in ('scenarios', 'montecarlo'):
+        assert (rep / 'figures' / (f + '.png')).is_file(), f
+    prot = list(csv.DictReader(open(rep / 'tables' / 'protocols.csv')))
+    assert [r['protocol'] for r in prot] == ['nominal', 'robust'] * len(TYPES)
+    mc = list(csv.DictReader(open(rep / 'tables' / 'montecarlo.csv')))
+    assert len(mc) == 2 * len(TYPES) and all(r['plants'] == '4' for r in mc)
     md = (rep / 'index.md').read_text()
     assert 'None s' not in md and 'bags under bags' not in md
     # every claim of the paper is there, with a verdict; none is confirmed from diverged episodes
     claims = {c['id']: c for c in csv.DictReader(open(rep / 'tables' / 'claims.csv'))}
     for cid in ('C1', 'C2', 'C3', 'C4', 'C4s', 'C5', 'C5s', 'C6', 'C7', 'C8.1', 'C8.2', 'C8.3', 'C9a', 'C9b',
-                'C9bs', 'C10'):
+                'C9bs', 'C10', 'C11', 'C11r'):
         assert claims[cid]['verdict'] in ('confirmed', 'not confirmed', 'refuted', 'not testable'), cid
         assert claims[cid]['paper'], cid
     tests = json.load(open(out / 'tests' / 'tests.json'))
@@ -174,3 +182,42 @@ def test_scaled_disturbance_data_and_energy():
     res = evaluate(spec, 'PID', np.tile([[1.0, 0.0, 0.0]], (1, 3)), data=printed, record=True)
     m = reproduce._metrics(res, 0, spec.dt)
     assert m['diverged'] and 2.0 < m['diverged_at'] < 2.05 and np.isfinite(m['energy_abs'])
+
+
+def _fake_results(types=('PID', 'FOPTID')):
+    from fo_controllers.laws import param_names
+    ctrl = {}
+    for c in types:
+        P = len(param_names(c))
+        x = [50.0, 1.0, 5.0] + [0.0] * (P - 3)
+        if c == 'FOPTID':    # Kp, Ki, Kd, Kt, lam, mu, n: an integer-order-like law
+            x = [50.0, 1.0, 5.0, 0.0, 1.0, 1.0, 2.0]
+        ctrl[c] = {'best': {'x': x * 3}, 'runs': [], 'param_names': list(param_names(c))}
+    return {'settings': {'duration': 2.5}, 'controllers': ctrl}
+
+
+def test_margins_and_montecarlo_wiring(monkeypatch):
+    """margins_of / montecarlo_of call the modules on each protocol's best gains and store plain
+    JSON (strict: no NaN / inf floats)."""
+    import math
+    import types
+    import numpy as np
+    from fo_tuner import reproduce
+    calls = []
+    fake = types.SimpleNamespace(margins=lambda c, x, spec: calls.append((c, spec.trajectory)) or {
+        'time': {'delay_margin': 3}, 'frequency': {'joints': [{'gain_margin': float('inf')}] * 3,
+                                                   'delay_margin_samples': np.int64(3)}, 'agree': np.bool_(True)})
+    monkeypatch.setitem(sys.modules, 'fo_tuner.margins', fake)
+    import fo_tuner
+    monkeypatch.setattr(fo_tuner, 'margins', fake, raising=False)
+    nom, rob = _fake_results(), _fake_results()
+    m = reproduce.margins_of(nom, rob, quiet=True)
+    assert set(m) == {'nominal', 'robust'} and calls[0] == ('PID', 'circle') and len(calls) == 4
+    assert m['nominal']['PID']['frequency']['joints'][0]['gain_margin'] == 'inf'
+    json.dumps(m, allow_nan=False)
+    mc = reproduce.montecarlo_of(nom, rob, n=3, seed=1, quiet=True)
+    assert mc['labels'] == ['PID nominal', 'FOPTID nominal', 'PID robust', 'FOPTID robust']
+    assert np.asarray(mc['itae']).shape == (4, 3) and set(mc['compare']) == {'nominal', 'robust'}
+    json.dumps(mc, allow_nan=False)
+    again = reproduce.montecarlo_of(nom, rob, n=3, seed=1, quiet=True)      # seeded
+    assert again['itae'] == mc['itae'] and all(math.isfinite(v) for v in np.ravel(mc['itae']))

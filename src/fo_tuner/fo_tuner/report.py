@@ -93,10 +93,26 @@ PAPER_QUOTES = {
     'C8.2': ('Sec. 5.4, Fig. 16', 'As for joint 2, the FOPID controller can decrease the MAE values by 12.1%'),
     'C9': ('Table 3 (end of Sec. 5.4)', 'the minimum RMS values are achieved by the FOPTID controller for all the '
                                 'two kinds of perturbations in the tests'),
+    'C11': ('Abstract', 'increased robustness against various trajectories, external disturbances, and '
+                        'joint frictions as compared to other controllers'),
     'C10': ('Abstract', 'the total energy consumption of the proposed controller for all joints has been '
                         'remarkably reduced by 2.45% as compared to others'),
 }
 
+MARGINS_TEXT = ('Time domain: the largest actuation delay d <= 20 samples (1 ms each) for which every '
+                'delay 0..d stays stable with J_ITAE within 2x of d = 0 (fo_tuner.margins.time_delay_margin). '
+                'Frequency domain, per joint: gain margin, phase margin, crossover and delay margin PM / wc '
+                'of the loop of the controller\'s exact discrete transfer function with the joint\'s '
+                'linearised plant, worst over points of the path (python-control; '
+                'fo_tuner.margins.frequency_margins). "agree": the two delay margins within one sample.')
+ROBUST_TEXT = ('Nominal = the paper\'s protocol (J_ITAE on the nominal plant). Robust = fo-tune --robust: '
+               'the same optimiser and budget, minimising the cost over the scenario set below '
+               '(actuation delay x inertia scale x friction). Both protocols\' best gains run the same '
+               'tests (robust: fast engine only) and every scenario of the set.')
+MC_TEXT = ('Each type\'s nominal and robust best on the figure-eight, on plants sampled with a seeded '
+           'sampler (fo_tuner.montecarlo): link masses and inertias +-20 % per link, friction 0-2x Table 2, '
+           'payload 0-2.5 kg at the wrist, actuation delay 0-2 samples. Success = no divergence. Boxes over '
+           'the successful samples; claim C11 ranks a diverged plant last.')
 ALPHA = 0.05  # significance level of the claim tests
 #: Verdicts: the claimed direction significant / neither direction significant / the opposite
 #: direction significant / the test's episodes diverge (no tracking to compare).
@@ -433,7 +449,43 @@ def evaluate_claims(data) -> List[Dict]:
                                         '(paper: by %.2f %%).' % PAPER_ENERGY_REDUCTION,
                                  _cmps(data, 'trajectory', each('FOPTID'), 'rms'),
                                  'sum over joints of RMS torque (N m) on the figure-eight', extra=extra))
+    claims += montecarlo_claims(data)
     return claims
+
+
+def montecarlo_claims(data) -> List[Dict]:
+    """C11: "FOPTID is more robust than PID" on the Monte Carlo plants (nominal and robust
+    best): one-sided rank-sum over the sampled plants, a diverged plant ranked last
+    (fo_tuner.montecarlo.compare), with the success rates (Fisher) beside it."""
+    if not _mc_ok(data):
+        return []
+    out = []
+    mc = data['montecarlo']
+    src, quote = PAPER_QUOTES['C11']
+    for proto, cmp_ in (mc.get('compare') or {}).items():
+        ab, ba = cmp_['itae']['ab'], cmp_['itae']['ba']
+        mab = cmp_.get('mae', {}).get('ab')
+        if ab['confirmed']:
+            verdict = 'confirmed'
+        elif ba['p_ranksum'] < ALPHA:
+            verdict = 'refuted'
+        else:
+            verdict = 'not confirmed'
+        ev = ('%d sampled plants, figure-eight: success FOPTID %.1f %% vs PID %.1f %% (Fisher one-sided p = %.3g); '
+              'J_ITAE per plant (diverged = last) median %s vs %s, rank-sum p = %.3g (reverse p = %.3g), '
+              'paired signed-rank p = %.3g' % (
+                  ab['n'], 100 * ab['success_a'], 100 * ab['success_b'], ab['p_success'],
+                  _fmt(ab['median_a']) if not isinstance(ab['median_a'], str) else ab['median_a'],
+                  _fmt(ab['median_b']) if not isinstance(ab['median_b'], str) else ab['median_b'],
+                  ab['p_ranksum'], ba['p_ranksum'], ab['p_signed_rank']))
+        if mab:
+            ev += '; MAE (mean over joints) rank-sum p = %.3g' % mab['p_ranksum']
+        cid = 'C11' if proto == 'nominal' else 'C11r'
+        out.append({'id': cid, 'source': src + ' (tested as issue #10.4 asks)', 'quote': quote,
+                    'claim': 'FOPTID is more robust than PID on sampled plants (%s protocol\'s best gains).' % proto,
+                    'verdict': verdict, 'confirmed': verdict == 'confirmed', 'evidence': ev,
+                    'comparisons': [ab, ba], 'p': {'FOPTID<PID': ab['p_ranksum']}})
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -524,6 +576,126 @@ def table_tests(data):
             m = data['tests'][test][c]['metrics']
             rows.append([test, c, m.get('cost', m['itae']), m['itae']] + list(m['mae']) + list(m['rms'])
                         + [_div_text(m)])
+    return header, rows
+
+
+def _scenario_label(sc) -> str:
+    parts = ['d=%d' % int(sc.get('delay', 0)), 'J x%g' % float(sc.get('inertia_scale', 1.0)),
+             'friction' if sc.get('friction') else 'no friction']
+    if sc.get('payload'):
+        parts.append('+%g kg' % float(sc['payload']))
+    if sc.get('armature') is not None:
+        parts.append('armature')
+    return ', '.join(parts)
+
+
+def _num(v):
+    """A margin value as stored (float, or 'inf' for an infinite gain margin)."""
+    if isinstance(v, str):
+        return v
+    return None if v is None else float(v)
+
+
+def table_margins(data):
+    """Per protocol and type: the time-domain delay margin (largest d <= 20 samples with ITAE
+    within 2x of d = 0) and, per joint, GM / PM / crossover / delay margin of the linearised loop."""
+    header = ['protocol', 'controller', 'delay margin, time domain (samples)', '(ms)',
+              'delay margin, frequency domain (samples, min over joints)', 'agree (1 sample)']
+    for j in range(3):
+        header += ['j%d GM (dB)' % (j + 1), 'j%d PM (deg)' % (j + 1), 'j%d wc (rad/s)' % (j + 1),
+                   'j%d DM (ms)' % (j + 1)]
+    rows = []
+    for proto in ('nominal', 'robust'):
+        for c in CONTROLLER_ORDER:
+            m = (data.get('margins') or {}).get(proto, {}).get(c)
+            if not m:
+                continue
+            if 'error' in m:
+                rows.append([proto, c, m['error']] + [None] * (len(header) - 3))
+                continue
+            td, fd = m.get('time', {}), m.get('frequency', {})
+            row = [proto, c, td.get('delay_margin'), td.get('delay_margin_ms'),
+                   fd.get('delay_margin_samples'), 'yes' if m.get('agree') else 'no']
+            joints = fd.get('joints') or [{}] * 3
+            for jm in joints[:3]:
+                row += [_num(jm.get('gain_margin_db')), _num(jm.get('phase_margin_deg')),
+                        _num(jm.get('crossover_rad_s')), _num(jm.get('delay_margin_ms'))]
+            rows.append(row)
+    return header, rows
+
+
+def _proto_metrics(data, proto, test, c):
+    src = data if proto == 'nominal' else (data.get('robust') or {})
+    return (src.get('tests') or {}).get(test, {}).get(c, {}).get('metrics')
+
+
+def table_protocols(data):
+    """The paper's (nominal) protocol beside the robust one, per type: costs, MAE, margins."""
+    header = ['controller', 'protocol', 'J_ITAE tuning path (nominal plant)', 'robust cost (%s over '
+              'scenarios)' % (data.get('scenarios') or {}).get('stat', 'mean'), 'scenarios diverged',
+              'MAE1 (rad)', 'MAE2 (rad)', 'MAE3 (rad)', 'figure-eight MAE sum (rad)',
+              'figure-eight RMS sum (N m)', 'scaled disturbance MAE sum (rad)', 'delay margin (samples)']
+    rows = []
+    if not data.get('robust'):
+        return header, rows
+    for c in CONTROLLER_ORDER:
+        for proto in ('nominal', 'robust'):
+            tun = _proto_metrics(data, proto, 'tuning', c)
+            if tun is None:
+                continue
+            sc = ((data.get('scenarios') or {}).get('types', {}).get(c) or {}).get(proto) or {}
+            per = sc.get('per_scenario') or []
+            tr = _proto_metrics(data, proto, 'trajectory', c) or {}
+            ds = _proto_metrics(data, proto, 'disturbance_scaled', c) or {}
+            m = ((data.get('margins') or {}).get(proto) or {}).get(c) or {}
+            rows.append([c, proto, tun['itae'] if not tun.get('diverged') else None, sc.get('robust_cost'),
+                         '%d/%d' % (sum(1 for p in per if p.get('diverged')), len(per)) if per else '-']
+                        + list(tun['mae'])
+                        + [float(np.sum(tr['mae'])) if tr else None, float(np.sum(tr['rms'])) if tr else None,
+                           float(np.sum(ds['mae'])) if ds and not ds.get('diverged') else None,
+                           (m.get('time') or {}).get('delay_margin')])
+    return header, rows
+
+
+def table_scenarios(data):
+    """The robust scenario set: cost of each type's nominal and robust best per scenario."""
+    sc = data.get('scenarios') or {}
+    types = [c for c in CONTROLLER_ORDER if c in sc.get('types', {})]
+    header = ['scenario'] + ['%s %s' % (c, p) for c in types for p in ('nominal', 'robust')]
+    rows = []
+    for i, s in enumerate(sc.get('scenarios') or []):
+        row = [_scenario_label(s)]
+        for c in types:
+            for p in ('nominal', 'robust'):
+                per = (sc['types'][c].get(p) or {}).get('per_scenario') or []
+                if i < len(per):
+                    row.append('diverged' if per[i]['diverged'] else per[i]['cost'])
+                else:
+                    row.append(None)
+        rows.append(row)
+    return header, rows
+
+
+def _mc_ok(data):
+    mc = data.get('montecarlo') or {}
+    return bool(mc.get('labels')) and 'error' not in mc
+
+
+def table_montecarlo(data):
+    """Monte Carlo: per controller (type and protocol), success rate and ITAE / MAE quantiles over
+    the successful samples."""
+    header = ['controller', 'plants', 'success rate', 'diverged', 'ITAE q5', 'ITAE median', 'ITAE q95',
+              'MAE median (deg, per joint)', 'MAE q95 (deg, per joint)']
+    rows = []
+    if not _mc_ok(data):
+        return header, rows
+    for lab, rec in data['montecarlo']['summary'].items():
+        it = rec.get('itae') or {}
+        md = rec.get('mae_deg') or {}
+        rows.append([lab, rec['n'], '%.1f %%' % (100 * rec['success_rate']), rec['n_diverged'],
+                     it.get('q5'), it.get('q50'), it.get('q95'),
+                     ' / '.join('%.3g' % v for v in md['q50']) if md else '-',
+                     ' / '.join('%.3g' % v for v in md['q95']) if md else '-'])
     return header, rows
 
 
@@ -703,6 +875,67 @@ def fig_disturbance_compare(data, path):
                             '(x: episode diverged)', dpi=100)
 
 
+def fig_scenarios(data, path):
+    """Cost of the nominal and the robust best of each type in each scenario of the robust set
+    (log scale; a diverged episode is drawn as a hatched bar at the top)."""
+    plt = _plt()
+    sc = data.get('scenarios') or {}
+    types = [c for c in CONTROLLER_ORDER if c in sc.get('types', {})]
+    labels = [_scenario_label(s) for s in sc.get('scenarios') or []]
+    fig, axes = plt.subplots(1, max(len(types), 1), figsize=(4.2 * max(len(types), 1), 4.8), squeeze=False,
+                             sharey=True)
+    x = np.arange(len(labels))
+    fin = [p['cost'] for c in types for q in ('nominal', 'robust')
+           for p in ((sc['types'][c].get(q) or {}).get('per_scenario') or []) if not p['diverged']]
+    top = (max(fin) * 3.0) if fin else 10.0
+    for k, c in enumerate(types):
+        ax = axes[0, k]
+        for i, (q, alpha) in enumerate((('nominal', 0.45), ('robust', 1.0))):
+            per = (sc['types'][c].get(q) or {}).get('per_scenario') or []
+            h = [top if p['diverged'] else p['cost'] for p in per]
+            bars = ax.bar(x[:len(h)] + (i - 0.5) * 0.4, h, 0.4, color=COLOURS[c], alpha=alpha,
+                          label='%s best' % q)
+            for b, p in zip(bars, per):
+                if p['diverged']:
+                    b.set_hatch('xx')
+        ax.set_yscale('log')
+        ax.set_xticks(x, labels, rotation=70, fontsize=7)
+        ax.set_title(c)
+        ax.grid(True, axis='y', alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel('J_ITAE in the scenario (hatched: diverged)')
+    _finish(plt, fig, path, 'Robust scenario set: nominal-protocol vs robust-protocol best gains', dpi=100)
+
+
+def fig_montecarlo(data, path):
+    """Box plots of ITAE and mean-over-joints MAE over the successful sampled plants, per type and
+    protocol; the success rate under each box."""
+    plt = _plt()
+    mc = data['montecarlo']
+    labels = list(mc['labels'])
+    itae = np.asarray(mc['itae'], float)
+    mae = np.degrees(np.asarray(mc['mae'], float).mean(axis=-1))
+    div = np.asarray(mc['diverged'], bool)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    for ax, vals, ylab, logy in ((axes[0], itae, 'J_ITAE on the figure-eight (rad s^2)', True),
+                                 (axes[1], mae, 'MAE, mean over joints (deg)', True)):
+        series = [v[~d] if (~d).any() else np.array([np.nan]) for v, d in zip(vals, div)]
+        bp = ax.boxplot(series, patch_artist=True, showfliers=True, widths=0.6)
+        for k, (b, lab) in enumerate(zip(bp['boxes'], labels)):
+            c = mc['ctypes'][k]
+            b.set_facecolor(COLOURS.get(c, '#888'))
+            b.set_alpha(1.0 if lab.endswith('robust') else 0.45)
+        ax.set_xticks(np.arange(1, len(labels) + 1),
+                      ['%s\n%.1f %% ok' % (lab.replace(' ', '\n'), 100 * (1 - d.mean())) for lab, d in zip(labels, div)],
+                      fontsize=7)
+        if logy:
+            ax.set_yscale('log')
+        ax.set_ylabel(ylab)
+        ax.grid(True, axis='y', alpha=0.3)
+    _finish(plt, fig, path, 'Monte Carlo: %d sampled plants (masses, inertias +-20 %%, friction 0-2x, payload '
+                            '0-2.5 kg, delay 0-2 samples); successful samples only' % int(mc['n']), dpi=100)
+
+
 def fig_mae_rms(data, path):
     plt = _plt()
     tests = [t for t in TESTS if t in data.get('tests', {})]
@@ -791,8 +1024,14 @@ def build_report(data, out_dir) -> Dict[str, object]:
     if any(_series(data, t) for t in ('disturbance', 'disturbance_scaled') if t in data.get('tests', {})):
         fig('disturbance_compare.png', fig_disturbance_compare, data)
 
+    if (data.get('scenarios') or {}).get('types'):
+        fig('scenarios.png', fig_scenarios, data)
+    if _mc_ok(data):
+        fig('montecarlo.png', fig_montecarlo, data)
     tables = {'table1': table1(data), 'itae': table_itae(data), 'table3': table3(data),
-              'tests': table_tests(data), 'disturbance': table_disturbance(data)}
+              'tests': table_tests(data), 'disturbance': table_disturbance(data),
+              'margins': table_margins(data), 'protocols': table_protocols(data),
+              'scenarios': table_scenarios(data), 'montecarlo': table_montecarlo(data)}
     extra = []
     for title, text, tabs, figs in data.get('extra_sections', []) or []:
         for name, tab in tabs.items():
@@ -849,7 +1088,15 @@ def build_report(data, out_dir) -> Dict[str, object]:
         ('All tests: J_ITAE, MAE and RMS of the best gains (a diverged episode\'s J_ITAE, MAE and RMS '
          'cover only the part before it left the speed bound; its cost is the penalty)', ['mae_rms.png'], ['tests']),
     ]
-    sections = [(t, '', f, tb) for t, f, tb in sections] + extra
+    sections = [(t, '', f, tb) for t, f, tb in sections]
+    sections += [
+        ('Stability margins of the best gains', MARGINS_TEXT, [], ['margins']),
+        ('The paper\'s protocol beside the robust protocol', ROBUST_TEXT, ['scenarios.png'],
+         ['protocols', 'scenarios']),
+        ('Monte Carlo robustness', MC_TEXT if _mc_ok(data) else (
+            'Monte Carlo not run: %s' % (data.get('montecarlo') or {}).get('error') if data.get('montecarlo') else ''),
+         ['montecarlo.png'], ['montecarlo']),
+    ] + extra
     md = ['# fo-ros reproduction report', '', intro, '']
     ht = ['<!doctype html><html><head><meta charset="utf-8"><title>fo-ros reproduction report</title>',
           '<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}'

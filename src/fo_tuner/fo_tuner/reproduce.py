@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -70,6 +71,18 @@ def build_parser():
                    help='the extra disturbance test: Eq. 31\'s shape with each joint\'s peak at this '
                         'fraction of its rated torque (default 0.5 = 50 %%; 0 skips the test; the '
                         'printed Eq. 31 test always runs)')
+    p.add_argument('--no-robust', dest='robust', action='store_false',
+                   help='skip the robust protocol (fo-tune --robust: the same budget, the mean cost over '
+                        'the scenario set delay {0, 2} x inertia {0.8, 1.25} x friction {off, Table 2}); '
+                        'by default both protocols run and the report compares them')
+    p.add_argument('--robust-stat', choices=('mean', 'worst'), default='mean',
+                   help='robust cost over the scenarios (mean)')
+    p.add_argument('--mc-samples', type=int, default=1000,
+                   help='Monte Carlo: plants sampled (masses and inertias +-20 %%, friction 0-2x Table 2, '
+                        'payload 0-2.5 kg, delay 0-2 samples) for each type\'s nominal and robust best on '
+                        'the figure-eight (1000; 0 skips; seeded by --seed)')
+    p.add_argument('--no-margins', dest='margins', action='store_false',
+                   help='skip the stability margins of the best gains (fo_tuner.margins)')
     p.add_argument('--quiet', action='store_true')
     return p
 
@@ -97,11 +110,21 @@ def step_tune(args):
     rc = cli.main(argv)
     if rc != 0:
         raise SystemExit(rc)
+    if getattr(args, 'robust', False):
+        _log('robust protocol: fo-tune --robust --robust-stat %s, results in %s/tuning_robust/' % (
+            args.robust_stat, args.out), args.quiet)
+        i = argv.index('--out')
+        rargv = argv[:i + 1] + [str(Path(args.out) / 'tuning_robust')] + argv[i + 2:]
+        rc = cli.main(rargv + ['--robust', '--robust-stat', args.robust_stat])
+        if rc != 0:
+            raise SystemExit(rc)
 
 
-def load_results(out):
-    path = Path(out) / 'tuning' / 'results.json'
+def load_results(out, protocol='nominal'):
+    path = Path(out) / ('tuning' if protocol == 'nominal' else 'tuning_robust') / 'results.json'
     if not path.is_file():
+        if protocol != 'nominal':
+            return None
         raise SystemExit('fo-reproduce: %s not found: run the tune step first (--steps tune)' % path)
     with open(path) as f:
         return json.load(f)
@@ -194,6 +217,124 @@ def _tests(args):
     return [t for t in TEST_ORDER if t != 'disturbance_scaled' or scale > 0], scale
 
 
+def _best_x(c):
+    return np.asarray(c['best']['x'], float)
+
+
+def engine_tests(results, tests, scale):
+    """The tests of ``tests`` for every run's best gains of ``results`` through the engine:
+    {'tests': {test: {ctype: {'metrics'}}}, 'per_run': {test: {ctype: [metrics]}}}."""
+    from .episode import evaluate
+    out = {'tests': {}, 'per_run': {}}
+    for test in tests:
+        spec, data, _ = _test_data(results, test, scale)
+        out['tests'][test], out['per_run'][test] = {}, {}
+        for ctype, c in results['controllers'].items():
+            X = np.array([r['best_x'] for r in c['runs']], float)
+            res = evaluate(spec, ctype, X, data=data, record=True)
+            per = [_metrics(res, i, spec.dt) for i in range(len(res))]
+            out['per_run'][test][ctype] = per
+            best = int([r['run'] for r in c['runs']].index(c['best_run']))
+            out['tests'][test][ctype] = {'metrics': per[best]}
+    return out
+
+
+def scenario_table(nominal, robust):
+    """Per type, the robust scenario set's per-scenario metrics (fo_tuner.cli.scenario_metrics)
+    of the nominal protocol's best and of the robust protocol's best."""
+    from . import cli
+    st = robust['settings']
+    out = {'stat': st.get('robust_stat', 'mean'), 'scenarios': st.get('scenarios'), 'types': {}}
+    for ctype in robust['controllers']:
+        row = {}
+        for proto, res in (('nominal', nominal), ('robust', robust)):
+            c = res['controllers'].get(ctype)
+            if c is None:
+                continue
+            per = cli.scenario_metrics(st, ctype, _best_x(c))
+            row[proto] = {'per_scenario': per,
+                          'robust_cost': cli._robust_cost(st, per) if hasattr(cli, '_robust_cost') else
+                          float(np.mean([p['cost'] for p in per]))}
+        out['types'][ctype] = row
+    return out
+
+
+def margins_of(nominal, robust, quiet=False):
+    """Stability margins (fo_tuner.margins.margins) of each protocol's best gains, on the
+    tuning episode; {} with a note when the module is not there."""
+    try:
+        from . import margins as M
+    except ImportError as exc:
+        _log('margins skipped: %s' % exc, quiet)
+        return {'error': str(exc)}
+    out = {}
+    for proto, res in (('nominal', nominal), ('robust', robust)):
+        if res is None:
+            continue
+        spec = _spec(res, 'tuning')
+        out[proto] = {}
+        for ctype, c in res['controllers'].items():
+            t = time.perf_counter()
+            try:
+                out[proto][ctype] = _jsonable(M.margins(ctype, _best_x(c), spec))
+            except Exception as exc:   # a margin that cannot be computed is reported, not fatal
+                out[proto][ctype] = {'error': '%s: %s' % (type(exc).__name__, exc)}
+            _log('margins %-7s %-6s %.1f s' % (proto, ctype, time.perf_counter() - t), quiet)
+    return out
+
+
+def montecarlo_of(nominal, robust, n, seed, quiet=False):
+    """Each protocol's best of each type on ``n`` sampled plants (fo_tuner.montecarlo), the
+    figure-eight path; per-plant ITAE / MAE / divergence, the summary and the comparisons
+    "FOPTID is more robust than PID" (both directions, ITAE and MAE)."""
+    try:
+        from . import montecarlo as MC
+    except ImportError as exc:
+        _log('Monte Carlo skipped: %s' % exc, quiet)
+        return {'error': str(exc)}
+    ctrl = {}
+    for proto, res in (('nominal', nominal), ('robust', robust)):
+        if res is None:
+            continue
+        for ctype, c in res['controllers'].items():
+            ctrl['%s %s' % (ctype, proto)] = (ctype, _best_x(c))
+    base = _spec(nominal, 'trajectory')
+    _log('Monte Carlo: %d controllers x %d sampled plants (figure-eight, seed %d)' % (len(ctrl), n, seed), quiet)
+    t = time.perf_counter()
+    r = MC.run_montecarlo(ctrl, n=n, seed=seed, base=base)
+    wall = time.perf_counter() - t
+    _log('Monte Carlo done in %.1f s' % wall, quiet)
+    out = {'n': int(n), 'seed': int(seed), 'wall_s': wall, 'labels': list(r.labels), 'ctypes': list(r.ctypes),
+           'itae': r.itae, 'mae': r.mae, 'diverged': r.diverged, 'summary': r.summary(),
+           'meta': r.meta, 'compare': {}}
+    for proto in ('nominal', 'robust'):
+        a, b = 'FOPTID ' + proto, 'PID ' + proto
+        if a in r.labels and b in r.labels:
+            out['compare'][proto] = {m: {'ab': MC.compare(r, a, b, m), 'ba': MC.compare(r, b, a, m)}
+                                     for m in ('itae', 'mae')}
+    return _jsonable(out)
+
+
+def _jsonable(x):
+    """numpy scalars/arrays -> Python; non-finite floats -> 'inf' / '-inf' / None (strict JSON)."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        if math.isfinite(v):
+            return v
+        return None if math.isnan(v) else ('inf' if v > 0 else '-inf')
+    return x
+
+
 def step_tests(args):
     from .episode import evaluate
 
@@ -260,6 +401,15 @@ def step_tests(args):
             doc['tests'][test][ctype] = {'metrics': m}
             np.savez_compressed(series_path, **series)
         del data
+    robust = load_results(args.out, 'robust') if getattr(args, 'robust', False) else None
+    if robust is not None:
+        _log('robust protocol\'s best gains: the same tests (fast engine)', args.quiet)
+        doc['robust'] = engine_tests(robust, tests, scale)
+        doc['scenarios'] = scenario_table(results, robust)
+    if getattr(args, 'margins', True):
+        doc['margins'] = margins_of(results, robust, args.quiet)
+    if int(getattr(args, 'mc_samples', 0) or 0) > 0:
+        doc['montecarlo'] = montecarlo_of(results, robust, int(args.mc_samples), int(args.seed), args.quiet)
     with open(tdir / 'tests.json', 'w') as f:
         json.dump(doc, f, indent=1)
     if doc['parity']:
@@ -306,6 +456,14 @@ def report_data(args):
                          'params': [[g[k] for k in c['param_names']] for g in r['gains']]})
         data['types'][ctype] = {'param_names': c['param_names'], 'runs': runs,
                                 'best_run': [r['run'] for r in c['runs']].index(c['best_run'])}
+    for key in ('margins', 'scenarios', 'montecarlo'):
+        if tests.get(key):
+            data[key] = tests[key]
+    if tests.get('robust'):
+        data['robust'] = dict(tests['robust'])
+        rob = load_results(args.out, 'robust')
+        if rob is not None:
+            data['robust']['settings'] = rob['settings']
     for test, per in tests['tests'].items():
         data['tests'][test] = {}
         for ctype, v in per.items():
