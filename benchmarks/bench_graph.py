@@ -319,10 +319,12 @@ def _cpu_line(c0, live, duration):
     returns (graph's own, live view's) ms per sim second."""
     c1 = cpu_snapshot(live)
     d = {k: 1e3 * (c1.get(k, 0.0) - v) / duration for k, v in c0.items()}
-    lv = d.pop('fo_foxglove', 0.0) + d.pop('clients', 0.0)
+    node, cl = d.pop('fo_foxglove', 0.0), d.pop('clients', 0.0)
+    lv = node + cl
     g = sum(d.values())
     print('    CPU ms per sim s: ' + ', '.join(f'{k} {v:.0f}' for k, v in d.items())
-          + (f'; live view {lv:.0f}' if live is not None else ''))
+          + (f'; live view {lv:.0f} (fo_foxglove {node:.0f}, clients {cl:.0f})'
+             if live is not None else ''))
     return g, lv
 
 

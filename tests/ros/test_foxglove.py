@@ -158,7 +158,12 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
     port = _free_port()
     node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
                                                             Parameter('scene', value=False)])
-    assert node.source == 'log' and set(node.samplers) == set(F.AHEAD_TOPICS)
+    # no reader on the per-step topics; the disturbance only while /fo_disturbance is enabled
+    assert node.source == 'log' and set(node.samplers) == {'/fo_reference/joint_reference'}
+    node._set_dist(True)
+    assert set(node.samplers) == set(F.AHEAD_TOPICS)
+    node._set_dist(False)
+    assert set(node.samplers) == {'/fo_reference/joint_reference'}
     pn = rclpy.create_node('fo_foxglove_test_log', context=ctx)
     pub_ref = pn.create_publisher(JointState, '/fo_reference/joint_reference', QOS_STREAM)
     pub_log = pn.create_publisher(Float64MultiArray, '/fo_controller/command_log', QOS_STREAM)
@@ -186,7 +191,7 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
             ex.spin_once(0.01)
             pub_log.publish(encode_float64_matrix(rows[b0:b0 + 100], ('steps', 'k_e_de_u')))
             ex.spin_until(lambda: False, 0.05)
-        client.pump_until(lambda: sum(client.counts.values()) >= 3 * N // 10, 3.0)
+        client.pump_until(lambda: sum(client.counts.values()) >= 3 * N // 20, 3.0)
     finally:
         if client is not None:
             client.close()
@@ -197,7 +202,7 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
     by = {}
     for cid, t, payload in client.messages:
         by.setdefault(client.channels[cid]['topic'], []).append((t, payload))
-    grid = np.arange(0, N, 10)                  # 100 per second of sim time
+    grid = np.arange(0, N, 20)                  # rate_hz = 50 per second of sim time
     for topic in topics:
         assert [t for t, _ in by[topic]] == list(grid * 1_000_000), topic
     for (t, p), k in zip(by['/joint_states'], grid):
@@ -308,8 +313,11 @@ def test_live_graph_channels_messages_parameters(graph):
                       '/effort_controller/commands', '/fo_controller/tracking_error', '/tf',
                       '/fo_scene/wrist_path', '/fo_scene/reference_path'):
             assert by.get(topic), (topic, {k: len(v) for k, v in by.items()})
-        n_js = len(by['/joint_states'])
-        assert 50 <= n_js <= 2.5 * 110, n_js            # ~100 Hz, not 1 kHz
+        # decimated to rate_hz = 50 per second of sim time: stamps on the 20 ms grid, in order
+        st = np.array([t for t, _ in by['/joint_states']], dtype=np.int64)
+        d = np.diff(st)
+        assert st.size >= 25 and np.all(st % 20_000_000 == 0) and np.all(d > 0), st
+        assert np.median(d) == 20_000_000, d
         for topic, msgs in by.items():
             ch = c.channels[next(i for i, x in c.channels.items() if x['topic'] == topic)]
             dec = factory.decoder_for('cdr', Schema(id=c.channel_id(topic), name=ch['schemaName'],

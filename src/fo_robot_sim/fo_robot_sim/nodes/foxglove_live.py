@@ -12,11 +12,13 @@ Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncodin
 
 * ``/joint_states``, ``/effort_controller/commands`` (torque), ``/fo_controller/tracking_error``,
   ``/fo_reference/joint_reference``, ``/fo_disturbance/torque``: one sample per 1/``rate_hz``
-  of sim time (100 Hz: 10 ms, the bags' /tf rate), see below;
+  of sim time (50 Hz: 20 ms; Foxglove draws at ~60 frames/s, and lockstep runs at ~3x), see
+  below;
 * every message: ``/fo_sim/status``, ``/fo_controller/parameter_changes``;
 * the 3D scene, as in the bags (:class:`fo_robot_sim.bag._Scene`: ``/tf`` from the model's D-H
   chain at the sampled ``q``, ``/tf_static``, ``/robot_description`` = ``Arm.urdf()``,
-  ``/fo_scene/wrist_path`` and ``/fo_scene/reference_path`` line strips). ``/robot_description``
+  ``/fo_scene/wrist_path`` and ``/fo_scene/reference_path`` line strips, here of the last 6 s,
+  every 0.5 s of sim time: each is rebuilt whole in Python). ``/robot_description``
   and ``/tf_static`` are sent at start and again whenever a client subscribes (the
   transient-local behaviour a ROS user expects).
 
@@ -37,7 +39,8 @@ per-step topics (``source = log``, the default):
 * ``/fo_reference/joint_reference`` and ``/fo_disturbance/torque`` are published ahead of the
   simulator in bursts, off the critical path: read whole through *samplers* (best-effort
   subscriptions outside the executor's wait set, emptied by a timer: no callback per message)
-  and logged on the grid;
+  and logged on the grid; the disturbance only while ``/fo_disturbance`` is ``enabled`` (asked
+  at start, then followed on ``/parameter_events``; disabled, it is zero and not streamed);
 * ``/joint_states`` is rebuilt on the grid: ``q = q_ref - e``, ``dq = dq_ref - de`` (the
   controller's own definitions; equal to the simulator's values to rounding, ~1e-16 rad), effort
   = ``u + d`` of the step before (the torque the simulator applied, without an actuation delay).
@@ -61,7 +64,7 @@ and the panel gets the unchanged value. Changes from elsewhere (``ros2 param set
 reach subscribed clients through ``/parameter_events``.
 
 Node parameters: ``port`` (8765; 0: any free port, printed), ``host`` (127.0.0.1), ``rate_hz``
-(100.0), ``source`` (log | topics), ``message_backlog`` (256), ``parameter_nodes``, ``scene``
+(50.0), ``source`` (log | topics), ``message_backlog`` (256), ``parameter_nodes``, ``scene``
 (true), ``call_timeout`` (2.0 s), ``dt`` (1e-3 s, the simulator's step).
 
 :class:`WsClient` is a minimal client of the protocol (standard library only), used by the
@@ -395,6 +398,7 @@ def _node_class():
     QOS_AHEAD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                            reliability=ReliabilityPolicy.BEST_EFFORT,
                            durability=DurabilityPolicy.VOLATILE)
+    TOPIC_DISTURBANCE = '/fo_disturbance/torque'
 
     class FoxgloveLive(Node):
         """``/fo_foxglove`` (module doc)."""
@@ -405,9 +409,10 @@ def _node_class():
             from foxglove.websocket import Capability
             from .common import QOS_LATCHED, QOS_EVENTS, decode_stamp
             self._decode_stamp = decode_stamp
+            self._qos_ahead, self._qos_sample = QOS_AHEAD, QOS_SAMPLE
             self.declare_parameter('port', 8765)
             self.declare_parameter('host', '127.0.0.1')
-            self.declare_parameter('rate_hz', 100.0)
+            self.declare_parameter('rate_hz', 50.0)
             self.declare_parameter('message_backlog', 256)
             self.declare_parameter('parameter_nodes', ['/fo_controller'])
             self.declare_parameter('scene', True)
@@ -442,14 +447,15 @@ def _node_class():
             # samplers: subscriptions outside the executor's wait set (module doc)
             from fo_robot_sim.bag import message_class as get_message
             self.samplers = {}
+            self._get_message = get_message
             for topic, (typ, stamped) in SAMPLED_TOPICS.items():
                 if self.source == 'log' and topic not in AHEAD_TOPICS:
                     continue
-                sub = self.create_subscription(get_message(typ), topic, lambda _d: None,
-                                               QOS_AHEAD if topic in AHEAD_TOPICS else QOS_SAMPLE,
-                                               raw=True)
-                self._subscriptions.remove(sub)
-                self.samplers[topic] = (sub, stamped)
+                if self.source == 'log' and topic == TOPIC_DISTURBANCE:
+                    continue                  # only while /fo_disturbance is enabled (_set_dist)
+                self._add_sampler(topic)
+            self._dist_enabled = None if self.source == 'log' else True
+            self._dist_fut = None
             for topic, (typ, latched) in EVENT_TOPICS.items():
                 self.create_subscription(get_message(typ), topic, self._event_cb(topic, latched),
                                          QOS_LATCHED if latched else QOS_EVENTS, raw=True)
@@ -504,6 +510,8 @@ def _node_class():
                 return
             if latched:
                 self._latched[topic] = (bytes(data), t)
+            elif not ch.has_sinks():
+                return
             ch.log(bytes(data), log_time=max(int(t), 0))
             self.stats['logged'] += 1
 
@@ -519,7 +527,7 @@ def _node_class():
                 self.get_logger().warning(f'no 3D scene ({exc})')
                 return
             self._Scene, self.arm = _Scene, Arm.rx60()
-            self.scene = _Scene(arm=self.arm)
+            self.scene = self._new_scene()
             self._scene_types = {_Scene.TOPIC_TF: T.TF_MESSAGE_TYPE,
                                  _Scene.TOPIC_TF_STATIC: T.TF_MESSAGE_TYPE,
                                  _Scene.TOPIC_URDF: 'std_msgs/msg/String',
@@ -531,6 +539,11 @@ def _node_class():
             self._log(_Scene.TOPIC_URDF, exact_cdr(urdf, serialize_message(urdf)), 0, latched=True)
             self._log(_Scene.TOPIC_TF_STATIC, T.tf_message_cdr(0, T.static_transforms(self.arm)), 0,
                       latched=True)
+
+        def _new_scene(self):
+            # the bags' scene, with fewer and shorter path markers (each is rebuilt whole: a
+            # few ms of Python for a 6 s path)
+            return self._Scene(arm=self.arm, marker_period_ns=500_000_000, window_s=6.0)
 
         def _scene_wanted(self):
             return any(self.channels.get(t) is not None and self.channels[t].has_sinks()
@@ -559,8 +572,53 @@ def _node_class():
                         return last
                     last = r[0]
 
+        def _add_sampler(self, topic):
+            typ, stamped = SAMPLED_TOPICS[topic]
+            sub = self.create_subscription(self._get_message(typ), topic, lambda _d: None,
+                                           self._qos_ahead if topic in AHEAD_TOPICS
+                                           else self._qos_sample, raw=True)
+            self._subscriptions.remove(sub)          # not in the executor's wait set
+            self.samplers[topic] = (sub, stamped)
+
+        def _set_dist(self, on):
+            """``source = log``: read /fo_disturbance/torque only while the node is enabled
+            (disabled, it publishes zeros: one reader fewer on a 1 kHz topic)."""
+            on = bool(on)
+            if on == self._dist_enabled:
+                return
+            self._dist_enabled = on
+            if on and TOPIC_DISTURBANCE not in self.samplers:
+                self._add_sampler(TOPIC_DISTURBANCE)
+                self._next_ahead[TOPIC_DISTURBANCE] = 0
+            elif not on and TOPIC_DISTURBANCE in self.samplers:
+                sub, _ = self.samplers.pop(TOPIC_DISTURBANCE)
+                sub.destroy()
+                self._dist.clear()
+
+        def _poll_dist(self):
+            """Ask /fo_disturbance whether it is enabled, until it has answered once (then
+            /parameter_events keeps us informed)."""
+            from rcl_interfaces.srv import GetParameters
+            if self._dist_enabled is not None and self._dist_fut is None:
+                return
+            if self._dist_fut is None:
+                if self.stats['ticks'] % 25 == 1 and self._dist_cli.service_is_ready():
+                    self._dist_fut = self._dist_cli.call_async(
+                        GetParameters.Request(names=['enabled']))
+                return
+            if self._dist_fut.done():
+                fut, self._dist_fut = self._dist_fut, None
+                try:
+                    v = fut.result().values[0]
+                    if v.type == _BOOL:
+                        self._set_dist(v.bool_value)
+                except Exception:
+                    pass
+
         def _tick(self):
             self.stats['ticks'] += 1
+            if self.source == 'log':
+                self._poll_dist()
             if self._status_q:
                 from foxglove import StatusLevel
                 with self._lock:
@@ -583,7 +641,7 @@ def _node_class():
                     t = self._decode_stamp(data)
                     if topic == '/joint_states':
                         if t < self.last_stamp and self.scene is not None:   # reset: new episode
-                            self.scene = self._Scene(arm=self.arm)
+                            self.scene = self._new_scene()
                         self.last_stamp = t
                         self.server.broadcast_time(max(t, 0))
                 else:
@@ -593,28 +651,35 @@ def _node_class():
                     self._feed_scene(topic, data, t)
 
         def _take_ahead(self, topic, sub, scene):
-            """Everything queued; logs the samples on the sim-time grid (one per ``grid_ns``)."""
+            """Everything queued; logs the samples on the sim-time grid (one per ``grid_ns``).
+            (The hot loop of this node: ~2 messages per sim step, so kept lean.)"""
             nxt = self._next_ahead[topic]
+            g, dt_ns = self.grid_ns, self.dt_ns
+            log = self.source == 'log'
+            is_ref = topic == '/fo_reference/joint_reference'
+            keep_d = log and not is_ref
+            take, typ = sub.handle.take_message, sub.msg_type
+            unpack = struct.unpack_from
             with sub.handle:
                 while True:
-                    r = sub.handle.take_message(sub.msg_type, True)
+                    r = take(typ, True)
                     if r is None:
                         break
                     data = r[0]
-                    t = self._decode_stamp(data)
-                    if t + 50 * self.grid_ns < nxt:         # time went back: a reset
+                    sec, nsec = unpack('<iI' if data[1] == 1 else '>iI', data, 4)
+                    t = sec * 1_000_000_000 + nsec
+                    if t + 50 * g < nxt:                    # time went back: a reset
                         nxt = 0
-                    if self.source == 'log' and topic == '/fo_disturbance/torque' and \
-                            (t + self.dt_ns) % self.grid_ns == 0:
-                        self._dist[t // self.dt_ns] = decode_joint_state(data)[4].copy()
+                    if keep_d and (t + dt_ns) % g == 0:     # d of the step before a grid point
+                        self._dist[t // dt_ns] = decode_joint_state(data)[4].copy()
                     if t < nxt:
                         continue
-                    nxt = (t // self.grid_ns + 1) * self.grid_ns
-                    if self.source == 'log' and topic == '/fo_reference/joint_reference':
+                    nxt = (t // g + 1) * g
+                    if log and is_ref:
                         _, _, qr, dqr, _ = decode_joint_state(data)
-                        self._ref[t // self.dt_ns] = (qr.copy(), dqr.copy())
+                        self._ref[t // dt_ns] = (qr.copy(), dqr.copy())
                     self._log(topic, data, t)
-                    if scene and topic in self._Scene.INPUTS:
+                    if scene and is_ref:
                         self._feed_scene(topic, data, t)
             self._next_ahead[topic] = nxt
 
@@ -637,7 +702,7 @@ def _node_class():
             if ks[0] < self._last_k:                            # a reset: a new episode
                 self._prev_u = np.zeros(3)
                 if self.scene is not None:
-                    self.scene = self._Scene(arm=self.arm)
+                    self.scene = self._new_scene()
             for i in np.flatnonzero(ks % g == 0):
                 k = int(ks[i])
                 e, de, u = rows[i, 1:4], rows[i, 4:7], rows[i, 7:10]
@@ -687,6 +752,7 @@ def _node_class():
             from .common import QOS_EVENTS
             self.create_subscription(ParameterEvent, '/parameter_events', self._on_param_event,
                                      QOS_EVENTS)
+            self._dist_cli = self.create_client(GetParameters, '/fo_disturbance/get_parameters')
 
         def _call(self, node, kind, request):
             """Service call from the server's thread while the executor spins the responses in
@@ -776,6 +842,10 @@ def _node_class():
                 self._status_q.append((msg, level))
 
         def _on_param_event(self, ev):
+            if ev.node == '/fo_disturbance' and self.source == 'log':
+                for p in list(ev.new_parameters) + list(ev.changed_parameters):
+                    if p.name == 'enabled' and p.value.type == _BOOL:
+                        self._set_dist(p.value.bool_value)
             if ev.node not in self.param_nodes:
                 return
             ps = [self._fox(f'{ev.node}.{p.name}', p.value)
