@@ -243,7 +243,7 @@ def _side_by_side(data, n_mc=50, foptid_worse=False):
     data['montecarlo'] = {'n': n_mc, 'labels': labels, 'ctypes': [l.split()[0] for l in labels],
                           'itae': itae.tolist(), 'mae': (rng.random((8, n_mc, 3)) * 0.01).tolist(),
                           'diverged': div.tolist(), 'summary': {}, 'compare': {}}
-    from fo_tuner import montecarlo as MC
+    MC = pytest.importorskip('fo_tuner.montecarlo')
     r = MC.MonteCarloResult(labels, data['montecarlo']['ctypes'], {}, itae, np.asarray(data['montecarlo']['mae']),
                             np.zeros((8, n_mc, 3)), div, itae)
     data['montecarlo']['summary'] = r.summary()

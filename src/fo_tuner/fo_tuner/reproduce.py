@@ -507,6 +507,29 @@ def summary_claims(claims):
     return '\n'.join(lines)
 
 
+def summary_side_by_side(tables):
+    """Margins, the two protocols and the Monte Carlo success rates, for the console."""
+    from .report import _fmt
+    lines = []
+    mh, mrows = tables.get('margins', ([], []))
+    if mrows:
+        lines.append('  delay margins (samples of 1 ms; time domain / frequency domain, min over joints):')
+        for r in mrows:
+            lines.append('    %-8s %-6s %s / %s%s' % (r[0], r[1], _fmt(r[2]), _fmt(r[4]),
+                                                     '' if r[5] == 'yes' else '  (differ by > 1)'))
+    ph, prows = tables.get('protocols', ([], []))
+    if prows:
+        lines.append('  protocols: %-6s %-8s %12s %14s %10s' % ('type', 'protocol', 'J_ITAE', 'robust cost',
+                                                              'scen. div'))
+        for r in prows:
+            lines.append('             %-6s %-8s %12s %14s %10s' % (r[0], r[1], _fmt(r[2]), _fmt(r[3]), r[4]))
+    ch, crows = tables.get('montecarlo', ([], []))
+    if crows:
+        lines.append('  Monte Carlo (%s plants) success: %s' % (crows[0][1], ', '.join(
+            '%s %s' % (r[0], r[2]) for r in crows)))
+    return '\n'.join(lines)
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     steps = [s.strip() for s in args.steps.split(',') if s.strip()]
@@ -537,6 +560,9 @@ def main(argv=None):
     if rep is not None:
         print('  report         : %s  (also index.md)' % (out / 'report' / 'index.html'))
         print(summary_claims(rep['claims']))
+        side = summary_side_by_side(rep['tables'])
+        if side:
+            print(side)
     if args.evaluator == 'graph':
         bags = Path(args.bags).resolve()
         print('  bags           : %s/%s_*/  (MCAP + metadata.yaml)' % (bags, args.bag_prefix))
