@@ -10,22 +10,37 @@ API (every function returns plain-Python / JSON-able values)
     (``episode.evaluate_scenarios``). Keys: ``delay_margin`` (int samples; -1 if d = 0 itself
     diverges), ``delay_margin_ms``, ``itae`` (list, d = 0..d_max), ``diverged`` (list of bool),
     ``d_max``, ``ratio``.
-``frequency_margins(ctype, params, spec=None, arm=None, n_points=5, delay=0) -> dict``
-    Per joint, the worst over ``n_points`` points of the path (equally spaced in time along
-    ``spec.trajectory``) of the loop margins below. Keys: ``joints`` (list of 3 dicts with
-    ``gain_margin`` (ratio; inf if the phase never crosses -180 deg), ``gain_margin_db``,
-    ``phase_margin_deg``, ``crossover_rad_s``, ``delay_margin_ms`` (= PM / wc),
-    ``delay_margin_samples`` (the largest integer delay the loop tolerates, from PM / wc),
-    ``delay_margin_samples_eig`` (the same by closed-loop eigenvalues, z^-d appended, d <= 50),
-    ``stable`` (the nominal closed loop, all points), ``worst_point`` (index), ``D_jj``
-    (per point)), ``delay_margin_samples`` (min over joints), ``points_t`` (s), ``model``.
-``margins(ctype, params, spec=None, ...) -> dict``
-    Both: ``{'time': time_delay_margin(...), 'frequency': frequency_margins(...),
-    'agree': |d_time - d_freq| <= 1}`` (what ``results.json`` / the report carry).
+``frequency_margins(ctype, params, spec=None, arm=None, n_points=12, delay=0, loops=True,
+ratio=2.0) -> dict``
+    The loop linearised at ``n_points`` points of the path (equally spaced in time along
+    ``spec.trajectory``), worst over the points. Keys:
 
-Lower-level pieces: ``controller_ss`` (the controller's exact discrete state space, per joint),
-``joint_plant_ss`` (the ZOH-discretised joint plant), ``loop_ss`` (loop transfer with z^-d),
-``loop_margins`` (margins of one SISO discrete loop).
+    * ``delay_margin_samples``: the 3-joint loop with every joint delayed by d samples (as in
+      the episode), the largest d with the frozen closed loop stable at every point (spectral
+      radius < 1), -1 if unstable at d = 0; ``delay_margin_samples_points`` (per point);
+    * ``delay_margin_samples_horizon``: the same with the finite-horizon criterion (a frozen
+      point is unstable only where its fastest mode grows by more than ``ratio`` over the
+      samples the path spends there, ``dwell_samples`` = N / n_points), the one compared with
+      the time-domain margin; ``..._horizon_points``; ``spectral_radius`` (per point, per d);
+    * ``joints`` (``loops=True``; list of 3 dicts, loop at a time: joint j's loop broken, the
+      other two closed, no delay): ``gain_margin`` (ratio; the smallest upward one; < 1 means
+      only a downward margin exists below Nyquist, as for the PID loops with their integrator;
+      inf if the phase never crosses -180 deg), ``gain_margin_db``, ``phase_margin_deg`` (worst
+      over the points), ``crossover_rad_s``, ``phase_crossover_rad_s``, ``delay_margin_ms``
+      (min over the crossovers of PM_i / wc_i, at the worst point), ``delay_margin_samples``
+      (largest integer d with d dt < that), ``stable``, ``worst_point``, ``D_jj`` (per point);
+    * ``loop_delay_margin_samples`` / ``_ms`` (min over joints), ``stable``, ``points_t`` (s),
+      ``delay``, ``model`` (text).
+``margins(ctype, params, spec=None, arm=None, n_points=12, d_max=20, ratio=2.0, loops=True)``
+    Both: ``{'time': time_delay_margin(...), 'frequency': frequency_margins(...),
+    'agree': |d_time - min(d_freq_horizon, d_max)| <= 1}`` (what ``results.json`` / the report
+    carry). Cost (2-core host under load): ~0.5 s with ``loops=False``, ~5-10 s with the
+    per-joint loops (3000-point frequency responses, 12 points x 3 joints).
+
+Lower-level pieces: ``controller_matrices`` / ``controller_ss`` (the law's exact discrete state
+space per joint), ``arm_linearization`` and ``arm_plant_ss`` (the ZOH 3-joint plant),
+``joint_plant_ss`` and ``loop_ss`` (a decoupled SISO joint loop with z^-d, for textbook
+checks), ``loop_margins`` (margins of one SISO discrete loop), ``siso_response``.
 
 Model (design choices, README "Margins and Monte Carlo")
 --------------------------------------------------------
@@ -37,18 +52,20 @@ Model (design choices, README "Margins and Monte Carlo")
   pruned of the states that are structurally unobservable or unreachable (exact zeros: scratch
   rows, an unused second integrator). A test replays random inputs through the state space and
   the kernel.
-* Plant: joint j decoupled, the other joints held: ``D_jj(q*) ddq_j + Fv_j dq_j = tau_j`` at the
-  reference point q* (Fv_j only when ``spec.friction``; gravity stiffness, Coriolis and the
-  inertial coupling to the other joints are left out: at the crossovers of these loops,
-  hundreds of rad/s, |dG/dq| / (D_jj wc^2) is below a few per cent), discretised by zero-order
-  hold at dt with outputs (q_j, dq_j): the episode samples q and dq at step k, computes u_k and
-  holds it over the step.
-* Loop: L(z) = C(z) P(z) z^-d with e = -q, de = -dq (negative unit feedback). Margins from the
-  exact frequency response of L on a dense grid up to the Nyquist frequency, by
-  ``control.stability_margins`` on that frequency-response data. The delay margin is
-  min over gain crossovers of PM_i / wc_i; its integer form is the largest d with
-  d dt < PM / wc. The closed loop's eigenvalues (``control.feedback``) check stability and give
-  the integer delay margin independently.
+* Plant: the full linearisation of the 3-joint dynamics about the reference (q*, dq*, ddq*)
+  and the torque producing it (gravity stiffness, Coriolis, inertial coupling, viscous friction
+  when ``spec.friction``; central differences of ``Arm.forward_dynamics``), discretised by
+  zero-order hold at dt with outputs (q, dq): the episode samples q and dq at step k, computes
+  u_k and holds it over the step. ``full=False``: inertia and Fv only.
+* Loop: L(z) = K(z) P(z) z^-d with e = -q, de = -dq (negative unit feedback). Per-joint margins
+  from the exact frequency response of the loop-at-a-time L_j on a dense grid up to Nyquist
+  (complex Schur form, one triangular solve per frequency), by ``control.stability_margins`` on
+  that frequency-response data. Delay margins of the 3-joint loop from the eigenvalues of the
+  closed loop with the delay line appended (one OpenBLAS thread: threaded LAPACK on a loaded
+  2-core host was 70x slower).
+* Frozen-point analysis is conservative for a time-varying loop: the tuned FOPID is frozen-
+  unstable at d = 1 at 2 of 12 points (spectral radius 1.0006, e-folding in 1.6 s) and survives
+  d = 2 in the episode; hence the finite-horizon criterion for the comparison.
 """
 from __future__ import annotations
 
