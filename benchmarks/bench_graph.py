@@ -19,10 +19,10 @@ busy time per step spent publishing (state + clock, us: what a reader more costs
 
 ``--foxglove``: the cost of the live view. Each round runs the episodes without it, then with
 ``/fo_foxglove`` (fo_robot_sim.nodes.foxglove_live, a process of its own, started and stopped
-per arm so that its DDS readers exist only then) and one client per ``--clients`` entry, a
-separate process speaking the ws-protocol (``WsClient``): ``read`` subscribes to every channel
-and reads all the time; ``stalled`` subscribes to every channel with a 4 KiB receive buffer and
-never reads. Arms alternate within a round, so a change of the host's load hits all of them; the
+per arm so that its DDS readers exist only then) and the clients of each ``--clients`` entry,
+separate processes speaking the ws-protocol (``WsClient``): ``idle`` none; ``read`` subscribes to
+every channel and reads all the time; ``stalled`` subscribes to every channel with a 4 KiB
+receive buffer and never reads. Arms alternate within a round, so a change of the host's load hits all of them; the
 summary gives each arm's median and its cost relative to the baseline (target: <= 10 %), and
 the CPU time all processes spent per second of sim time (from /proc: a figure that a loaded,
 shared host disturbs far less than wall-clock speed).
@@ -221,7 +221,8 @@ def main(argv=None):
     ap.add_argument('--foxglove', action='store_true',
                     help='A/B: without and with the live Foxglove server (+ clients)')
     ap.add_argument('--clients', default='read,stalled',
-                    help='--foxglove arms, comma separated: read | stalled | read+stalled ...')
+                    help='--foxglove arms, comma separated: idle (the server, no client) | read | '
+                         'stalled | read+stalled ...')
     args = ap.parse_args(argv)
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -250,7 +251,7 @@ def main(argv=None):
             for arm in arms:
                 live = None
                 if arm != 'none':
-                    live = LiveView(arm.split('+'))
+                    live = LiveView([c for c in arm.split('+') if c != 'idle'])
                 try:
                     for mode in modes:
                         c0 = cpu_snapshot(live)
@@ -258,8 +259,11 @@ def main(argv=None):
                             f, tm, st = paced_episode(graph_eval.session(), args.duration, args.rtf)
                             busy = sum(tm.get(k, float('nan')) for k in
                                        ('mean_publish_state_us', 'mean_publish_clock_us'))
-                            res[arm, mode].append((f, busy, _cpu_line(c0, live, args.duration)))
-                            print(f"round {i + 1} [{arm}] paced {args.rtf:g}x: {st.get('step')} steps,"
+                            cpu = _cpu_line(c0, live, st.get('step', 0) * 1e-3)
+                            if st.get('state') == 'done':     # a diverged episode is no figure
+                                res[arm, mode].append((f, busy, cpu))
+                            print(f"round {i + 1} [{arm}] paced {args.rtf:g}x: {st.get('state')} at "
+                                  f"{st.get('step')} steps,"
                                   f" {f:.3f}x real time; sim per step: publish state "
                                   f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
                                   f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us", flush=True)
@@ -315,6 +319,7 @@ def main(argv=None):
 
 
 def _cpu_line(c0, live, duration):
+    duration = max(float(duration), 1e-3)
     """Prints the CPU time per second of sim time of each process in the last episode;
     returns (graph's own, live view's) ms per sim second."""
     c1 = cpu_snapshot(live)
