@@ -511,9 +511,9 @@ def test_plant_params_fits_perturbed_arms(arm):
     from fo_robot_sim.plant import H_RESID, KIND_ELBOW, H_KIND, closed_form_terms, plant_params
     rng = np.random.default_rng(23)
     for _ in range(3):
-        a = arm.perturbed(mass_scale=rng.uniform(0.8, 1.2, 3), inertia_scale=rng.uniform(0.8, 1.2, 3),
-                          payload=rng.uniform(0, 2.5), friction_scale=rng.uniform(0, 2),
-                          armature=rng.uniform(0, 0.4, 3))
+        a = arm.perturbed(mass_scale=rng.uniform(0.8, 1.2, 3),
+                          inertia_scale=rng.uniform(0.8, 1.2, 3), payload=rng.uniform(0, 2.5),
+                          friction_scale=rng.uniform(0, 2), armature=rng.uniform(0, 0.4, 3))
         P = plant_params(a, friction=True)        # raises if the residual check fails
         assert P[H_RESID] < 1e-12 and P[H_KIND] == KIND_ELBOW
         q, dq, ddq = random_states(a, 20, seed=24)

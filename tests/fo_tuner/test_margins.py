@@ -32,7 +32,8 @@ TUNED = {
 
 @pytest.mark.parametrize('ctype,params', [
     ('FOPTID', TUNED['FOPTID']),
-    ('FOPTID', [[10, 5, 3, 2, 1.7, 1.99, 3], [4, 0, 1, 1, 0.0, 2.0, 1], [1, 2, 3, 4, 1.0, 0.5, 300]]),
+    ('FOPTID', [[10, 5, 3, 2, 1.7, 1.99, 3], [4, 0, 1, 1, 0.0, 2.0, 1],
+                [1, 2, 3, 4, 1.0, 0.5, 300]]),
     ('PID', TUNED['PID'])])
 def test_controller_state_space_replays_the_kernel(ctype, params):
     """The probed (A, B, C, D) reproduce control_step on random inputs, per joint."""

@@ -49,7 +49,6 @@ the engine's (non-finite state or |dq| > 10x the speed limits).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
