@@ -197,7 +197,9 @@ def run_montecarlo(controllers, n=1000, seed=0, base=None, armature=None, sample
     for s0 in range(0, S, batch):
         sl = slice(s0, min(s0 + batch, S))
         bspecs = specs[sl]
-        datas = [ep._build_data(sp) for sp in bspecs]   # uncached: each plant fitted once here
+        # uncached (each plant fitted once here, no 1000-entry cache); public fallback
+        build = getattr(ep, '_build_data', None) or ep.episode_data
+        datas = [build(sp) for sp in bspecs]
         for ct, ks in groups.items():
             X = np.concatenate([params[k] for k in ks], axis=0)
             res = ep.evaluate_scenarios(bspecs, ct, X, datas=datas)
