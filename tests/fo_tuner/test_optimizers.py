@@ -430,3 +430,42 @@ def test_hybrid_options_run():
         r = minimize(quad, LO, HI, "gwo-pso", population=8, iterations=20, seed=0, **kw)
         assert np.isfinite(r.fun) and r.optimizer.constants[next(iter(kw))] == next(iter(kw.values()))
     assert isinstance(make_optimizer("gwo-pso", LO, HI), GWOPSO)
+
+
+@pytest.mark.parametrize("name", ["gwo-pso", "gwo", "pso"])
+def test_prune_thresholds_are_exact(name):
+    """Telling any value >= prune_thresholds() instead of a candidate's true cost leaves every
+    later ask, the leaders, personal bests, history and RNG bit-identical (only opt.f differs)."""
+    rng = np.random.default_rng(5)
+    lo, hi = -np.ones(6) * 3, np.ones(6) * 3
+
+    def fun(X):
+        return np.sum(X * X, axis=1) + np.sum(np.cos(3 * X), axis=1)
+
+    a = make_optimizer(name, lo, hi, population=12, iterations=15, seed=2)
+    b = make_optimizer(name, lo, hi, population=12, iterations=15, seed=2)
+    replaced = 0
+    while not a.done:
+        Xa, Xb = a.ask(), b.ask()
+        assert np.array_equal(Xa, Xb)
+        thr = b.prune_thresholds()
+        assert thr.shape == (12,)
+        f = fun(Xa)
+        a.tell(f)
+        cut = f >= thr
+        replaced += int(cut.sum())
+        fb = np.where(cut, np.maximum(thr, f - rng.random(12) * (f - thr)), f)   # in [thr, f]
+        b.tell(fb)
+    assert replaced > 30
+    sa, sb = a.state_dict(), b.state_dict()
+    for key in sa["arrays"]:
+        if key != "f":
+            assert sa["arrays"][key] == sb["arrays"][key], key
+    for key in ("history", "rng", "iteration", "evaluations"):
+        assert sa[key] == sb[key], key
+    # the initial population is never pruned; prune_thresholds needs a pending ask
+    c = make_optimizer(name, lo, hi, population=4, iterations=2, seed=0)
+    with pytest.raises(RuntimeError):
+        c.prune_thresholds()
+    c.ask()
+    assert np.isinf(c.prune_thresholds()).all()
