@@ -841,8 +841,9 @@ def _dist_title(data, test):
     if test == 'disturbance':
         return 'Eq. 31 as printed (peaks 500 / 700 / 900 N m)'
     pk = data.get('settings', {}).get('disturbance_peak')
-    return 'Eq. 31 shape, %s%s' % (_test_label(data, test),
-                                   ' (peaks %s N m)' % ' / '.join('%g' % v for v in pk) if pk else '')
+    sc = data.get('settings', {}).get('disturbance_scale')
+    return 'Eq. 31 shape, peaks %s of rated%s' % ('%g %%' % (100 * float(sc)) if sc else 'a fraction',
+                                                 ' (%s N m)' % ' / '.join('%g' % v for v in pk) if pk else '')
 
 
 def fig_disturbance_compare(data, path):
