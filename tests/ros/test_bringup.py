@@ -229,5 +229,6 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
     for lo, hi, ct in bounds:                 # from 0.3 s after each switch to the next one
         sel = (k >= lo) & (k < hi)
         assert sel.any()
-        assert np.all(e[sel].max(0) <= 2.0 * env_of[ct]), (ct, e[sel].max(0), env_of[ct])
+        deadlines = [ln for ln in text.splitlines() if 'deadlines' in ln]
+        assert np.all(e[sel].max(0) <= 2.0 * env_of[ct]), (ct, e[sel].max(0), env_of[ct], deadlines)
     assert (k > 12000).sum() > 1000           # running and tracking after the trajectory's 12 s
