@@ -183,3 +183,55 @@ def test_pruned_optimisation_is_bit_identical(name):
             assert a["arrays"][key] == b["arrays"][key], key
     for key in ("history", "rng", "iteration", "evaluations", "pending"):
         assert a[key] == b[key], key
+
+
+@pytest.mark.parametrize("stat", ["mean", "worst"])
+def test_pruned_robust_optimisation_is_bit_identical(stat):
+    """The staged robust objective (largest-delay scenarios first, then the others with what is
+    known) under pruning leaves the optimisation bit-identical."""
+    base = ep.EpisodeSpec(duration=0.5)
+    specs = [base, base.replace(delay=2), base.replace(inertia_scale=1.25, friction=True),
+             base.replace(delay=2, inertia_scale=0.8)]
+    lo, hi = candidate_bounds("PTID")
+    f = ep.make_objective(specs, "PTID", stat=stat)
+    runs = []
+    for prune in (False, True):
+        opt = make_optimizer("gwo-pso", lo, hi, population=16, iterations=4, seed=3)
+        while not opt.done:
+            X = opt.ask()
+            if not prune:
+                opt.tell(f(X))
+                continue
+            thr = opt.prune_thresholds()
+            cp, full = f(X, thr), f(X)
+            # each told cost is the full one, or a lower bound of it at or above the threshold
+            assert np.all((cp == full) | ((cp >= thr) & (cp <= full)))
+            opt.tell(cp)
+        runs.append(opt.state_dict())
+    assert f.pruned > 0
+    a, b = runs
+    for key in a["arrays"]:
+        if key != "f":
+            assert a["arrays"][key] == b["arrays"][key], key
+    for key in ("history", "rng", "iteration", "evaluations", "pending"):
+        assert a[key] == b[key], key
+
+
+@pytest.mark.parametrize("stat", ["mean", "worst"])
+def test_staged_robust_costs_against_full_evaluation(stat):
+    base = ep.EpisodeSpec(duration=1.0)
+    # delay 1 first (the tuned-looking gains diverge at delay 2 within 0.3 s, see issue #10)
+    specs = [base, base.replace(delay=1), base.replace(friction=True),
+             base.replace(delay=1, inertia_scale=0.8)]
+    datas = [ep.episode_data(sp) for sp in specs]
+    X = _swarm("PTID", 24, 8, spread=0.5)
+    full = ep.evaluate_scenarios(specs, "PTID", X).robust_cost(stat=stat)
+    assert (full < m.PENALTY_BASE / 10).sum() > 12
+    for q in (0.2, 0.5, 0.8):
+        thr = np.full(24, np.quantile(full[full < m.PENALTY_BASE], q))
+        C, n = ep._staged_robust_costs(specs, datas, [1, 3], "PTID", X, thr, "itae", stat)
+        cp = ep.robust_reduce(C, stat)
+        low = cp != full
+        assert n > 0 and low.any()
+        np.testing.assert_array_equal(cp[~low], full[~low])
+        assert np.all(cp[low] >= thr[low]) and np.all(cp[low] <= full[low])
