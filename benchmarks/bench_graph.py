@@ -122,7 +122,7 @@ print(json.dumps({'mode': mode, 'closed': c.closed, 'messages': sum(c.counts.val
 class LiveView:
     """/fo_foxglove and its clients as processes on this ROS domain (the --foxglove arm)."""
 
-    def __init__(self, clients, port=None):
+    def __init__(self, clients, port=None, source='log'):
         import socket
         if port is None:
             s = socket.socket()
@@ -132,16 +132,34 @@ class LiveView:
         self.port = port
         env = dict(os.environ)
         self.node = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.nodes.foxglove_live',
-                                      '--ros-args', '-p', f'port:={port}'], env=env,
+                                      '--ros-args', '-p', f'port:={port}', '-p',
+                                      f'source:={source}'], env=env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.clients = [subprocess.Popen([sys.executable, '-c', CLIENT, str(port), m], env=env,
                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                          text=True) for m in clients]
+        from fo_robot_sim.nodes.foxglove_live import WsClient
+        end = time.monotonic() + 60
+        while True:                      # the server is up
+            try:
+                WsClient(port=port).close()
+                break
+            except OSError:
+                if time.monotonic() > end or self.node.poll() is not None:
+                    raise RuntimeError('fo_foxglove did not start')
+                time.sleep(0.2)
         for c in self.clients:
             line = c.stdout.readline()
             if not line.startswith('subscribed'):
                 raise RuntimeError(f'Foxglove client did not subscribe: {line!r}')
-        time.sleep(2.0)                  # the node's readers discover the publishers
+        # then until its start-up work (imports, discovery) is over: < 5 % of a core for 0.5 s,
+        # so that the episodes measure the live view, not its start
+        end = time.monotonic() + 20
+        while time.monotonic() < end:
+            c0 = cpu_s(self.node.pid)
+            time.sleep(0.5)
+            if cpu_s(self.node.pid) - c0 < 0.025:
+                break
 
     def stop(self):
         out = []
@@ -220,6 +238,8 @@ def main(argv=None):
     ap.add_argument('--rtf', type=float, default=1.0, help='paced episodes: real-time factor')
     ap.add_argument('--foxglove', action='store_true',
                     help='A/B: without and with the live Foxglove server (+ clients)')
+    ap.add_argument('--source', choices=('log', 'topics'), default='log',
+                    help="--foxglove: the node's source parameter (default log)")
     ap.add_argument('--clients', default='read,stalled',
                     help='--foxglove arms, comma separated: idle (the server, no client) | read | '
                          'stalled | read+stalled ...')
@@ -251,7 +271,7 @@ def main(argv=None):
             for arm in arms:
                 live = None
                 if arm != 'none':
-                    live = LiveView([c for c in arm.split('+') if c != 'idle'])
+                    live = LiveView([c for c in arm.split('+') if c != 'idle'], source=args.source)
                 try:
                     for mode in modes:
                         c0 = cpu_snapshot(live)
