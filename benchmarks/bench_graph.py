@@ -22,10 +22,11 @@ busy time per step spent publishing (state + clock, us: what a reader more costs
 per arm so that its DDS readers exist only then) and the clients of each ``--clients`` entry,
 separate processes speaking the ws-protocol (``WsClient``): ``idle`` none; ``read`` subscribes to
 every channel and reads all the time; ``stalled`` subscribes to every channel with a 4 KiB
-receive buffer and never reads. Arms alternate within a round, so a change of the host's load hits all of them; the
-summary gives each arm's median and its cost relative to the baseline (target: <= 10 %), and
-the CPU time all processes spent per second of sim time (from /proc: a figure that a loaded,
-shared host disturbs far less than wall-clock speed).
+receive buffer and never reads. Arms alternate within a round, so a change of the host's load
+hits all of them; the summary gives each arm's median and its cost relative to the baseline
+(target: <= 10 %), and the CPU time all processes spent per second of sim time (from /proc: a
+figure that a loaded, shared host disturbs less than wall-clock speed). The server is started
+and left to finish its start-up (its CPU use settles) before the arm's episodes.
 """
 from __future__ import annotations
 

@@ -27,11 +27,12 @@ as foxglove_bridge does with ``use_sim_time``.
 
 Decimation, and why the graph never waits for this node
 -------------------------------------------------------
-A browser draws at most ~60 frames/s, and every reader of a per-step topic costs its publisher
-~0.1-0.3 ms per message here (simulator module doc; measured again with
-``benchmarks/bench_graph.py --foxglove``: a reader on /joint_states doubled the simulator's
-publish time and cost the lockstep loop 20-30 %). So this node reads none of the lockstep loop's
-per-step topics (``source = log``, the default):
+A browser draws at most ~60 frames/s, and every reader of a per-step topic is one more delivery
+per step for its publisher (~0.1-0.3 ms each here, simulator module doc). So by default
+(``source = log``) this node reads none of the lockstep loop's per-step topics, and samples on an
+exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench_graph.py
+--foxglove`` on a loaded 2-core host, neither source costs the lockstep loop measurably:
+``topics`` +1-2 %, ``log`` nothing, within +-30 % noise.)
 
 * ``/fo_controller/command_log`` (the controller's rows ``[k, e, de, u]``, one message per 100
   steps): its rows on the sim-time grid give ``/effort_controller/commands`` (``u``) and
@@ -46,8 +47,7 @@ per-step topics (``source = log``, the default):
   = ``u + d`` of the step before (the torque the simulator applied, without an actuation delay).
 
 ``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
-emptied ``rate_hz`` times per *wall* second (for a graph without our controller; it costs the
-lockstep loop as above). Best effort everywhere: no publisher retransmits to, or waits for, this
+emptied ``rate_hz`` times per *wall* second (for a graph without our controller). Best effort everywhere: no publisher retransmits to, or waits for, this
 node. Messages leave through the SDK, whose per-client queue (``message_backlog``, 256) drops
 the oldest data message when a client does not read; the server runs on the SDK's own threads.
 A stalled or vanished client therefore costs nothing upstream.
@@ -86,7 +86,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 __all__ = ['FoxgloveLive', 'main', 'WsClient', 'SAMPLED_TOPICS', 'EVENT_TOPICS', 'split_name',
-           'native_from_ros', 'ros_from_native', 'SUBPROTOCOLS']
+           'native_from_ros', 'ros_from_native', 'SUBPROTOCOLS', 'AHEAD_TOPICS']
 
 #: The subprotocols a client offers: the SDK (and foxglove_bridge >= 3) accept only the first, the
 #: same ws-protocol as the older ``foxglove.websocket.v1`` under a new name.
@@ -197,7 +197,8 @@ class WsClient:
         key = base64.b64encode(os.urandom(16)).decode()
         self.sock.sendall((f'GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n'
                            f'Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n'
-                           f'Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {", ".join(SUBPROTOCOLS)}'
+                           f'Sec-WebSocket-Version: 13\r\n'
+                           f'Sec-WebSocket-Protocol: {", ".join(SUBPROTOCOLS)}'
                            '\r\n\r\n').encode())
         buf = b''
         while b'\r\n\r\n' not in buf:
@@ -211,7 +212,8 @@ class WsClient:
         lines = head.decode('latin-1').split('\r\n')
         if ' 101 ' not in lines[0] + ' ':
             raise ConnectionError(f'handshake refused: {lines[0]}')
-        hdr = {k.strip().lower(): v.strip() for k, v in (ln.split(':', 1) for ln in lines[1:] if ':' in ln)}
+        hdr = {k.strip().lower(): v.strip()
+               for k, v in (ln.split(':', 1) for ln in lines[1:] if ':' in ln)}
         want = base64.b64encode(hashlib.sha1((key + '258EAFA5-E914-47DA-95CA-C5AB0DC85B11')
                                              .encode()).digest()).decode()
         if hdr.get('sec-websocket-accept') != want:
@@ -242,7 +244,8 @@ class WsClient:
             head += bytes([0x80 | 127]) + struct.pack('>Q', n)
         mask = os.urandom(4)
         m = (mask * (n // 4 + 1))[:n]
-        body = (int.from_bytes(payload, 'little') ^ int.from_bytes(m, 'little')).to_bytes(n, 'little') if n else b''
+        body = ((int.from_bytes(payload, 'little') ^ int.from_bytes(m, 'little'))
+                .to_bytes(n, 'little') if n else b'')
         self.sock.sendall(head + mask + body)
 
     def _need(self, end: int) -> None:
