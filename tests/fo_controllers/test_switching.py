@@ -138,30 +138,41 @@ def test_all_ordered_pairs_switch_bumpless(data, gains, own, t_switch):
     print(f't = {t_switch}: ' + '; '.join(report))
 
 
-def test_history_ring_is_bounded_and_replays_from_a_snapshot():
+def test_history_ring_is_bounded_and_replays_the_last_window_from_zero():
     W = 4 * BLOCK
     h = History(W)
     coef = _coef('FOPTID', [200, 100, 50, 40, 1.3, 0.6, 20] * 3)
-    st = laws.new_state(coef)
-    u = np.zeros((3, 1))
     T = 3 * W + 123
     E = rng.standard_normal((T, 3, 1)) * 0.01
     DE = rng.standard_normal((T, 3, 1)) * 0.1
     for k in range(T):
-        h.push(E[k], DE[k], st)
-        laws.control_step(E[k], DE[k], coef, st, u)
+        h.push(E[k], DE[k])
     assert h.E.shape == (W, 3, 1)                      # memory: the window only
     start, init, e_w, de_w = h.span()
-    assert start % BLOCK == 0 and T - W <= start < T - W + BLOCK
+    assert start == T - W and init is None
     assert np.array_equal(e_w, E[start:]) and np.array_equal(de_w, DE[start:])
-    r = replay(coef, e_w, de_w, init)
-    # the law-independent integrators and the previous de are exact; the sections started at
-    # zero at the window start, so they differ from the full replay by a decayed remainder
-    for row in (laws.S_I1, laws.S_I2, laws.S_DP):
-        np.testing.assert_allclose(r[:, row], st[:, row], rtol=1e-12, atol=1e-15)
-    assert np.array_equal(replay(coef, E, DE), st)
+    # fading memory: the state of the law started W steps ago on the same inputs
+    assert np.array_equal(replay(coef, e_w, de_w), replay(coef, E[start:], DE[start:]))
+    assert h.span(slack=BLOCK)[0] == T - W + BLOCK
     with pytest.raises(ValueError):
         History(1000)
+
+
+@pytest.mark.parametrize('a,b', [('PID', 'FOPTID'), ('FOPID', 'FOPTID'), ('FOPTID', 'PID')])
+def test_switch_long_after_the_start_stays_bounded(gains, own, a, b):
+    """At t = 40 s (past the 16.4 s window) the same bounds hold: the fading-memory replay does
+    not carry the unbounded double integral of another law's history (module doc: exact from
+    the start, PID -> FOPTID reaches 1.49 / 1.79 at 80 s and 2.10 / 2.64 at 140 s)."""
+    data = ep.episode_data(ep.EpisodeSpec(duration=41.5))
+    ks = 40000
+    lp = Loop(data, LawSwitcher(_coef(a, gains[a]))).run(ks)
+    lp.sw.request(_coef(b, gains[b]))
+    lp.run(ks + 1000)
+    assert lp.ok and not lp.sw.last_switch['window_exact']
+    umax = np.maximum(np.abs(own[a].U).max(0), np.abs(own[b].U).max(0))
+    env = np.abs(own[b].E).max(0)
+    assert np.all(np.abs(lp.U[ks:ks + 1000]).max(0) <= 1.5 * umax)
+    assert np.all(np.abs(lp.E[ks + 300:ks + 1000]).max(0) <= 2.0 * env)
 
 
 def test_replay_cost_of_an_episode(gains):
@@ -194,17 +205,29 @@ def test_switch_on_a_diverged_history_does_not_raise(gains):
     assert int(sw.coef[0, laws.H_TYPE, 0]) == TYPES.index('PTID')
 
 
-def test_background_replay_gives_the_same_bits_as_one_replay(data, gains):
+def test_background_replay_gives_the_same_bits_as_one_replay(data, gains, monkeypatch):
     """The node's mode: a long history is replayed in a thread while the old law runs on; the
     switch happens at the first step after it finished, with the steps recorded meanwhile
     replayed on top: bit for bit the synchronous switch at that same step."""
+    import threading
+    import fo_controllers.switching as S
+    go = threading.Event()
+    inner = S.replay
+
+    def held(*a, **k):                 # the thread's replay waits until 3 steps have run
+        go.wait(10.0)
+        return inner(*a, **k)
+    monkeypatch.setattr(S, 'replay', held)
     ks = 6000
     bg = Loop(data, LawSwitcher(_coef('PID', gains['PID']), background=True)).run(ks)
     bg.sw.request(_coef('FOPTID', gains['FOPTID']))
     job = bg.sw._job
     assert job is not None
     bg.run(ks + 3)                                   # the old law answers meanwhile
+    assert bg.sw.pending is not None
+    go.set()
     job['done'].wait(10.0)
+    monkeypatch.setattr(S, 'replay', inner)
     bg.run(ks + 1000)
     info = bg.sw.last_switch
     assert info['background'] and info['replayed'] == info['step'] >= ks + 3

@@ -27,26 +27,31 @@ see ``tests/fo_controllers/test_switching.py``, ``test_replay_cost``).
 
 Off the control path (``background=True``, what the node uses)
 ----------------------------------------------------------------
-A long history costs ~0.3 us a step to replay (FOPTID, B = 1): 40 ms for a full 131 s window,
-which a paced 1 kHz loop would feel as 40 missed deadlines. With ``background`` the replay of
+A history costs ~0.3 us a step to replay (FOPTID, B = 1): ~5 ms for the full 16.4 s window,
+which a paced 1 kHz loop would feel as 5 missed deadlines. With ``background`` the replay of
 the steps recorded so far runs in a thread (the kernel releases the GIL) while the old law
 keeps running; at the first step after it has finished, the few steps recorded meanwhile are
 replayed on top (the same sequential loop: the state is bit for bit that of one replay) and
 the switch happens there. Histories shorter than ``SYNC_STEPS`` are replayed at once.
 
-Bounded history (a graph that runs for hours)
----------------------------------------------
-The inputs are kept in a ring of ``window`` steps (default 2**17 = 131 s at 1 ms: 6.3 MB), with
-the law-independent integrator states (``I1``, ``I2``, previous ``de``) snapshotted every
-``BLOCK`` steps. Within the first ``window`` steps of an episode the replay starts at step 0 and
-is exact. Later it starts at the oldest snapshot still in the ring, with the integrators exact
-(from the snapshot) but the new law's Oustaloup section states at zero: each section's error
-then decays as ``c^W`` over the W replayed steps. The slowest pole (the band's low corner
-``wb``, default 0.01 rad/s, lowest pole wb' a little above it) keeps ``exp(-wb' W dt)`` of its
-initial-state error; for the default band and N = 5 the lowest pole lies at 0.015 - 0.023 rad/s (time constant
-43 - 66 s, depending on the order), so after 131 s 5-14 % of that one section's start-of-window
-state is missing: a small, slowly decaying torque error that the loop rejects like a load
-disturbance. (A lockstep episode of the tuner, 12 s, is always inside the window: exact.)
+Bounded history, fading memory (a graph that runs for hours)
+-------------------------------------------------------------
+The inputs are kept in a ring of ``window`` steps (default 2**14 = 16.4 s at 1 ms: 0.8 MB;
+replay <= ~5 ms). Within the first ``window`` steps of an episode (every 12 s tuner episode,
+and any switch in the first 16 s) the replay starts at step 0: exactly the state of the new
+law run from the episode start. Later it replays the last ``window`` steps from a zero state:
+the state the new law would have had, had it been started ``window`` steps ago on the same
+errors (fading memory). Why not the exact integrators from the episode start: the double
+integral ``I2`` (the input of every integral channel of order lam > 1) of a history run by
+*another* law grows without bound -- the old law's ``I1`` holds the gravity torque, so
+``I2 ~ I1 t`` -- and a switch to a lam > 1 law gets worse the longer the graph has run.
+Measured on the circle with the shipped gains (``tests/fo_controllers/test_switching.py``
+semantics, all 12 pairs, worst case over the pairs, max |u| / larger own max and |e| after
+0.3 s / new law's own envelope): exact from the start 1.01 / 0.91 at 20 s, 1.49 / 1.79 at 80 s,
+2.10 / 2.64 at 140 s (PID -> FOPTID); fading 16.4 s window 0.96 / 1.19 at 20 s, 0.95 / 1.34 at
+80 s, 0.96 / 1.19 at 140 s. The cut also drops the start-of-window state of the slowest
+Oustaloup sections (lowest pole 0.015 - 0.023 rad/s for the default band, N = 5), which the
+replay would not recover exactly anyway.
 """
 from __future__ import annotations
 
@@ -63,9 +68,9 @@ from . import laws as _laws
 __all__ = ['LawSwitcher', 'History', 'replay', 'DEFAULT_WINDOW', 'BLOCK', 'kernels_cached',
            'warmup']
 
-#: ring length in steps (131 s at 1 ms)
-DEFAULT_WINDOW = 1 << 17
-#: the integrator states are snapshotted every BLOCK steps (the replay starts at a snapshot)
+#: ring length in steps (16.4 s at 1 ms): the replay's memory (module doc)
+DEFAULT_WINDOW = 1 << 14
+#: the window is a multiple of BLOCK steps; a background replay keeps BLOCK steps of slack
 BLOCK = 1024
 _ROWS = (_laws.S_I1, _laws.S_I2, _laws.S_DP)
 #: histories up to this many steps are replayed synchronously (~1 ms)
@@ -162,35 +167,29 @@ class History:
         self.window = window
         self.E = np.zeros((window, 3, 1))
         self.DE = np.zeros((window, 3, 1))
-        self.snap = np.zeros((window // BLOCK, 3, 3))
         self.n = 0
 
     def reset(self):
         self.n = 0
 
-    def push(self, e, de, state):
-        """Record the inputs of the next step; ``state``: the law's state *before* the step."""
-        n = self.n
-        if n % BLOCK == 0:
-            s = self.snap[(n // BLOCK) % self.snap.shape[0]]
-            for i, row in enumerate(_ROWS):
-                s[:, i] = state[:, row, 0]
-        i = n % self.window
+    def push(self, e, de):
+        """Record the inputs of the next step."""
+        i = self.n % self.window
         self.E[i] = e
         self.DE[i] = de
-        self.n = n + 1
+        self.n += 1
 
     def span(self, n=None, slack=0):
-        """``(start, init, E, DE)``: the first replayed step, its integrator rows (3, 3) and the
-        inputs of steps start .. n-1 in order (n: default all recorded). ``slack``: start at
-        least that many steps after the oldest entry (so that a reader in another thread has
-        that many steps before the ring overwrites what it reads)."""
+        """``(start, init, E, DE)``: the first replayed step, the initial integrator rows (None:
+        zero; the replay starts from a zero state, module doc) and the inputs of steps
+        start .. n-1 in order (n: default all recorded). ``slack``: start at least that many
+        steps after the oldest entry (so that a reader in another thread has that many steps
+        before the ring overwrites what it reads)."""
         n = self.n if n is None else int(n)
         W = self.window
-        start = 0 if n + slack <= W else -(-(n + slack - W) // BLOCK) * BLOCK
-        init = self.snap[(start // BLOCK) % self.snap.shape[0]].copy()
+        start = max(0, n + slack - W)
         idx = np.arange(start, n) % W
-        return start, init, self.E[idx], self.DE[idx]
+        return start, None, self.E[idx], self.DE[idx]
 
     def inputs(self, a, b):
         """Inputs of steps a .. b-1 (still in the ring)."""
@@ -277,7 +276,7 @@ class LawSwitcher:
             job = self._job
             if job is None or job['done'].is_set():
                 self._switch(e, de)
-        self.hist.push(e, de, self.state)
+        self.hist.push(e, de)
         _laws.control_step(e, de, self.coef, self.state, u)
         if self.offset_on:
             u += self.offset

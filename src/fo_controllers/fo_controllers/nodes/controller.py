@@ -43,7 +43,8 @@ switching ``controller_type`` switches to that type's set. ``oustaloup_N`` (int 
 ``oustaloup_wb``, ``oustaloup_wh`` (0 < wb < wh < pi/dt rad/s, shared by the types); ``dt``
 (1e-3, fixed); ``lockstep`` (true); ``bumpless_tau`` (s, default 0.05; 0 = no offset);
 ``publish_tracking_error`` (true); ``log_every`` (100); ``history_window`` (steps of input
-history kept for the bumpless replay, default 131072 = 131 s; :mod:`fo_controllers.switching`);
+history kept for the bumpless replay, default 16384 = 16.4 s: fading memory beyond it,
+:mod:`fo_controllers.switching`);
 ``rt_priority`` (0; > 0: SCHED_FIFO where permitted, set by ``fo-bringup --mode paced``).
 
 The flat ``Kp Ki Kd Kt lam mu n`` of the former interface stay, as **aliases of the active
@@ -67,7 +68,7 @@ step; a change of another type's set is stored for when that type is switched to
 Bumpless switching (:class:`fo_controllers.switching.LawSwitcher`): at the switch step the new
 law's state is replayed from the stored (e, de) history of the episode (so it is the state the
 new law would have had, had it run from the start on the same errors: integrators and
-fractional sections alike); both laws are stepped on the same (e, de) and the output difference
+fractional sections alike; after ``history_window`` steps, had it started that long ago); both laws are stepped on the same (e, de) and the output difference
 ``delta = u_old - u_new`` becomes an offset added to the new law's output and decaying as
 ``delta * exp(-(k - k_s) dt / bumpless_tau)``. A change made before an episode has started
 (after a reset) applies directly, without offset -- the episode is then bit for bit the plain
