@@ -207,7 +207,9 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
     cfg = config_from_params(ctype, p[0])
     ctrl = {'controller_type': ctype, 'oustaloup_N': int(N_o), 'oustaloup_wb': float(wb),
             'oustaloup_wh': float(wh), 'lockstep': True}
-    ctrl.update(cfg)
+    # the type's own namespaced gain set (``PID.Kp`` ...): a cached flat ``Kp`` equal to another
+    # type's could otherwise leave the node on this type's stored set
+    ctrl.update({f'{ctype}.{k}': v for k, v in cfg.items()})
     if timeout is None:
         timeout = max(120.0, 30.0 * dur)
 

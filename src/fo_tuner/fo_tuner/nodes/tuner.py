@@ -237,8 +237,8 @@ def main(argv=None) -> int:
             from ..episode_cli import DEFAULT_GAINS
             x = np.asarray(DEFAULT_GAINS[args.controller], dtype=float).reshape(-1)
         except Exception:
-            from fo_controllers.nodes.controller import DEFAULTS, params_from_config
-            cfg = dict(DEFAULTS, controller_type=args.controller)
+            from fo_controllers.nodes.controller import TYPE_DEFAULTS, params_from_config
+            cfg = dict(TYPE_DEFAULTS[args.controller], controller_type=args.controller)
             x = params_from_config(cfg).reshape(-1)
     kw = dict(trajectory=args.trajectory, friction=args.friction, disturbance=args.disturbance,
               duration=args.duration, bag_dir=args.bag_dir)
