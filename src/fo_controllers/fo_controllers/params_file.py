@@ -114,7 +114,11 @@ def write_from_results(path, results: Mapping, **kw) -> str:
     kw.setdefault('wb', st.get('wb', 1e-2))
     kw.setdefault('wh', st.get('wh', 1e2))
     kw.setdefault('dt', st.get('dt', 1e-3))
-    kw.setdefault('comment', 'Gains: best of fo-tune ' + ', '.join(
+    how = 'fo-tune'
+    if st.get('robust'):
+        how = (f'fo-tune --robust ({st.get("robust_stat", "mean")} J over '
+               f'{len(st.get("scenarios") or [])} scenarios)')
+    kw.setdefault('comment', f'Gains: best of {how} ' + ', '.join(
         f'{c} J = {v["best"]["cost"]:.6g}' for c, v in ctrl.items()
         if isinstance(v.get('best', {}).get('cost'), (int, float))))
     return write_params_file(path, best, **kw)
