@@ -16,7 +16,7 @@ from fo_tuner import cli
 
 # --no-ros: these tests are of the engine-side CLI (the graph side: tests/ros/test_tune_graph.py)
 SMALL = ["--runs", "2", "--iterations", "3", "--population", "8", "--controllers", "PID,FOPTID",
-         "--duration", "1", "--no-ros"]
+         "--duration", "1", "--no-ros", "--no-margins"]
 FILES = ("results.json", "table1.csv", "runs.csv", "convergence.csv")
 
 
@@ -192,7 +192,7 @@ def test_parser_defaults_are_the_paper_protocol():
 
 
 ROBUST = ["--runs", "1", "--iterations", "3", "--population", "8", "--controllers", "PID",
-          "--duration", "0.5", "--no-ros", "--robust", "--jobs", "1", "--quiet"]
+          "--duration", "0.5", "--no-ros", "--robust", "--jobs", "1", "--quiet", "--no-margins"]
 
 
 def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path):
@@ -262,3 +262,25 @@ def test_cold_start_line(monkeypatch, capsys):
     monkeypatch.setattr(episode, "engine_cached", lambda: True)
     cli._cold_start()
     assert calls == [1] and capsys.readouterr().err == ""
+
+
+def test_margins_in_results_and_summary(tmp_path, capsys):
+    """fo-tune computes each type's stability margins (issue #10.2): results.json and the
+    printed summary carry the time-domain delay margin and the per-joint GM / PM / crossover /
+    delay margin of the linearised loop; --no-margins skips them."""
+    out = tmp_path / "m"
+    assert cli.main(["--runs", "1", "--iterations", "2", "--population", "8", "--controllers", "PID",
+                     "--no-ros", "--jobs", "1", "--quiet", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Stability margins" in text and "DM time" in text
+    m = json.loads((out / "results.json").read_text())["margins"]["PID"]
+    assert isinstance(m["time"]["delay_margin"], int) and len(m["time"]["itae"]) == 21
+    joints = m["frequency"]["joints"]
+    assert len(joints) == 3
+    for jm in joints:
+        assert {"gain_margin_db", "phase_margin_deg", "crossover_rad_s", "delay_margin_ms"} <= set(jm)
+    assert isinstance(m["agree"], bool)
+    out2 = tmp_path / "n"
+    assert cli.main(["--runs", "1", "--iterations", "2", "--population", "8", "--controllers", "PID",
+                     "--no-ros", "--jobs", "1", "--quiet", "--no-margins", "--out", str(out2)]) == 0
+    assert "margins" not in json.loads((out2 / "results.json").read_text())

@@ -156,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--evaluator", choices=("engine", "graph"), default="engine",
                    help="evaluate candidates by the fast engine, or one by one through the live "
                         "ROS 2 graph in lockstep (bit-identical, far slower; implies --jobs 1)")
+    p.add_argument("--no-margins", dest="margins", action="store_false",
+                   help="skip the stability margins of each type's best (fo_tuner.margins: time-domain "
+                        "delay margin; per joint GM, PM, crossover, delay margin of the linearised loop)")
     p.add_argument("--no-replay", dest="replay", action="store_false",
                    help="do not replay the best candidate of each type through the ROS 2 graph "
                         "(by default it is replayed in lockstep and recorded to <bags>/tune_<type>/)")
@@ -691,6 +694,30 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
 
 # ----------------------------------------------------------------------------------------------
 
+def format_margins(margins: dict) -> str:
+    """The summary table of each type's stability margins (``results.json["margins"]``)."""
+    def f(v, fmt="%.3g"):
+        if v is None:
+            return "-"
+        return v if isinstance(v, str) else fmt % v
+    lines = ["", "Stability margins of each type's best (delay margins in samples of 1 ms; per joint, "
+             "loop at a time on the linearised 3-joint plant, worst over the path)",
+             "controller  DM time  DM loop  agree   " + "  ".join(
+                 f"j{j} GM dB  PM deg  wc rad/s  DM ms" for j in (1, 2, 3))]
+    for c, m in margins.items():
+        if "error" in m:
+            lines.append(f"{c:>10}  {m['error']}")
+            continue
+        td, fd = m["time"], m["frequency"]
+        row = (f"{c:>10}  {f(td['delay_margin'], '%d'):>7}  "
+               f"{f(fd.get('delay_margin_samples_horizon'), '%d'):>7}  {'yes' if m['agree'] else 'NO':>5}   ")
+        row += "  ".join(f"{f(jm.get('gain_margin_db')):>8}  {f(jm.get('phase_margin_deg')):>6}  "
+                         f"{f(jm.get('crossover_rad_s')):>8}  {f(jm.get('delay_margin_ms')):>5}"
+                         for jm in fd.get("joints", [])[:3])
+        lines.append(row)
+    return "\n".join(lines) + "\n"
+
+
 def replay_best(settings, results, bag_dir, quiet=False) -> dict:
     """Replay each type's best candidate through the ROS 2 graph (lockstep), recorded to
     ``<bag_dir>/tune_<type>/``; returns the graph's metrics and the bag paths."""
@@ -827,12 +854,17 @@ def main(argv=None) -> int:
         results["robust"] = robust_summary(settings, results)
         if not args.quiet:
             sys.stderr.write(format_robust(results["robust"]))
+    if args.margins:
+        from .reproduce import margins_of
+        results["margins"] = margins_of(results, None, quiet=True).get("nominal", {})
     if args.replay and not args.no_ros:
         results["replay"] = replay_best(settings, results, args.bags, quiet=args.quiet)
     res.write_outputs(out, results)
     from fo_controllers.params_file import write_from_results   # every tuned type, for the node
     write_from_results(out / "fo_controller.yaml", results)
     sys.stdout.write(res.format_tables(results))
+    if results.get("margins"):
+        sys.stdout.write(format_margins(results["margins"]))
     sys.stdout.write(f"\nwrote {out / 'results.json'}, table1.csv, runs.csv, convergence.csv "
                      f"({wall:.1f} s)\n")
     sys.stdout.flush()

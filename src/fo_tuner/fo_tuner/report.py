@@ -600,7 +600,8 @@ def table_margins(data):
     """Per protocol and type: the time-domain delay margin (largest d <= 20 samples with ITAE
     within 2x of d = 0) and, per joint, GM / PM / crossover / delay margin of the linearised loop."""
     header = ['protocol', 'controller', 'delay margin, time domain (samples)', '(ms)',
-              'delay margin, frequency domain (samples, min over joints)', 'agree (1 sample)']
+              'delay margin, linearised 3-joint loop, finite horizon (samples; compared)',
+              'agree (1 sample)', 'strict: every frozen path point stable (samples)']
     for j in range(3):
         header += ['j%d GM (dB)' % (j + 1), 'j%d PM (deg)' % (j + 1), 'j%d wc (rad/s)' % (j + 1),
                    'j%d DM (ms)' % (j + 1)]
@@ -615,7 +616,8 @@ def table_margins(data):
                 continue
             td, fd = m.get('time', {}), m.get('frequency', {})
             row = [proto, c, td.get('delay_margin'), td.get('delay_margin_ms'),
-                   fd.get('delay_margin_samples'), 'yes' if m.get('agree') else 'no']
+                   fd.get('delay_margin_samples_horizon'), 'yes' if m.get('agree') else 'no',
+                   fd.get('delay_margin_samples')]
             joints = fd.get('joints') or [{}] * 3
             for jm in joints[:3]:
                 row += [_num(jm.get('gain_margin_db')), _num(jm.get('phase_margin_deg')),

@@ -107,6 +107,8 @@ def step_tune(args):
         argv += ['--cluster', args.cluster]
     if args.quiet:
         argv.append('--quiet')
+    if not getattr(args, 'margins', True):
+        argv.append('--no-margins')
     rc = cli.main(argv)
     if rc != 0:
         raise SystemExit(rc)
@@ -274,6 +276,10 @@ def margins_of(nominal, robust, quiet=False):
         spec = _spec(res, 'tuning')
         out[proto] = {}
         for ctype, c in res['controllers'].items():
+            done = (res.get('margins') or {}).get(ctype)
+            if done and 'error' not in done:          # fo-tune computed them already
+                out[proto][ctype] = done
+                continue
             t = time.perf_counter()
             try:
                 out[proto][ctype] = _jsonable(M.margins(ctype, _best_x(c), spec))
@@ -513,7 +519,7 @@ def summary_side_by_side(tables):
     lines = []
     mh, mrows = tables.get('margins', ([], []))
     if mrows:
-        lines.append('  delay margins (samples of 1 ms; time domain / frequency domain, min over joints):')
+        lines.append('  delay margins (samples of 1 ms; time domain / linearised 3-joint loop, finite horizon):')
         for r in mrows:
             lines.append('    %-8s %-6s %s / %s%s' % (r[0], r[1], _fmt(r[2]), _fmt(r[4]),
                                                      '' if r[5] == 'yes' else '  (differ by > 1)'))
