@@ -113,7 +113,7 @@ def _protocol(jobs, extra=()):
     with tempfile.TemporaryDirectory() as d:
         out = os.path.join(d, "res")
         t0 = time.perf_counter()
-        rc = cli.main(["--out", out, "--jobs", str(jobs), "--quiet", "--no-ros", *extra])
+        rc = cli.main(["--out", out, "--jobs", str(jobs), "--quiet", "--no-ros", "--no-margins", *extra])
         wall = time.perf_counter() - t0
         doc = json.load(open(os.path.join(out, "results.json")))
     return rc, wall, doc
