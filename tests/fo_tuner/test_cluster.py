@@ -17,7 +17,7 @@ pytest.importorskip("distributed")
 from fo_tuner import cli, cluster  # noqa: E402
 
 SMALL = ["--runs", "2", "--iterations", "3", "--population", "8", "--controllers", "PID,FOPTID",
-         "--duration", "1", "--no-ros"]
+         "--duration", "1", "--no-ros", "--no-margins"]
 CSV = ("table1.csv", "runs.csv", "convergence.csv")
 #: widens each run (4 checkpoints) to >= 1.2 s on the workers, so a kill lands mid-run
 DELAY = "0.3"

@@ -146,7 +146,7 @@ def test_controller_loads_the_params_file_fo_tune_writes(ctx, tmp_path):
     from fo_tuner import cli
     out = tmp_path / 'tune'
     assert cli.main(['--no-ros', '--controllers', 'PID,FOPTID', '--runs', '1', '--iterations', '2',
-                     '--population', '6', '--jobs', '1', '--quiet', '--out', str(out)]) == 0
+                     '--population', '6', '--jobs', '1', '--quiet', '--no-margins', '--out', str(out)]) == 0
     res = json.loads((out / 'results.json').read_text())
     path = out / 'fo_controller.yaml'
     assert path.is_file()

@@ -13,7 +13,7 @@ import pytest
 
 DOMAIN = '83'
 ARGS = ['--controllers', 'PID', '--runs', '1', '--iterations', '1', '--population', '3', '--duration', '1',
-        '--seed', '3', '--quiet']
+        '--seed', '3', '--quiet', '--no-margins']
 
 
 def _tune(out, extra, env):
