@@ -422,7 +422,15 @@ def _node_class():
             self.declare_parameter('call_timeout', 2.0)
             self.declare_parameter('source', 'log')
             self.declare_parameter('dt', 1e-3)
+            # the live view is best effort: it yields the CPU to the control loop (niceness added
+            # to this process; 0 keeps the scheduler's default)
+            self.declare_parameter('nice', 10)
             gp = lambda n: self.get_parameter(n).value  # noqa: E731
+            if int(gp('nice')) > 0:
+                try:
+                    os.nice(int(gp('nice')))
+                except OSError:
+                    pass
             self.rate_hz = float(gp('rate_hz'))
             if not self.rate_hz > 0:
                 raise ValueError(f'rate_hz must be > 0, got {self.rate_hz}')
