@@ -85,3 +85,47 @@ def test_a_copy_elsewhere_loads_instead_of_compiling(tmp_path):
 def test_numba_cache_dir_wins(tmp_path):
     got = _probe({'NUMBA_CACHE_DIR': str(tmp_path / 'nb')}, _copy(tmp_path / 'a'))
     assert Path(got['dir']).is_relative_to(tmp_path / 'nb')
+
+
+GUARDED = textwrap.dedent("""
+    import json
+    import numba
+    from fo_robot_sim import _probe_inner as inner
+    from fo_robot_sim.numba_cache import flush_if_inlined_changed
+
+    @numba.njit(cache=True)
+    def outer(x):
+        return inner.scale(x) + 1.0
+
+    flush_if_inlined_changed((outer,), (inner,), 'probe_outer')
+    v = outer(2.0)
+    st = outer.stats
+    print(json.dumps({'v': v, 'hits': sum(st.cache_hits.values()), 'misses': sum(st.cache_misses.values())}))
+""")
+
+
+def test_inlined_kernel_change_flushes_the_callers_cache(tmp_path):
+    """A cached kernel that inlines another module's kernel: numba keys its cache on its own
+    file only, so after an edit of the other module it would load stale code;
+    flush_if_inlined_changed drops it (the engine and the switch replay rely on this)."""
+    where = _copy(tmp_path / 'a')
+    pkg = where / 'fo_robot_sim'
+    (pkg / '_probe_outer.py').write_text(GUARDED)
+    inner = pkg / '_probe_inner.py'
+    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'}
+    env.update(FO_NUMBA_CACHE_DIR=str(tmp_path / 'cache'), PYTHONPATH=str(where))
+
+    def run():
+        r = subprocess.run([sys.executable, '-m', 'fo_robot_sim._probe_outer'], capture_output=True,
+                           text=True, timeout=300, env=env, cwd=where)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    inner.write_text('import numba\n\n\n@numba.njit\ndef scale(x):\n    return 2.0 * x\n')
+    first = run()
+    assert first['v'] == 5.0 and first['misses'] >= 1
+    second = run()
+    assert second['v'] == 5.0 and second['hits'] >= 1 and second['misses'] == 0
+    inner.write_text('import numba\n\n\n@numba.njit\ndef scale(x):\n    return 3.0 * x\n')
+    third = run()                      # stale code would still give 5.0
+    assert third['v'] == 7.0 and third['misses'] >= 1

@@ -55,9 +55,7 @@ replay would not recover exactly anyway.
 """
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 import threading
 
 import numba
@@ -84,18 +82,6 @@ def _replay(E, DE, coef, state, u):
         _laws.control_step(E[k], DE[k], coef, state, u)
 
 
-def _deps_stamp():
-    h = hashlib.sha256()
-    for mod in (_laws,):
-        try:
-            with open(mod.__file__, 'rb') as f:
-                h.update(f.read())
-        except OSError:
-            h.update(repr(mod).encode())
-    h.update(numba.__version__.encode())
-    return h.hexdigest()
-
-
 _CHECKED = {'done': False}
 
 
@@ -105,22 +91,8 @@ def _check_cache():
     if _CHECKED['done']:
         return
     _CHECKED['done'] = True
-    try:
-        cache = _replay._cache
-        stamp_file = os.path.join(cache._cache_path, 'switching_replay.deps')
-        stamp = _deps_stamp()
-        old = None
-        if os.path.exists(stamp_file):
-            with open(stamp_file) as f:
-                old = f.read().strip()
-        if old != stamp:
-            cache.flush()
-            tmp = stamp_file + f'.{os.getpid()}.tmp'
-            with open(tmp, 'w') as f:
-                f.write(stamp)
-            os.replace(tmp, stamp_file)
-    except Exception:     # cache not writable or numba internals changed: compile as usual
-        pass
+    from fo_robot_sim.numba_cache import flush_if_inlined_changed
+    flush_if_inlined_changed((_replay,), (_laws,), 'switching_replay')
 
 
 def replay(coef, E, DE, init=None):

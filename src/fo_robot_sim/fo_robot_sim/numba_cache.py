@@ -17,8 +17,9 @@ folder numba picks is path-dependent.
   of the source's sha256), so two checkouts whose sources differ never overwrite each other's
   entries, while identical sources in any install path share one.
 
-Kernels inlined from another module are not part of a module's key (as with numba's own cache);
-the engine guards that case itself (``fo_tuner.episode._deps_stamp``).
+Kernels inlined from another module are not part of a module's key (as with numba's own cache):
+a kernel that calls another module's kernels guards itself with
+:func:`flush_if_inlined_changed` (the engine, the switch replay).
 
 Any other library's functions, and fo-ros when ``NUMBA_CACHE_DIR`` is set (the user's choice
 wins) or when the folder cannot be written, keep numba's own locators. :func:`install` is called
@@ -119,6 +120,38 @@ def install() -> None:
     if any(getattr(c, '__name__', '') == 'SharedCacheLocator' for c in CacheImpl._locator_classes):
         return
     CacheImpl._locator_classes = [_make_locator()] + list(CacheImpl._locator_classes)
+
+
+def flush_if_inlined_changed(dispatchers, modules, name: str) -> None:
+    """Drop the on-disk caches of ``dispatchers`` when the sources of ``modules`` (the kernels
+    they inline from other files) or numba's version differ from the stamp ``<name>.deps``
+    stored beside them: numba's cache checks only a function's own file. Never raises (a cache
+    that cannot be read or written compiles as usual)."""
+    try:
+        import numba
+        h = hashlib.sha256()
+        for mod in modules:
+            try:
+                h.update(Path(mod.__file__).read_bytes())
+            except OSError:
+                h.update(repr(mod).encode())
+        h.update(numba.__version__.encode())
+        stamp = h.hexdigest()
+        caches = [d._cache for d in dispatchers]
+        stamp_file = os.path.join(caches[0]._cache_path, name + '.deps')
+        old = None
+        if os.path.exists(stamp_file):
+            with open(stamp_file) as f:
+                old = f.read().strip()
+        if old != stamp:
+            for c in caches:
+                c.flush()
+            tmp = f'{stamp_file}.{os.getpid()}.tmp'
+            with open(tmp, 'w') as f:
+                f.write(stamp)
+            os.replace(tmp, stamp_file)
+    except Exception:
+        pass
 
 
 def cache_dir_of(dispatcher) -> str | None:

@@ -40,9 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import inspect
-import os
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -725,50 +723,17 @@ def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, 
 _ENGINE = None
 
 
-def _deps_stamp():
-    """Hash of the sources the engine inlines (numba's cache only checks this file's stamp)."""
-    import fo_controllers.laws as laws
-    import fo_robot_sim.plant as plant
-    h = hashlib.sha256()
-    mods = [laws, plant]
-    for extra in ("fo_robot_sim.fastmath",):
-        try:
-            mods.append(__import__(extra, fromlist=["x"]))
-        except Exception:
-            pass
-    for mod in mods:
-        try:
-            with open(mod.__file__, "rb") as f:
-                h.update(f.read())
-        except OSError:
-            h.update(repr(mod).encode())
-    h.update(numba.__version__.encode())
-    return h.hexdigest()
-
-
 def _engine_fn():
     """The compiled engine; its on-disk cache is dropped when a kernel it inlines has changed."""
     global _ENGINE
     if _ENGINE is None:
         eng = _engine
-        try:
-            cache = eng._cache
-            stamp_file = os.path.join(cache._cache_path, "episode_engine.deps")
-            caches = (cache, _run_chunk._cache, _run_chunk8._cache)
-            stamp = _deps_stamp()
-            old = None
-            if os.path.exists(stamp_file):
-                with open(stamp_file) as f:
-                    old = f.read().strip()
-            if old != stamp:
-                for c in caches:
-                    c.flush()
-                tmp = stamp_file + f".{os.getpid()}.tmp"
-                with open(tmp, "w") as f:
-                    f.write(stamp)
-                os.replace(tmp, stamp_file)
-        except Exception:  # cache not writable or numba internals changed: compile as usual
-            pass
+        import fo_controllers.laws as laws
+        import fo_robot_sim.fastmath as fastmath
+        import fo_robot_sim.plant as plant
+        from fo_robot_sim.numba_cache import flush_if_inlined_changed
+        flush_if_inlined_changed((_engine, _run_chunk, _run_chunk8), (laws, plant, fastmath),
+                                 "episode_engine")
         _ENGINE = eng
     return _ENGINE
 
