@@ -2,6 +2,7 @@
 a ROS_DOMAIN_ID per test module (derived from the pytest process id, so concurrent test runs on
 one machine do not see each other either)."""
 import os
+import time
 
 import pytest
 
@@ -34,3 +35,25 @@ def ros_domain(request):
         os.environ.pop('ROS_DOMAIN_ID', None)
     else:
         os.environ['ROS_DOMAIN_ID'] = old
+
+
+def _read_until(proc, marker, timeout=150.0):
+    """The lines a child process prints (stdout + stderr) until one contains ``marker``, it
+    exits, or ``timeout`` s pass; asserts the marker came (the output is the message)."""
+    lines = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if marker in line:
+            break
+    assert any(marker in ln for ln in lines), ''.join(lines)
+    return lines
+
+
+@pytest.fixture(scope='session')
+def read_until():
+    """:func:`_read_until`: wait for a line of a started graph (``fo-bringup``'s 'running:')."""
+    return _read_until

@@ -46,7 +46,7 @@ def test_launch_file_is_valid_python(tmp_path):
     assert 'def generate_launch_description' in LAUNCH.read_text()
 
 
-def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path):
+def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, read_until):
     from fo_robot_sim.bag import load_metadata, read_bag
     from fo_robot_sim.nodes.common import decode_stamp
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
@@ -56,15 +56,7 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path):
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     try:
-        end = time.monotonic() + 150
-        while time.monotonic() < end:
-            line = p.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if 'running:' in line:
-                break
-        assert any('running:' in ln for ln in lines), ''.join(lines)
+        lines += read_until(p, 'running:')
         kids = _children(p.pid)
         assert len(kids) == 4, kids
         time.sleep(3.0)                                   # let it run and record a while
@@ -141,7 +133,7 @@ def test_paced_mode_runs_at_the_real_time_factor(ros_domain, tmp_path):
     assert 1.9 <= wall <= 8.0, line[0]
 
 
-def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path):
+def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path, read_until):
     """``fo-bringup --mode paced`` without ``--duration`` keeps running past the trajectory's
     12 s (the reference loops its last period) until Ctrl-C, with the shipped per-type gains,
     while ``controller_type`` is switched four times (PID -> FOPTID -> PTID -> FOPID -> PID, as
@@ -181,15 +173,7 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
     switches = [(3000, 'FOPTID'), (6000, 'PTID'), (9000, 'FOPID'), (11000, 'PID')]
     done_at = []
     try:
-        end = time.monotonic() + 150
-        while time.monotonic() < end:
-            line = p.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if 'running:' in line:
-                break
-        assert any('running:' in ln for ln in lines), ''.join(lines)
+        lines += read_until(p, 'running:')
         assert cli.wait_for_service(timeout_sec=30.0)
         end = time.monotonic() + 60
         todo = list(switches)

@@ -220,7 +220,7 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
 # ------------------------------------------------------------------------------------------
 # the whole graph: fo-bringup --foxglove PORT
 @pytest.fixture(scope='module')
-def graph(ros_domain, tmp_path_factory):
+def graph(ros_domain, tmp_path_factory, read_until):
     port = _free_port()
     logs = tmp_path_factory.mktemp('fox_logs')
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
@@ -228,17 +228,8 @@ def graph(ros_domain, tmp_path_factory):
            '1.0', '--controller', 'PID', '--foxglove', str(port), '--no-disturbance-node',
            '--log-dir', str(logs)]
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    end = time.monotonic() + 150
-    while time.monotonic() < end:
-        line = p.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if 'Foxglove live view' in line:
-            break
     try:
-        assert any('Foxglove live view' in ln for ln in lines), ''.join(lines)
+        read_until(p, 'Foxglove live view')
         yield SimpleNamespace(port=port, proc=p, domain=ros_domain, logs=logs)
     finally:
         if p.poll() is None:
