@@ -22,18 +22,9 @@ import math
 import sys
 
 import numpy as np
+from fo_controllers.params_file import DEFAULT_GAINS   # per type, per joint, param_names order
 
 __all__ = ["main", "DEFAULT_GAINS", "load_gains", "format_metrics"]
-
-#: per type, per joint (joint 1 first), in ``param_names`` order
-DEFAULT_GAINS = {
-    "PID": [[350, 5, 350], [350, 190, 350], [350, 350, 22]],
-    "FOPID": [[348, 59, 347, 0.065, 0.62], [350, 350, 350, 0.90, 0.13],
-              [350, 350, 47, 1.03, 0.20]],
-    "PTID": [[350, 18, 350, 350, 114], [350, 342, 350, 350, 94], [350, 350, 64, 350, 115]],
-    "FOPTID": [[346, 345, 349, 278, 0.16, 0.45, 193], [349, 350, 350, 350, 1.04, 0.125, 208],
-               [337, 350, 262, 223, 1.10, 0.32, 177]],
-}
 
 
 def load_gains(path, ctype):

@@ -98,6 +98,7 @@ from fo_robot_sim.nodes.common import (QOS_EVENTS, QOS_STREAM, TOPIC_COMMAND_STA
                                        json_dumps, run_node)
 
 from .. import laws as _laws
+from ..params_file import DEFAULT_GAINS
 from .. import switching as _switching
 
 _ALL = ('Kp', 'Ki', 'Kd', 'Kt', 'lam', 'mu', 'n')
@@ -114,17 +115,6 @@ DEFAULTS = {
 }
 #: what a type without the parameter effectively uses (unified law, Eq. 19)
 _NEUTRAL = {'Kt': [0.0, 0.0, 0.0], 'lam': [1.0, 1.0, 1.0], 'mu': [1.0, 1.0, 1.0], 'n': [1.0, 1.0, 1.0]}
-#: Per-type default gain sets (per joint, ``param_names`` order): rounded results of a short
-#: GWO-PSO tuning on the circle (the same as ``fo_tuner.episode_cli.DEFAULT_GAINS``). The shipped
-#: parameter file (config/fo_controller.yaml) holds the tuned sets; these are the fallback.
-_TYPE_GAINS = {
-    'PID': [[350, 5, 350], [350, 190, 350], [350, 350, 22]],
-    'FOPID': [[348, 59, 347, 0.065, 0.62], [350, 350, 350, 0.90, 0.13],
-              [350, 350, 47, 1.03, 0.20]],
-    'PTID': [[350, 18, 350, 350, 114], [350, 342, 350, 350, 94], [350, 350, 64, 350, 115]],
-    'FOPTID': [[346, 345, 349, 278, 0.16, 0.45, 193], [349, 350, 350, 350, 1.04, 0.125, 208],
-               [337, 350, 262, 223, 1.10, 0.32, 177]],
-}
 
 
 def params_from_config(cfg):
@@ -140,7 +130,8 @@ def config_from_params(ctype, params):
     return {nm: [float(v) for v in p[:, i]] for i, nm in enumerate(names)}
 
 
-TYPE_DEFAULTS = {ct: config_from_params(ct, g) for ct, g in _TYPE_GAINS.items()}
+#: per-type fallback gain sets (the shipped parameter file holds the tuned sets)
+TYPE_DEFAULTS = {ct: config_from_params(ct, g) for ct, g in DEFAULT_GAINS.items()}
 
 
 def check_value(name, value, cfg=None):

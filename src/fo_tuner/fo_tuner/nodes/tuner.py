@@ -233,13 +233,8 @@ def main(argv=None) -> int:
     if args.params:
         x = np.asarray(args.params, dtype=float)
     else:
-        try:
-            from ..episode_cli import DEFAULT_GAINS
-            x = np.asarray(DEFAULT_GAINS[args.controller], dtype=float).reshape(-1)
-        except Exception:
-            from fo_controllers.nodes.controller import TYPE_DEFAULTS, params_from_config
-            cfg = dict(TYPE_DEFAULTS[args.controller], controller_type=args.controller)
-            x = params_from_config(cfg).reshape(-1)
+        from fo_controllers.params_file import DEFAULT_GAINS
+        x = np.asarray(DEFAULT_GAINS[args.controller], dtype=float).reshape(-1)
     kw = dict(trajectory=args.trajectory, friction=args.friction, disturbance=args.disturbance,
               duration=args.duration, bag_dir=args.bag_dir)
     try:
