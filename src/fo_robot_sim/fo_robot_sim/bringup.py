@@ -53,6 +53,8 @@ NODE_MODULES = {
 }
 #: started only when asked for (``--foxglove``): the live Foxglove WebSocket server
 OPTIONAL_MODULES = {'fo_foxglove': 'fo_robot_sim.nodes.foxglove_live'}
+#: the process of the composed graph (``Graph(composed=True)``, :mod:`fo_robot_sim.container`)
+CONTAINER = 'fo_container'
 
 
 def find_params_file() -> Optional[str]:
@@ -97,32 +99,53 @@ def _p(name, value) -> List[str]:
 
 
 class Graph:
-    """The four node processes. ``node_params``: {node name: {param: value}}; ``params_file``:
+    """The graph's node processes. ``node_params``: {node name: {param: value}}; ``params_file``:
     a ROS 2 parameter YAML for the controller; ``log_dir``: child stdout/stderr go to
-    ``<log_dir>/<node>.log`` (None: inherited)."""
+    ``<log_dir>/<process>.log`` (None: inherited). ``composed``: the nodes of
+    :data:`NODE_MODULES` in one process, ``fo_container`` (:mod:`fo_robot_sim.container`, the
+    same arguments per node); optional nodes (the live view) stay processes of their own."""
 
     def __init__(self, node_params: Dict[str, Dict] | None = None, params_file: Optional[str] = None,
                  log_dir: Optional[str] = None, env: Optional[Dict[str, str]] = None,
-                 nodes: Iterable[str] = tuple(NODE_MODULES)):
+                 nodes: Iterable[str] = tuple(NODE_MODULES), composed: bool = False):
         self.node_params = {k: dict(v) for k, v in (node_params or {}).items()}
         self.params_file = params_file
         self.log_dir = log_dir
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.nodes = list(nodes)
+        self.composed = bool(composed)
         self.procs: Dict[str, subprocess.Popen] = {}
         self._logs = []
 
-    def command(self, name) -> List[str]:
-        cmd = [sys.executable, '-m', {**NODE_MODULES, **OPTIONAL_MODULES}[name], '--ros-args']
+    def node_args(self, name) -> List[str]:
+        """The ROS arguments of node ``name`` (parameters, the controller's params file)."""
+        args = ['--ros-args']
         if name == 'fo_controller' and self.params_file:
-            cmd += ['--params-file', str(self.params_file)]
+            args += ['--params-file', str(self.params_file)]
         for k, v in self.node_params.get(name, {}).items():
-            cmd += _p(k, v)
-        return cmd
+            args += _p(k, v)
+        return args
+
+    def command(self, name) -> List[str]:
+        """The command line of process ``name`` (a node, or ``fo_container``)."""
+        if name == CONTAINER:
+            cmd = [sys.executable, '-m', 'fo_robot_sim.container']
+            for n in self.nodes:
+                if n in NODE_MODULES:
+                    cmd += ['--node', n] + self.node_args(n) + ['--']
+            return cmd
+        return [sys.executable, '-m', {**NODE_MODULES, **OPTIONAL_MODULES}[name]] + self.node_args(name)
+
+    def processes(self) -> List[str]:
+        """The processes :meth:`start` starts: the nodes, or the container and the optional ones."""
+        if not self.composed:
+            return list(self.nodes)
+        rest = [n for n in self.nodes if n not in NODE_MODULES]
+        return ([CONTAINER] if len(rest) < len(self.nodes) else []) + rest
 
     def start(self) -> 'Graph':
-        for name in self.nodes:
+        for name in self.processes():
             out = None
             if self.log_dir:
                 Path(self.log_dir).mkdir(parents=True, exist_ok=True)
@@ -173,7 +196,7 @@ class Graph:
         if not self.log_dir:
             return ''
         out = []
-        for name in self.nodes:
+        for name in self.processes():
             f = Path(self.log_dir) / f'{name}.log'
             if f.exists():
                 out.append(f'--- {name} ---\n' + f.read_bytes()[-n:].decode('utf-8', 'replace'))

@@ -41,13 +41,16 @@ __all__ = ['evaluate_in_graph', 'series_from_bag', 'publish_progress', 'session'
 
 _LOCK = threading.RLock()
 _SESSION = None
+#: the graph a session starts: its four nodes composed in one process (fo_robot_sim.container)
+COMPOSED = True
 
 
 class GraphSession:
     """rclpy context + ``/fo_tuner`` node + executor, and the graph processes if started here."""
 
     def __init__(self, start_graph: bool = True, startup_timeout: float = 180.0,
-                 log_dir: Optional[str] = None, probe_timeout: float = 3.0):
+                 log_dir: Optional[str] = None, probe_timeout: float = 3.0,
+                 composed: Optional[bool] = None):
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
@@ -61,6 +64,7 @@ class GraphSession:
         self.ex = FastExecutor([self.node], context=self.context)
         self.graph = None
         self.log_dir = log_dir
+        self.composed = COMPOSED if composed is None else bool(composed)
         if not self.node.graph_up(self.ex, probe_timeout):
             if not start_graph:
                 raise RuntimeError('no fo-ros graph answers on this ROS_DOMAIN_ID')
@@ -77,7 +81,8 @@ class GraphSession:
             'fo_disturbance': {'enabled': False},
             'fo_controller': {'lockstep': True},
         }
-        self.graph = Graph(params, find_params_file(), log_dir=self.log_dir).start()
+        self.graph = Graph(params, find_params_file(), log_dir=self.log_dir,
+                           composed=self.composed).start()
         if not wait_graph_ready(self.ex, self.node, timeout, disturbance=True, graph=self.graph):
             why = ', '.join(self.graph.failed()) or 'timeout'
             tail = self.graph.log_tail()

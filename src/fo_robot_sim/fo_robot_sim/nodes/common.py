@@ -17,6 +17,16 @@ from PyPI wheels: nothing is dispatched; ``spin_once`` works). So the nodes use 
   the same executor (none of ours do);
 * QoS event waitables are not served (they only log incompatibilities).
 
+Chained delivery (``chain``; on by default when the executor serves several nodes, as in
+:mod:`fo_robot_sim.container`): a message published to a reader of the same process is in that
+reader's queue when ``publish`` returns (Fast DDS intra-process delivery, in the publishing
+thread). So after the subscriptions that the wait found ready, the executor goes round every
+subscription again, taking what is queued, for as long as a round takes anything (at most
+``CHAIN_S`` s, then services, clients and timers are served). A composed lockstep loop (state ->
+controller -> command -> simulator -> next state) then costs one such round per step instead of
+two waits and two wait-set builds (~100-200 us in Python here). Order is kept: each callback
+runs on its own messages in arrival order, the subscriptions in the same fixed order.
+
 Shutdown: :func:`run_node` installs Python SIGINT/SIGTERM handlers (rclpy's own handlers are not
 installed, ``SignalHandlerOptions.NO``); waits are bounded (``IDLE_WAIT_S``) so the handler runs
 within that time even when nothing arrives; the node is destroyed and rclpy shut down cleanly.
@@ -46,7 +56,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 __all__ = [
-    'FastExecutor', 'run_node', 'stop_requested', 'request_stop', 'QOS_STREAM', 'QOS_CLOCK',
+    'FastExecutor', 'run_node', 'run_nodes', 'stop_requested', 'request_stop', 'QOS_STREAM', 'QOS_CLOCK',
     'QOS_LATCHED', 'QOS_EVENTS', 'stamp_to_ns', 'ns_to_stamp', 'set_stamp', 'dt_to_ns',
     'TOPIC_JOINT_STATES', 'TOPIC_CLOCK', 'TOPIC_COMMANDS', 'TOPIC_COMMAND_STAMPED',
     'TOPIC_REFERENCE', 'TOPIC_DISTURBANCE', 'TOPIC_TRACKING_ERROR', 'TOPIC_SIM_STATUS',
@@ -73,6 +83,9 @@ JOINT_NAMES = ('joint_1', 'joint_2', 'joint_3')
 
 #: Longest a node blocks in one wait when idle (bounds the reaction time to signals).
 IDLE_WAIT_S = 0.05
+#: Longest run of chained subscription rounds in one ``spin_once`` (FastExecutor, "Chained
+#: delivery"): services and timers are served at least this often.
+CHAIN_S = 0.005
 
 # ------------------------------------------------------------------------------------------
 # QoS
@@ -164,8 +177,9 @@ def _install_signals():
 class FastExecutor:
     """Minimal wait-set executor for one or more nodes (see the module doc)."""
 
-    def __init__(self, nodes: Iterable = (), context=None):
+    def __init__(self, nodes: Iterable = (), context=None, chain: Optional[bool] = None):
         self._nodes: List = []
+        self._chain_arg = chain
         self._context = context
         self._ws = None
         self._sig = None
@@ -184,6 +198,11 @@ class FastExecutor:
             _STOP['guards'].append(self._guard)
         self._ws = None
         return True
+
+    @property
+    def chain(self) -> bool:
+        """Chained delivery (module doc): on when asked for, else when it serves several nodes."""
+        return len(self._nodes) > 1 if self._chain_arg is None else bool(self._chain_arg)
 
     def remove_node(self, node) -> None:
         if node in self._nodes:
@@ -223,6 +242,28 @@ class FastExecutor:
                                   self._context.handle)
         self._sig = self._signature()
 
+    def _chain(self) -> int:
+        """Rounds over every subscription without a wait while the previous round took
+        something, for at most CHAIN_S s (a stop request ends them): what a callback published
+        to a node of this process is there at once (the module doc, "Chained delivery")."""
+        subs = [(h.take_message, s.callback, s.msg_type, s.raw) for h, _, s in self._subs]
+        end = time.monotonic() + CHAIN_S
+        ran = 0
+        took = 1
+        while took and not _STOP['flag']:
+            took = 0
+            for take, cb, mt, raw in subs:
+                while True:
+                    r = take(mt, raw)
+                    if r is None:
+                        break
+                    cb(r[0])
+                    took += 1
+            ran += took
+            if time.monotonic() > end:
+                break
+        return ran
+
     def spin_once(self, timeout_sec: Optional[float] = None) -> int:
         """Wait up to ``timeout_sec`` (None: IDLE_WAIT_S) and run what is ready; returns the
         number of callbacks run."""
@@ -255,6 +296,8 @@ class FastExecutor:
                             break
                         cb(r[0])
                         ran += 1
+            if self.chain:
+                ran += self._chain()
         if self._srvs:
             ready = ws.get_ready_entities('service')
             if ready:
@@ -360,21 +403,36 @@ def run_node(factory: Callable, args=None, loop: Optional[Callable] = None) -> i
 
     ``loop(executor, node)`` replaces the plain spin when given (the simulator's paced loop).
     """
+    return run_nodes([factory], args, loop)
+
+
+def run_nodes(factories: Iterable[Callable], args=None, loop: Optional[Callable] = None) -> int:
+    """Process main for one or more nodes on one :class:`FastExecutor` (a node process, or the
+    composed graph of :mod:`fo_robot_sim.container`): init, build each ``factory()`` in order,
+    spin until SIGINT/SIGTERM, clean up (every node closed and destroyed, in reverse order).
+
+    The spin is ``loop(executor, node)`` when given, else the ``loop(executor)`` of the first
+    node that has one (the simulator's lockstep / paced loop drives every node of the process:
+    their callbacks run in its ``spin_once`` calls), else a plain spin.
+    """
     argv = sys.argv if args is None else args
     init_rclpy(argv)
     _install_signals()
-    node = None
+    nodes = []
     ex = None
     rc = 0
     try:
-        node = factory()
-        ex = FastExecutor([node])
-        if hasattr(node, 'attach_executor'):
-            node.attach_executor(ex)
+        for factory in factories:
+            nodes.append(factory())
+        ex = FastExecutor(nodes)
+        for node in nodes:
+            if hasattr(node, 'attach_executor'):
+                node.attach_executor(ex)
+        driver = next((n for n in nodes if hasattr(n, 'loop')), None)
         if loop is not None:
-            loop(ex, node)
-        elif hasattr(node, 'loop'):
-            node.loop(ex)
+            loop(ex, nodes[0])
+        elif driver is not None:
+            driver.loop(ex)
         else:
             ex.spin()
     except KeyboardInterrupt:
@@ -382,17 +440,19 @@ def run_node(factory: Callable, args=None, loop: Optional[Callable] = None) -> i
     except Exception as exc:  # pragma: no cover - reported, then a clean exit code
         import traceback
         traceback.print_exc()
-        print(f'{getattr(node, "get_name", lambda: "node")()}: {exc}', file=sys.stderr)
+        names = ', '.join(n.get_name() for n in nodes) or 'node'
+        print(f'{names}: {exc}', file=sys.stderr)
         rc = 1
     finally:
-        if node is not None and hasattr(node, 'close'):
-            try:
-                node.close()
-            except Exception:
-                pass
+        for node in reversed(nodes):
+            if hasattr(node, 'close'):
+                try:
+                    node.close()
+                except Exception:
+                    pass
         if ex is not None:
             ex.shutdown()
-        if node is not None:
+        for node in reversed(nodes):
             try:
                 node.destroy_node()
             except Exception:
