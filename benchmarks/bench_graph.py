@@ -1,7 +1,9 @@
-"""Real-time factor of lockstep episodes through the ROS 2 node graph (separate processes, DDS).
+"""Real-time factor of lockstep episodes through the ROS 2 node graph (DDS), one process per
+node and composed in one process, side by side.
 
     python benchmarks/bench_graph.py [--duration 12] [--episodes 3] [--controller PID]
                                      [--disturbance] [--domain 77] [--pingpong]
+                                     [--layout separate|composed|both]
                                      [--mode lockstep|paced|both] [--rtf 1.0]
                                      [--foxglove [--clients read,stalled]]
 
@@ -9,7 +11,11 @@ Starts the graph (fo_tuner.graph_eval -> fo_robot_sim.bringup.Graph) on its own 
 runs the episodes, and prints per episode the real-time factor (sim seconds / wall seconds,
 measured from the simulator's start to its 'done' status) and the simulator's own timing
 breakdown (mean wait for the command = the round trip through the controller, and the cost of
-its publishes), then the median. ``--pingpong`` first measures a bare two-process JointState
+its publishes), then the median. ``--layout both`` (the default) starts two graphs, one process
+per node on ROS_DOMAIN_ID and composed in one process (:mod:`fo_robot_sim.container`) on
+ROS_DOMAIN_ID + 1, and alternates them episode by episode (each round runs the same episode in
+both), so that a change of the host's load hits both; the summary gives each one's median and
+the per-round ratio. ``--pingpong`` first measures a bare two-process JointState
 ping-pong with the same executor and raw CDR (the floor the graph cannot beat on this machine).
 Compare numbers only from the same machine and load (``uptime`` is printed).
 
@@ -191,20 +197,14 @@ def cpu_s(pid):
     return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def cpu_snapshot(live):
-    """{process: CPU s} of the graph's processes and of the live view's."""
-    sess = graph_eval_session()
+def cpu_snapshot(sess, live):
+    """{process: CPU s} of the graph's processes (of session ``sess``) and of the live view's."""
     out = {n: cpu_s(p.pid) for n, p in (sess.graph.procs.items() if sess.graph else ())}
     out['bench (tuner node)'] = cpu_s(os.getpid())
     if live is not None:
         out['fo_foxglove'] = cpu_s(live.node.pid)
         out['clients'] = sum(cpu_s(c.pid) for c in live.clients)
     return out
-
-
-def graph_eval_session():
-    from fo_tuner import graph_eval
-    return graph_eval.session()
 
 
 def paced_episode(sess, duration, rtf, timeout=120.0):
@@ -237,6 +237,10 @@ def main(argv=None):
     ap.add_argument('--pingpong', action='store_true')
     ap.add_argument('--mode', choices=('lockstep', 'paced', 'both'), default='lockstep')
     ap.add_argument('--rtf', type=float, default=1.0, help='paced episodes: real-time factor')
+    ap.add_argument('--layout', choices=('separate', 'composed', 'both'), default=None,
+                    help='the graph as one process per node, composed in one process '
+                         '(fo_robot_sim.container), or both side by side, alternating per round '
+                         '(default both; separate with --foxglove)')
     ap.add_argument('--foxglove', action='store_true',
                     help='A/B: without and with the live Foxglove server (+ clients)')
     ap.add_argument('--source', choices=('log', 'topics'), default='log',
@@ -245,6 +249,10 @@ def main(argv=None):
                     help='--foxglove arms, comma separated: idle (the server, no client) | read | '
                          'stalled | read+stalled ...')
     args = ap.parse_args(argv)
+    if args.layout is None:
+        args.layout = 'separate' if args.foxglove else 'both'
+    if args.foxglove and args.layout == 'both':
+        ap.error('--foxglove measures one layout (the live view joins the first graph)')
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ['ROS_DOMAIN_ID'] = str(args.domain if args.domain is not None else 80 + os.getpid() % 20)
@@ -260,90 +268,116 @@ def main(argv=None):
         x = np.asarray(DEFAULT_GAINS[args.controller], dtype=float).reshape(-1)
     except Exception:
         x = np.array([350, 5, 350, 350, 190, 350, 350, 350, 22], dtype=float)
-    t0 = time.monotonic()
-    graph_eval.session()
-    print(f'graph up in {time.monotonic() - t0:.1f} s')
-    rtf = []
+    layouts = {'both': ['separate', 'composed']}.get(args.layout, [args.layout])
+    sessions = {}
+    for j, lay in enumerate(layouts):    # the first on ROS_DOMAIN_ID (the live view's), then +1
+        t0 = time.monotonic()
+        sessions[lay] = graph_eval.GraphSession(composed=lay == 'composed',
+                                                domain=int(os.environ['ROS_DOMAIN_ID']) + j)
+        print(f'graph up in {time.monotonic() - t0:.1f} s ({lay}: '
+              f'{", ".join(sessions[lay].graph.procs)}; ROS_DOMAIN_ID {sessions[lay].domain})')
+    rtf = {lay: [] for lay in layouts}
     arms = ['none'] + ([a for a in args.clients.split(',') if a] if args.foxglove else [])
     modes = ['lockstep', 'paced'] if args.mode == 'both' else [args.mode]
-    res = {(a, m): [] for a in arms for m in modes}
+    res = {(lay, a, m): [] for lay in layouts for a in arms for m in modes}
     try:
         for i in range(args.episodes):
-            for arm in arms:
-                live = None
-                if arm != 'none':
-                    live = LiveView([c for c in arm.split('+') if c != 'idle'], source=args.source)
-                try:
-                    for mode in modes:
-                        c0 = cpu_snapshot(live)
-                        if mode == 'paced':
-                            f, tm, st = paced_episode(graph_eval.session(), args.duration, args.rtf)
-                            busy = sum(tm.get(k, float('nan')) for k in
-                                       ('mean_publish_state_us', 'mean_publish_clock_us'))
-                            cpu = _cpu_line(c0, live, st.get('step', 0) * 1e-3)
-                            if st.get('state') == 'done':     # a diverged episode is no figure
-                                res[arm, mode].append((f, busy, cpu))
-                            print(f"round {i + 1} [{arm}] paced {args.rtf:g}x: {st.get('state')} at "
-                                  f"{st.get('step')} steps,"
-                                  f" {f:.3f}x real time; sim per step: publish state "
-                                  f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
-                                  f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us", flush=True)
-                            continue
-                        r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
-                                                         disturbance=args.disturbance)
-                        res[arm, mode].append((r['real_time_factor'], float('nan'),
-                                               _cpu_line(c0, live, args.duration)))
-                        sess = graph_eval.session()
-                        tm = sess.node.status.get('timing', {})
-                        from std_srvs.srv import Trigger
-                        import json
-                        cs = json.loads(sess.node.call(sess.ex, Trigger,
-                                                       '/fo_controller/get_status').message)
-                        if arm == 'none':
-                            rtf.append(r['real_time_factor'])
-                        print(f"round {i + 1} [{arm}] " if args.foxglove else '', end='')
-                        _episode_line(i, r, tm, cs)
-                finally:
-                    if live is not None:
-                        for c in live.stop():
-                            print(f"    client {c['mode']}: {c['messages']} messages "
-                                  f"({c['per_s']:.0f}/s){' (disconnected by the server)' if c['closed'] else ''}")
+            for lay in layouts:
+                sess = sessions[lay]
+                tag = f'[{lay}] ' if len(layouts) > 1 else ''
+                for arm in arms:
+                    live = None
+                    if arm != 'none':
+                        live = LiveView([c for c in arm.split('+') if c != 'idle'], source=args.source)
+                    try:
+                        for mode in modes:
+                            c0 = cpu_snapshot(sess, live)
+                            if mode == 'paced':
+                                f, tm, st = paced_episode(sess, args.duration, args.rtf)
+                                busy = sum(tm.get(k, float('nan')) for k in
+                                           ('mean_publish_state_us', 'mean_publish_clock_us'))
+                                cpu = _cpu_line(sess, c0, live, st.get('step', 0) * 1e-3)
+                                if st.get('state') == 'done':     # a diverged episode is no figure
+                                    res[lay, arm, mode].append((f, busy, cpu))
+                                print(f"round {i + 1} {tag}[{arm}] paced {args.rtf:g}x: {st.get('state')} at "
+                                      f"{st.get('step')} steps,"
+                                      f" {f:.3f}x real time; sim per step: publish state "
+                                      f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
+                                      f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us"
+                                      + _deadline_note(st), flush=True)
+                                continue
+                            r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
+                                                             disturbance=args.disturbance,
+                                                             graph_session=sess)
+                            res[lay, arm, mode].append((r['real_time_factor'], float('nan'),
+                                                        _cpu_line(sess, c0, live, args.duration)))
+                            tm = sess.node.status.get('timing', {})
+                            from std_srvs.srv import Trigger
+                            import json
+                            cs = json.loads(sess.node.call(sess.ex, Trigger,
+                                                           '/fo_controller/get_status').message)
+                            if arm == 'none':
+                                rtf[lay].append(r['real_time_factor'])
+                            print(f"round {i + 1} {tag}[{arm}] " if args.foxglove else tag, end='')
+                            _episode_line(i, r, tm, cs)
+                    finally:
+                        if live is not None:
+                            for c in live.stop():
+                                print(f"    client {c['mode']}: {c['messages']} messages "
+                                      f"({c['per_s']:.0f}/s){' (disconnected by the server)' if c['closed'] else ''}")
     finally:
-        graph_eval.shutdown()
-    if rtf:
-        print(f'median real-time factor: {statistics.median(rtf):.2f}x  (load {os.getloadavg()[0]:.2f})')
+        for sess in sessions.values():
+            sess.close()
+    for lay in layouts:
+        if rtf[lay]:
+            print(f'median real-time factor{" (" + lay + ")" if len(layouts) > 1 else ""}: '
+                  f'{statistics.median(rtf[lay]):.2f}x (min {min(rtf[lay]):.2f}x, max '
+                  f'{max(rtf[lay]):.2f}x)  (load {os.getloadavg()[0]:.2f})')
+    if len(layouts) > 1 and all(rtf[lay] for lay in layouts):
+        ratio = [c / s_ for s_, c in zip(rtf['separate'], rtf['composed'])]
+        print(f'composed / separate, same round: median {statistics.median(ratio):.2f}x '
+              f'({", ".join(f"{v:.2f}" for v in ratio)})')
     if args.foxglove or args.mode != 'lockstep':
         print('summary (median over rounds; cost relative to no live view):')
-        for mode in modes:
-            base = res['none', mode]
-            for arm in arms:
-                v = res[arm, mode]
-                if not v:
-                    continue
-                f = statistics.median(a[0] for a in v)
-                f0 = statistics.median(a[0] for a in base)
-                g = statistics.median(a[2][0] + a[2][1] for a in v)
-                g0 = statistics.median(a[2][0] + a[2][1] for a in base)
-                line = f'  {mode:8s} {arm:14s} {f:.3f}x real time'
-                if mode == 'paced':
-                    b, b0 = statistics.median(a[1] for a in v), statistics.median(a[1] for a in base)
-                    line += f', sim busy {b:.0f} us/step'
-                    if arm != 'none':
-                        line += f' (cost {100 * (b / b0 - 1):+.1f} % busy, {100 * (1 - f / f0):+.1f} % speed)'
-                elif arm != 'none':
-                    line += f' (cost {100 * (1 - f / f0):+.1f} %)'
-                line += f'; CPU {g:.0f} ms per sim s' + (f' ({100 * (g / g0 - 1):+.1f} %)'
-                                                        if arm != 'none' else '')
-                print(line)
+        for lay in layouts:
+            for mode in modes:
+                base = res[lay, 'none', mode]
+                for arm in arms:
+                    v = res[lay, arm, mode]
+                    if not v:
+                        continue
+                    f = statistics.median(a[0] for a in v)
+                    f0 = statistics.median(a[0] for a in base)
+                    g = statistics.median(a[2][0] + a[2][1] for a in v)
+                    g0 = statistics.median(a[2][0] + a[2][1] for a in base)
+                    line = f'  {lay:8s} {mode:8s} {arm:14s} {f:.3f}x real time'
+                    if mode == 'paced':
+                        b, b0 = statistics.median(a[1] for a in v), statistics.median(a[1] for a in base)
+                        line += f', sim busy {b:.0f} us/step'
+                        if arm != 'none':
+                            line += f' (cost {100 * (b / b0 - 1):+.1f} % busy, {100 * (1 - f / f0):+.1f} % speed)'
+                    elif arm != 'none':
+                        line += f' (cost {100 * (1 - f / f0):+.1f} %)'
+                    line += f'; CPU {g:.0f} ms per sim s' + (f' ({100 * (g / g0 - 1):+.1f} %)'
+                                                            if arm != 'none' else '')
+                    print(line)
         print(f'  (load {os.getloadavg()[0]:.2f}; CPU: all graph processes, the bench\'s tuner '
               'node and the live view with its clients)')
 
 
-def _cpu_line(c0, live, duration):
-    duration = max(float(duration), 1e-3)
+def _deadline_note(st):
+    dl = st.get('deadline') or {}
+    if not dl:
+        return ''
+    return (f"; deadlines missed {dl.get('misses')} of {dl.get('steps')}, late max "
+            f"{dl.get('late_max_ms', float('nan')):.2f} ms")
+
+
+def _cpu_line(sess, c0, live, duration):
     """Prints the CPU time per second of sim time of each process in the last episode;
     returns (graph's own, live view's) ms per sim second."""
-    c1 = cpu_snapshot(live)
+    duration = max(float(duration), 1e-3)
+    c1 = cpu_snapshot(sess, live)
     d = {k: 1e3 * (c1.get(k, 0.0) - v) / duration for k, v in c0.items()}
     node, cl = d.pop('fo_foxglove', 0.0), d.pop('clients', 0.0)
     lv = node + cl

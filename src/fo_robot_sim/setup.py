@@ -45,6 +45,8 @@ setup(
             'reference = fo_robot_sim.nodes.reference:main',
             'disturbance = fo_robot_sim.nodes.disturbance:main',
             'foxglove_live = fo_robot_sim.nodes.foxglove_live:main',
+            'container = fo_robot_sim.container:main',
+            'fo-container = fo_robot_sim.container:main',
             'bringup = fo_robot_sim.bringup:main',
             'fo-bringup = fo_robot_sim.bringup:main',
             'fo-bag = fo_robot_sim.bag_cli:main',

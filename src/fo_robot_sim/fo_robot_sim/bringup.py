@@ -2,7 +2,8 @@
 ``fo-bringup``), and the bag recorder.
 
 Starts ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` as separate
-processes (``python -m <module> --ros-args ...``), waits until they have discovered each other,
+processes (``python -m <module> --ros-args ...``), or with ``--composed`` as one process
+(:mod:`fo_robot_sim.container`, the same nodes on one executor), waits until they have discovered each other,
 starts the simulator, and stops everything cleanly when the episode is over (``--duration`` of
 sim time reached, or the simulator reports divergence) or on Ctrl-C / SIGTERM. Without
 ``--duration`` the graph stays up until Ctrl-C: the simulator runs without end and the reference
@@ -26,8 +27,9 @@ Examples::
     fo-bringup --mode paced --real-time-factor 1 --trajectory figure_eight --disturbance
     fo-bringup --params ros_ws/config/fo_controller.yaml --friction
     fo-bringup --mode paced --controller FOPTID          # until Ctrl-C
+    fo-bringup --composed --duration 12                  # the four nodes in one process
 
-Library use: :class:`Graph` (start / wait_ready / stop of the four processes), :class:`Recorder`
+Library use: :class:`Graph` (start / wait_ready / stop of the node processes), :class:`Recorder`
 (a recorder attached to any rclpy node), :func:`find_params_file`.
 """
 from __future__ import annotations
@@ -401,6 +403,10 @@ def build_parser():
     ap.add_argument('--rt-priority', type=int, default=20, metavar='P',
                     help='paced mode: SCHED_FIFO priority of the simulator and the controller where '
                          'permitted (as ros2_control\'s controller manager; 0: off; default 20)')
+    ap.add_argument('--composed', action='store_true',
+                    help='run the four nodes in one process (fo-container: one executor, '
+                         'intra-process delivery; lockstep several times faster) instead of one '
+                         'process each')
     ap.add_argument('--grace', type=float, default=5.0, help='s to wait after SIGINT per child')
     ap.add_argument('--log-dir', default=None, help='child output to LOG_DIR/<node>.log')
     ap.add_argument('--keep-alive', action='store_true',
@@ -482,7 +488,8 @@ def main(argv=None) -> int:
     common._install_signals()
     node = Node('fo_bringup')
     ex = FastExecutor([node])
-    graph = Graph(node_params_for(args), params_file, log_dir=args.log_dir, nodes=nodes)
+    graph = Graph(node_params_for(args), params_file, log_dir=args.log_dir, nodes=nodes,
+                  composed=args.composed)
     rec = None
     rc = 0
     status = {}
@@ -495,7 +502,9 @@ def main(argv=None) -> int:
 
     node.create_subscription(String, TOPIC_SIM_STATUS, on_status, QOS_LATCHED)
     try:
-        say(f'starting {", ".join(nodes)} ({args.mode}, params {params_file})')
+        say(f'starting {", ".join(nodes)} ({args.mode}, '
+            f'{"composed in one process" if args.composed else "one process each"}, '
+            f'params {params_file})')
         graph.start()
         if args.record:
             rec = Recorder(node, Path(args.bag_dir) / args.record,

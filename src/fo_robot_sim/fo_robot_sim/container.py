@@ -12,9 +12,8 @@ before (its own parameter services); other processes (the tuner, a recorder, the
 see an ordinary graph.
 
 Command line: each ``--node NAME`` starts the arguments of one node, which are what that
-node's process would get (``--ros-args -p k:=v --params-file F ...``), a trailing ``--``
-optional. Arguments before the first ``--node`` are the container's: ``--ros-args`` there
-apply to every node (a parameter file with one section per node name, ``/**`` for all). No
+node's process would get (``--ros-args -p k:=v --params-file F ...``), up to ``--`` or the next
+``--node``. Other arguments are the container's: ``--ros-args`` there apply to every node (a parameter file with one section per node name, ``/**`` for all). No
 ``--node`` at all: the four nodes with their defaults::
 
     fo-container --node fo_sim --ros-args -p mode:=lockstep -p duration:=12.0 -- \\
@@ -55,6 +54,7 @@ def parse_args(argv: Sequence[str]) -> Tuple[List[str], List[Tuple[str, List[str
     name); ValueError with the usage for an unknown or repeated node."""
     own: List[str] = []
     groups: List[Tuple[str, List[str]]] = []
+    cur = None                   # the arguments of the node being read (None: the container's)
     it = iter(argv)
     for a in it:
         if a == '--node':
@@ -63,16 +63,18 @@ def parse_args(argv: Sequence[str]) -> Tuple[List[str], List[Tuple[str, List[str
                 raise ValueError(f'unknown node {name!r}\n{USAGE}')
             if any(n == name for n, _ in groups):
                 raise ValueError(f'node {name!r} given twice\n{USAGE}')
-            groups.append((name, []))
-        elif a in ('-h', '--help') and not groups and '--ros-args' not in own:
+            cur = []
+            groups.append((name, cur))
+        elif cur is not None:
+            if a == '--':        # the end of this node's arguments
+                cur = None
+            else:
+                cur.append(a)
+        elif a in ('-h', '--help') and '--ros-args' not in own:
             raise SystemExit(print(__doc__.split('\n\n')[0] + '\n\n' + USAGE) or 0)
-        elif groups:
-            groups[-1][1].append(a)
         else:
             own.append(a)
     for _, args in groups:
-        while args and args[-1] == '--':
-            args.pop()
         if args and args[0] != '--ros-args':
             raise ValueError(f'node arguments start with --ros-args, got {args[0]!r}\n{USAGE}')
     if not groups:

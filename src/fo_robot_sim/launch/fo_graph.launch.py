@@ -5,9 +5,11 @@
         controller_type:=FOPID trajectory:=circle friction:=false disturbance:=true \\
         params_file:=/path/to/fo_controller.yaml record:=demo actuation_delay:=2
     ros2 launch fo_robot_sim fo_graph.launch.py mode:=paced foxglove:=true   # live view, ws://localhost:8765
+    ros2 launch fo_robot_sim fo_graph.launch.py composed:=true   # the four nodes in one process
 
 Starts the same four processes as ``ros2 run fo_robot_sim bringup`` (which is what works on
-pip-only installs without ``launch``): ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance``,
+pip-only installs without ``launch``), or with ``composed:=true`` the same nodes in one
+process (``fo_robot_sim.container``, as ``fo-bringup --composed``): ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance``,
 ``/fo_controller``, with ``autostart`` on for the simulator (lockstep waits for the controller,
 re-sending its first state until answered). ``record:=NAME`` adds ``ros2 bag record -a -s mcap``
 into ``bags/NAME`` (wall-clock log times, unlike the bring-up's recorder, which logs sim time).
@@ -46,6 +48,7 @@ ARGS = {
     'controller_type': ('PID', 'PID | FOPID | PTID | FOPTID'),
     'params_file': (_DEFAULT_PARAMS, 'controller parameter YAML (fo_controller: ros__parameters:)'),
     'record': ('', 'bag name under bags/ (empty: no recording)'),
+    'composed': ('false', 'the four nodes in one process (fo_robot_sim.container), as fo-bringup --composed'),
     'foxglove': ('false', 'also start the live Foxglove WebSocket server /fo_foxglove'),
     'foxglove_port': ('8765', 'port of the Foxglove WebSocket server'),
 }
@@ -57,26 +60,39 @@ def _nodes(context):
     lockstep = cfg['mode'] == 'lockstep'
     duration = float(cfg['duration'])
     forever = duration <= 0
-    sim = Node(package='fo_robot_sim', executable='simulator', name='fo_sim', output='screen',
-               parameters=[{'mode': cfg['mode'], 'real_time_factor': float(cfg['real_time_factor']),
-                            'duration': 0.0 if forever else duration, 'trajectory': cfg['trajectory'],
-                            'friction': truth.get(cfg['friction'].lower(), False),
-                            'disturbance_sync': 'always', 'autostart': True,
-                            'actuation_delay': int(cfg['actuation_delay']),
-                            'exit_on_done': not forever}])
-    ref = Node(package='fo_robot_sim', executable='reference', name='fo_reference', output='screen',
-               parameters=[{'trajectory': cfg['trajectory'], 'duration': 12.0 if forever else duration,
-                            'loop': forever}])
-    dist = Node(package='fo_robot_sim', executable='disturbance', name='fo_disturbance',
-                output='screen',
-                parameters=[{'enabled': truth.get(cfg['disturbance'].lower(), False)}])
-    ctrl = Node(package='fo_controllers', executable='controller', name='fo_controller',
-                output='screen',
-                parameters=[cfg['params_file'], {'controller_type': cfg['controller_type'],
-                                                 'lockstep': lockstep}])
-    actions = [ref, dist, ctrl, sim,
-               RegisterEventHandler(OnProcessExit(target_action=sim,
-                                                  on_exit=[EmitEvent(event=Shutdown(reason='simulator exited'))]))]
+    params = {
+        'fo_sim': {'mode': cfg['mode'], 'real_time_factor': float(cfg['real_time_factor']),
+                   'duration': 0.0 if forever else duration, 'trajectory': cfg['trajectory'],
+                   'friction': truth.get(cfg['friction'].lower(), False),
+                   'disturbance_sync': 'always', 'autostart': True,
+                   'actuation_delay': int(cfg['actuation_delay']),
+                   'exit_on_done': not forever},
+        'fo_reference': {'trajectory': cfg['trajectory'], 'duration': 12.0 if forever else duration,
+                         'loop': forever},
+        'fo_disturbance': {'enabled': truth.get(cfg['disturbance'].lower(), False)},
+        'fo_controller': {'controller_type': cfg['controller_type'], 'lockstep': lockstep},
+    }
+    if truth.get(cfg['composed'].lower(), False):
+        # one process, the same nodes (fo_robot_sim.container): the bring-up's command line
+        from fo_robot_sim.bringup import CONTAINER, Graph
+        args = Graph(params, cfg['params_file'], composed=True).command(CONTAINER)[3:]
+        # (no name: launch_ros would append a __node remap, which renames every node in it)
+        sim = Node(package='fo_robot_sim', executable='container', output='screen',
+                   arguments=args)
+        nodes = [sim]
+    else:
+        sim = Node(package='fo_robot_sim', executable='simulator', name='fo_sim', output='screen',
+                   parameters=[params['fo_sim']])
+        ref = Node(package='fo_robot_sim', executable='reference', name='fo_reference',
+                   output='screen', parameters=[params['fo_reference']])
+        dist = Node(package='fo_robot_sim', executable='disturbance', name='fo_disturbance',
+                    output='screen', parameters=[params['fo_disturbance']])
+        ctrl = Node(package='fo_controllers', executable='controller', name='fo_controller',
+                    output='screen', parameters=[cfg['params_file'], params['fo_controller']])
+        nodes = [ref, dist, ctrl, sim]
+    actions = nodes + [
+        RegisterEventHandler(OnProcessExit(target_action=sim,
+                                           on_exit=[EmitEvent(event=Shutdown(reason='simulator exited'))]))]
     if truth.get(cfg['foxglove'].lower(), False):
         actions.append(Node(package='fo_robot_sim', executable='foxglove_live', name='fo_foxglove',
                             output='screen', parameters=[{'port': int(cfg['foxglove_port'])}]))

@@ -2,9 +2,10 @@
 replays, ``fo-reproduce``).
 
 :func:`evaluate_in_graph` runs one candidate as a lockstep episode through ``/fo_sim``,
-``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` (separate processes; started with
+``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` (started with
 :class:`fo_robot_sim.bringup.Graph` if none answers on this ``ROS_DOMAIN_ID``, and stopped at
-exit), through the ``/fo_tuner`` node of this process (:mod:`fo_tuner.nodes.tuner`):
+exit: by default composed in one process, :mod:`fo_robot_sim.container`, which runs lockstep
+several times faster than one process per node; :data:`COMPOSED`, ``GraphSession(composed=)``), through the ``/fo_tuner`` node of this process (:mod:`fo_tuner.nodes.tuner`):
 parameters via the nodes' ``set_parameters_atomically`` services, reset, run, collect the
 controller's command log, and compute the metrics with the same functions as the engine's
 reports (:func:`fo_tuner.metrics.series_metrics` on the recorded series ``t_k, e_k, u_k``).
@@ -50,16 +51,18 @@ class GraphSession:
 
     def __init__(self, start_graph: bool = True, startup_timeout: float = 180.0,
                  log_dir: Optional[str] = None, probe_timeout: float = 3.0,
-                 composed: Optional[bool] = None):
+                 composed: Optional[bool] = None, domain: Optional[int] = None):
         import rclpy
         from rclpy.signals import SignalHandlerOptions
 
         from fo_robot_sim.nodes.common import FastExecutor
 
         from .nodes.tuner import TunerNode
-        self._lock_file = _domain_lock()
+        self.domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0) if domain is None else int(domain)
+        self._lock_file = _domain_lock(self.domain)
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(context=self.context, domain_id=self.domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = TunerNode(context=self.context)
         self.ex = FastExecutor([self.node], context=self.context)
         self.graph = None
@@ -82,6 +85,7 @@ class GraphSession:
             'fo_controller': {'lockstep': True},
         }
         self.graph = Graph(params, find_params_file(), log_dir=self.log_dir,
+                           env=dict(os.environ, ROS_DOMAIN_ID=str(self.domain)),
                            composed=self.composed).start()
         if not wait_graph_ready(self.ex, self.node, timeout, disturbance=True, graph=self.graph):
             why = ', '.join(self.graph.failed()) or 'timeout'
@@ -116,11 +120,10 @@ class GraphSession:
             pass
 
 
-def _domain_lock():
+def _domain_lock(dom: int):
     """One evaluating process per ROS domain: two tuners driving one graph would mix their
     episodes. Held (flock) for the session's lifetime; a second process gets a clear error."""
     import fcntl
-    dom = os.environ.get('ROS_DOMAIN_ID', '0') or '0'
     path = Path(tempfile.gettempdir()) / f'fo_ros_graph_domain_{dom}.lock'
     f = open(path, 'a+')
     try:
@@ -180,7 +183,8 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                       duration: Optional[float] = None, bag_dir: str = 'bags',
                       oustaloup: Sequence = (5, 1e-2, 1e2), objective: str = 'itae',
                       dq_limit_factor: float = 10.0, timeout: Optional[float] = None,
-                      retries: int = 1, delay: int = 0, **_ignored) -> Dict:
+                      retries: int = 1, delay: int = 0, graph_session: Optional[GraphSession] = None,
+                      **_ignored) -> Dict:
     """One lockstep episode of candidate ``params`` ((3*P,) or (3, P)) through the graph.
 
     Returns a dict: ``itae, iae, ise, itse`` (floats), ``itae_joint`` ... ``mae``, ``rms_torque``
@@ -191,6 +195,9 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
 
     ``delay``: actuation delay in samples (the simulator's ``actuation_delay``: the command
     stamped k is applied at step k + delay, zeros before), as ``EpisodeSpec.delay``.
+
+    ``graph_session``: a :class:`GraphSession` of its own (default: the process-wide
+    :func:`session`), e.g. two graphs of different layouts on two domains side by side.
 
     ``record``: bag name; the episode is recorded (all topics, sim-time log times) into
     ``bag_dir/record/`` (an existing bag there is replaced). Starting the graph takes a while
@@ -225,7 +232,7 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
             'friction': bool(friction), 'disturbance': bool(disturbance), 'duration': dur,
             'delay': delay}
     with _LOCK:
-        s = session()
+        s = session() if graph_session is None else graph_session
         node, ex = s.node, s.ex
         bag_path = None
         for attempt in range(retries + 1):
