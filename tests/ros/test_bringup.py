@@ -1,5 +1,6 @@
-"""fo-bringup: one command starts the four node processes; SIGINT stops them all cleanly and
-leaves a finalised bag (sim-time log times); the launch file is valid Python."""
+"""fo-bringup: one command starts the graph (the four nodes composed in one process, or one
+process each); SIGINT stops them all cleanly and leaves a finalised bag (sim-time log times);
+the launch file is valid Python."""
 import ast
 import json
 import os
@@ -46,19 +47,24 @@ def test_launch_file_is_valid_python(tmp_path):
     assert 'def generate_launch_description' in LAUNCH.read_text()
 
 
-def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, read_until):
+@pytest.mark.parametrize('layout,processes', [('--composed', 1), ('--separate', 4)])
+def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, read_until, layout,
+                                                       processes):
     from fo_robot_sim.bag import load_metadata, read_bag
     from fo_robot_sim.nodes.common import decode_stamp
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
     cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'lockstep', '--duration', '60',
            '--record', 'sigint', '--bag-dir', str(tmp_path), '--controller', 'PID',
-           '--log-dir', str(tmp_path / 'logs')]
+           '--log-dir', str(tmp_path / 'logs'), layout]
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     try:
         lines += read_until(p, 'running:')
         kids = _children(p.pid)
-        assert len(kids) == 4, kids
+        assert len(kids) == processes, kids
+        logs = sorted(f.stem for f in (tmp_path / 'logs').glob('*.log'))
+        assert logs == (['fo_container'] if processes == 1 else
+                        ['fo_controller', 'fo_disturbance', 'fo_reference', 'fo_sim']), logs
         time.sleep(3.0)                                   # let it run and record a while
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=60)
@@ -133,12 +139,14 @@ def test_paced_mode_runs_at_the_real_time_factor(ros_domain, tmp_path):
     assert 1.9 <= wall <= 8.0, line[0]
 
 
-def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path, read_until):
+@pytest.mark.parametrize('layout', ['--composed', '--separate'])
+def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path, read_until, layout):
     """``fo-bringup --mode paced`` without ``--duration`` keeps running past the trajectory's
     12 s (the reference loops its last period) until Ctrl-C, with the shipped per-type gains,
     while ``controller_type`` is switched four times (PID -> FOPTID -> PTID -> FOPID -> PID, as
     ``ros2 param set`` does): no divergence, the error back near the new law's own envelope
-    0.3 s after each switch and still tracking after 12 s; the end report counts deadlines."""
+    0.3 s after each switch and still tracking after 12 s; the end report counts deadlines.
+    Both layouts: the nodes composed in one process (the default) and one process each."""
     import rclpy
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -151,7 +159,7 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
               for ct, g in gains.items()}
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
     cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--no-disturbance-node',
-           '--controller', 'PID', '--log-dir', str(tmp_path / 'logs')]
+           '--controller', 'PID', '--log-dir', str(tmp_path / 'logs'), layout]
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
@@ -189,7 +197,8 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
             assert p.poll() is None, ''.join(lines) + p.stdout.read()
         if not (ks and ks[-1] >= 13500):
             logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
-                           for n in ('fo_sim', 'fo_controller') if (tmp_path / 'logs' / f'{n}.log').exists())
+                           for n in ('fo_sim', 'fo_controller', 'fo_container')
+                           if (tmp_path / 'logs' / f'{n}.log').exists())
             raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=60)

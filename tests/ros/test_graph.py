@@ -1,5 +1,6 @@
-"""The live node graph (separate processes, real DDS): 1 kHz publication, parity with the plain
-path, run-time switching and refusal of bad parameters. One graph for the module (started by
+"""The live node graph (real DDS): 1 kHz publication, parity with the plain path, run-time
+switching and refusal of bad parameters, each for both layouts (the nodes composed in one
+process, and one process each). One graph at a time for the module (started by
 fo_tuner.graph_eval through the bring-up), on this module's ROS_DOMAIN_ID."""
 import json
 import math
@@ -20,9 +21,14 @@ FOPTID = [346, 345, 349, 278, 0.16, 0.45, 193,
           337, 350, 262, 223, 1.10, 0.32, 177]
 
 
-@pytest.fixture(scope='module')
-def sess(ros_domain):
-    s = graph_eval.session(startup_timeout=150.0)
+@pytest.fixture(scope='module', params=['composed', 'separate'])
+def sess(ros_domain, request):
+    """The graph of either layout: the four nodes composed in one process (fo_robot_sim.container,
+    the default of graph_eval and fo-bringup) or one process each."""
+    graph_eval.shutdown()
+    s = graph_eval.session(startup_timeout=150.0, composed=request.param == 'composed')
+    assert sorted(s.graph.procs) == (['fo_container'] if request.param == 'composed' else
+                                     ['fo_controller', 'fo_disturbance', 'fo_reference', 'fo_sim'])
     yield s
     graph_eval.shutdown()
 
@@ -115,7 +121,9 @@ def test_switching_and_refusals(sess):
     from fo_controllers.nodes.controller import DEFAULTS
     node, ex = sess.node, sess.ex
     gains = read_params_file(SHIPPED)['sets']
-    n = 7000
+    # 9 s: the switch is asked for at step >= 5000 and applies once its replay is ready, which
+    # takes more steps in the composed graph (lockstep ~3x faster); a second must remain after it
+    n = 9000
     dur = n * 1e-3
     events = []
     sub = node.create_subscription(String, '/fo_controller/parameter_changes',

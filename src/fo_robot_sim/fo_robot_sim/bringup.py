@@ -1,9 +1,10 @@
 """Bring-up of the fo-ros node graph with one command (``ros2 run fo_robot_sim bringup``,
 ``fo-bringup``), and the bag recorder.
 
-Starts ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` as separate
-processes (``python -m <module> --ros-args ...``), or with ``--composed`` as one process
-(:mod:`fo_robot_sim.container`, the same nodes on one executor), waits until they have discovered each other,
+Starts ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` composed in
+one process (:mod:`fo_robot_sim.container`: the same nodes on one executor; the default), or
+with ``--separate`` as one process each (``python -m <module> --ros-args ...``), waits until
+they have discovered each other,
 starts the simulator, and stops everything cleanly when the episode is over (``--duration`` of
 sim time reached, or the simulator reports divergence) or on Ctrl-C / SIGTERM. Without
 ``--duration`` the graph stays up until Ctrl-C: the simulator runs without end and the reference
@@ -27,7 +28,7 @@ Examples::
     fo-bringup --mode paced --real-time-factor 1 --trajectory figure_eight --disturbance
     fo-bringup --params ros_ws/config/fo_controller.yaml --friction
     fo-bringup --mode paced --controller FOPTID          # until Ctrl-C
-    fo-bringup --composed --duration 12                  # the four nodes in one process
+    fo-bringup --separate --duration 12                  # one process per node
 
 Library use: :class:`Graph` (start / wait_ready / stop of the node processes), :class:`Recorder`
 (a recorder attached to any rclpy node), :func:`find_params_file`.
@@ -403,10 +404,13 @@ def build_parser():
     ap.add_argument('--rt-priority', type=int, default=20, metavar='P',
                     help='paced mode: SCHED_FIFO priority of the simulator and the controller where '
                          'permitted (as ros2_control\'s controller manager; 0: off; default 20)')
-    ap.add_argument('--composed', action='store_true',
-                    help='run the four nodes in one process (fo-container: one executor, '
-                         'intra-process delivery; lockstep several times faster) instead of one '
-                         'process each')
+    lay = ap.add_mutually_exclusive_group()
+    lay.add_argument('--composed', dest='composed', action='store_true', default=True,
+                     help='the default: the four nodes in one process (fo_robot_sim.container: '
+                          'one executor, intra-process delivery; faster lockstep, fewer missed '
+                          'deadlines paced: README, Speed)')
+    lay.add_argument('--separate', dest='composed', action='store_false',
+                     help='one process per node instead')
     ap.add_argument('--grace', type=float, default=5.0, help='s to wait after SIGINT per child')
     ap.add_argument('--log-dir', default=None, help='child output to LOG_DIR/<node>.log')
     ap.add_argument('--keep-alive', action='store_true',
