@@ -4,9 +4,14 @@ The kernel is driven from an njit loop (as the tuner's swarm engine does), so th
 kernel's own cost without Python call overhead.  Usage::
 
     python benchmarks/bench_control.py [--steps 300] [--B 8 32] [--repeat 200] [--with-plant]
+                                       [--align]
 
 ``--with-plant`` adds a column for one closed-loop step as in the episode (errors from a fixed
 reference, control_step, plant_step of ``fo_robot_sim.plant`` with substeps = 1).
+
+``--align`` times every case twice, on arrays whose data start on a cache line (64 bytes, as the
+engine's chunk buffers, ``fo_robot_sim.fastmath.zeros_aligned``) and 32 bytes past one (where
+numpy and numba put them): an 8-lane row then straddles two lines.
 
 Many short repeats, best taken: on a shared machine a long run mostly measures the other
 processes (time slices of a few ms).
@@ -52,7 +57,16 @@ def _drive_loop(qr, dqr, q, dq, e, de, coef, state, u, P, dt, steps):
 _plant_step = None
 
 
-def bench_loop(ctype, B, steps, repeat, seed=0):
+def placed(a, offset=0):
+    """A copy of ``a`` whose data start ``offset`` bytes past a cache line (64 bytes)."""
+    buf = np.zeros(a.size + 16)
+    s = ((-buf.ctypes.data % 64) + offset) // 8
+    out = buf[s:s + a.size].reshape(a.shape)
+    out[...] = a
+    return out
+
+
+def bench_loop(ctype, B, steps, repeat, seed=0, offset=None):
     """ns per candidate of one closed-loop step (control_step + plant_step), small gains."""
     rng = np.random.default_rng(seed)
     lo, hi = candidate_bounds(ctype)
@@ -66,6 +80,8 @@ def bench_loop(ctype, B, steps, repeat, seed=0):
     q = np.ascontiguousarray(np.repeat(q0[:, None], B, axis=1))
     dq = np.zeros((3, B))
     e, de, u = np.zeros((3, B)), np.zeros((3, B)), np.zeros((3, B))
+    if offset is not None:
+        coef, state, q, dq, e, de, u = (placed(a, offset) for a in (coef, state, q, dq, e, de, u))
     _drive_loop(qr, dqr, q, dq, e, de, coef, state, u, P, 1e-3, 2)
     best = np.inf
     for _ in range(repeat):
@@ -81,7 +97,7 @@ def bench_loop(ctype, B, steps, repeat, seed=0):
 _plant_P = None
 
 
-def bench(ctype, B, steps, repeat, seed=0):
+def bench(ctype, B, steps, repeat, seed=0, offset=None):
     rng = np.random.default_rng(seed)
     lo, hi = candidate_bounds(ctype)
     params = lo + (hi - lo) * rng.random((B, lo.size))
@@ -90,6 +106,8 @@ def bench(ctype, B, steps, repeat, seed=0):
     e = 1e-3 * rng.standard_normal((3, B))
     de = 1e-3 * rng.standard_normal((3, B))
     u = np.zeros((3, B))
+    if offset is not None:
+        coef, state, e, de, u = (placed(a, offset) for a in (coef, state, e, de, u))
     _drive(e, de, coef, state, u, 10)          # compile / warm
     best = np.inf
     for _ in range(repeat):
@@ -108,22 +126,26 @@ def main(argv=None):
     ap.add_argument('--repeat', type=int, default=200)
     ap.add_argument('--with-plant', action='store_true',
                     help='also time control_step + plant_step (needs fo_robot_sim.plant)')
+    ap.add_argument('--align', action='store_true',
+                    help='time each case on cache-line aligned and on 32-byte offset arrays')
     a = ap.parse_args(argv)
-    cols = [f'B={B}' for B in a.B]
+    offsets = (0, 32) if a.align else (None,)
+    tag = {None: '', 0: ' al', 32: ' +32'}
+    cols = [f'B={B}{tag[o]}' for B in a.B for o in offsets]
     if a.with_plant:
         global _plant_step, _plant_P
         from fo_robot_sim.model import Arm
         from fo_robot_sim import plant as pl
         _plant_step = pl.plant_step
         _plant_P = pl.plant_params(Arm.rx60())
-        cols += [f'+plant B={B}' for B in a.B]
+        cols += [f'+plant B={B}{tag[o]}' for B in a.B for o in offsets]
     print(f'control_step, best of {a.repeat} x {a.steps} steps, numba {numba.__version__}')
-    print(f'{"type":8s}' + ''.join(f'{c:>14s}' for c in cols) + '   (ns per candidate-step)')
+    print(f'{"type":8s}' + ''.join(f'{c:>17s}' for c in cols) + '   (ns per candidate-step)')
     for ct in CONTROLLER_TYPES:
-        row = [bench(ct, B, a.steps, a.repeat) for B in a.B]
+        row = [bench(ct, B, a.steps, a.repeat, offset=o) for B in a.B for o in offsets]
         if a.with_plant:
-            row += [bench_loop(ct, B, a.steps, a.repeat) for B in a.B]
-        print(f'{ct:8s}' + ''.join(f'{r:14.2f}' for r in row))
+            row += [bench_loop(ct, B, a.steps, a.repeat, offset=o) for B in a.B for o in offsets]
+        print(f'{ct:8s}' + ''.join(f'{r:17.2f}' for r in row))
 
 
 if __name__ == '__main__':

@@ -5,7 +5,7 @@ import numba
 import numpy as np
 import pytest
 
-from fo_robot_sim.fastmath import fma, sincos, sign, sin, cos
+from fo_robot_sim.fastmath import CACHE_LINE, fma, sincos, sign, sin, cos, zeros_aligned
 
 
 @numba.njit(error_model='numpy')
@@ -113,3 +113,32 @@ def test_sincos_loop_is_vectorised_without_libm_calls():
     assert not re.search(r'call\w*\s+\S*(sin|cos)\b', asm)
     packed = re.findall(r'\tv(?:mul|add|sub|fmadd\w*|rndscale)pd\s+[^\n]*%[yz]mm', asm)
     assert len(packed) > 20, 'expected packed AVX2/AVX-512 arithmetic in the lane loop'
+
+
+@numba.njit
+def _aligned_many(n1s):
+    out = np.empty((n1s.size, 3), np.int64)
+    for i in range(n1s.size):
+        a = zeros_aligned(3, n1s[i], 8)
+        out[i, 0] = a.ctypes.data % CACHE_LINE
+        out[i, 1] = a.size
+        out[i, 2] = int(np.abs(a).sum() == 0.0) + 2 * int(a.flags.c_contiguous)
+        a[:] = 7.0                         # the whole block is writable
+    return out, a
+
+
+def test_zeros_aligned_is_a_zeroed_cache_line_aligned_c_array_that_is_freed():
+    from numba.core.runtime import _nrt_python, rtsys
+    _nrt_python.memsys_enable_stats()
+    n1 = np.arange(1, 40)
+    _aligned_many(n1[:1])                  # compile
+    before = rtsys.get_allocation_stats()
+    out, last = _aligned_many(n1)
+    assert np.all(out[:, 0] == 0)          # numpy / numba's own alignment is 32 bytes
+    assert np.array_equal(out[:, 1], 3 * n1 * 8)
+    assert np.all(out[:, 2] == 3)
+    assert last.shape == (3, 39, 8) and np.all(last == 7.0)
+    del last, out
+    after = rtsys.get_allocation_stats()
+    # every block allocated in the call was freed again (the returned ones with their names)
+    assert (after.alloc - before.alloc) == (after.free - before.free)

@@ -32,7 +32,7 @@ from numba.core import compiler as _numba_compiler
 from numba.extending import intrinsic
 
 __all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG',
-           'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64']
+           'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64', 'zeros_aligned', 'CACHE_LINE']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -145,6 +145,40 @@ def stack_f64(typingctx, n):
     def codegen(context, builder, sig, args):
         return cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
     return types.CPointer(types.float64)(n), codegen
+
+
+#: bytes of a cache line, and of one 512-bit vector of 8 float64 lanes.
+CACHE_LINE = 64
+
+
+@intrinsic
+def zeros_aligned(typingctx, n0, n1, n2):
+    """``np.zeros((n0, n1, n2))`` (float64, C order) whose data starts on a cache line (64 bytes).
+
+    numpy and numba align arrays to 32 bytes only (both give 32 mod 64 on this machine), so the
+    8-lane rows (64 bytes) of a lanes-last buffer straddle two cache lines and every 512-bit load
+    or store of a row is a split access, which the load ports pay twice.  Measured with
+    ``benchmarks/bench_control.py --align --with-plant``: control_step FOPTID at B = 8 takes
+    19.4 ns per candidate-step on 32-mod-64 buffers and 12.8 ns on aligned ones (PID 5.3 / 4.1),
+    a closed-loop step with the plant 31.2 / 24.2 ns.  The array is
+    an ordinary NRT allocation (numba's own ``np.empty`` lowering, asked for 64-byte alignment),
+    so it is freed like any other; arithmetic and results are unchanged."""
+    if not all(isinstance(t, types.Integer) for t in (n0, n1, n2)):
+        return None
+    arrtype = types.Array(types.float64, 3, 'C')
+
+    def codegen(context, builder, sig, args):
+        from numba.np.arrayobj import _empty_nd_impl
+        from numba.core.imputils import impl_ret_new_ref
+        shapes = [context.cast(builder, a, t, types.intp) for a, t in zip(args, sig.args)]
+        context.get_preferred_array_alignment = lambda ty: CACHE_LINE   # this call only
+        try:
+            ary = _empty_nd_impl(context, builder, arrtype, shapes)
+        finally:
+            del context.get_preferred_array_alignment
+        cgutils.memset(builder, ary.data, builder.mul(ary.itemsize, ary.nitems), 0)
+        return impl_ret_new_ref(context, builder, arrtype, ary._getvalue())
+    return arrtype(n0, n1, n2), codegen
 
 
 @intrinsic

@@ -47,7 +47,7 @@ from typing import Optional
 import numba
 import numpy as np
 from fo_controllers.laws import control_step
-from fo_robot_sim.fastmath import data_ptr
+from fo_robot_sim.fastmath import data_ptr, zeros_aligned
 from fo_robot_sim.plant import check_params, plant_step, plant_step_ptr
 
 from . import metrics as _m
@@ -611,9 +611,9 @@ def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, 
     o0 = s * B                            # this scenario's first output lane
     P = Ps[s]
     dist = dists[s]
-    cf = np.empty((3, NC, L))
-    st = np.empty((3, NSt, L))
-    wk = np.zeros((NG + D, 3, L))
+    cf = zeros_aligned(3, NC, L)          # cache-line aligned: no split 512-bit accesses
+    st = zeros_aligned(3, NSt, L)
+    wk = zeros_aligned(NG + D, 3, L)
     th = np.empty(L)
     for l in range(L):
         wk[G_LANE, 0, l] = 1.0
