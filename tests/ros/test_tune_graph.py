@@ -1,6 +1,7 @@
 """``fo-tune`` (default: replay + progress topic) and ``fo-tune --evaluator graph``: candidates evaluated through the live ROS 2 graph give
 exactly the engine's tuning result (with an actuation delay of 2 samples, ``--delay 2``); the best candidate is replayed and recorded; progress is
-published on /fo_tuner/progress (received here over DDS by another process)."""
+published on /fo_tuner/progress (received here over DDS by another process). Both layouts of
+the graph."""
 import json
 import os
 import subprocess
@@ -23,9 +24,12 @@ def _tune(out, extra, env):
     return json.load(open(out / 'results.json'))
 
 
-def test_graph_evaluator_equals_engine_and_replays(tmp_path):
+@pytest.mark.parametrize('layout', ['composed', 'separate'])
+def test_graph_evaluator_equals_engine_and_replays(tmp_path, layout):
+    """For both layouts of the graph (FO_GRAPH_LAYOUT: the nodes composed in one process, the
+    default, or one process each)."""
     env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN, RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', FO_GRAPH_LAYOUT=layout)
     os.environ.update(ROS_DOMAIN_ID=DOMAIN)
     import rclpy
     from rclpy.node import Node
@@ -74,6 +78,9 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path):
     assert rep['equals_engine'] and rep['cost'] == e['best']['cost']
     bag = Path(rep['bag'])
     assert (bag / 'metadata.yaml').is_file() and list(bag.glob('*.mcap'))
+    from fo_robot_sim.bag import load_metadata
+    meta = load_metadata(bag)
+    assert meta['custom_data']['fo_ros.layout'] == layout, meta['custom_data']
     events = [m.get('event') for m in got]
     assert 'iteration' in events, got[:5]
     assert 'replayed' in events

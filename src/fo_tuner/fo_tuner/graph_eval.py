@@ -5,7 +5,8 @@ replays, ``fo-reproduce``).
 ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` (started with
 :class:`fo_robot_sim.bringup.Graph` if none answers on this ``ROS_DOMAIN_ID``, and stopped at
 exit: by default composed in one process, :mod:`fo_robot_sim.container`, which runs lockstep
-several times faster than one process per node; :data:`COMPOSED`, ``GraphSession(composed=)``), through the ``/fo_tuner`` node of this process (:mod:`fo_tuner.nodes.tuner`):
+several times faster than one process per node; ``FO_GRAPH_LAYOUT=separate`` or
+``GraphSession(composed=False)`` for the latter), through the ``/fo_tuner`` node of this process (:mod:`fo_tuner.nodes.tuner`):
 parameters via the nodes' ``set_parameters_atomically`` services, reset, run, collect the
 controller's command log, and compute the metrics with the same functions as the engine's
 reports (:func:`fo_tuner.metrics.series_metrics` on the recorded series ``t_k, e_k, u_k``).
@@ -42,8 +43,18 @@ __all__ = ['evaluate_in_graph', 'series_from_bag', 'publish_progress', 'session'
 
 _LOCK = threading.RLock()
 _SESSION = None
-#: the graph a session starts: its four nodes composed in one process (fo_robot_sim.container)
-COMPOSED = True
+#: layouts of the graph a session starts (``GraphSession(composed=)``; default from the
+#: environment variable ``FO_GRAPH_LAYOUT``, else composed): the four nodes composed in one
+#: process (fo_robot_sim.container), or one process per node
+LAYOUTS = ('composed', 'separate')
+
+
+def default_composed() -> bool:
+    """True unless ``FO_GRAPH_LAYOUT=separate`` (ValueError for another value)."""
+    v = os.environ.get('FO_GRAPH_LAYOUT', '').strip() or 'composed'
+    if v not in LAYOUTS:
+        raise ValueError(f'FO_GRAPH_LAYOUT={v!r}: one of {", ".join(LAYOUTS)}')
+    return v == 'composed'
 
 
 class GraphSession:
@@ -58,6 +69,7 @@ class GraphSession:
         from fo_robot_sim.nodes.common import FastExecutor
 
         from .nodes.tuner import TunerNode
+        self.composed = default_composed() if composed is None else bool(composed)
         self.domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0) if domain is None else int(domain)
         self._lock_file = _domain_lock(self.domain)
         self.context = rclpy.Context()
@@ -67,7 +79,6 @@ class GraphSession:
         self.ex = FastExecutor([self.node], context=self.context)
         self.graph = None
         self.log_dir = log_dir
-        self.composed = COMPOSED if composed is None else bool(composed)
         if not self.node.graph_up(self.ex, probe_timeout):
             if not start_graph:
                 raise RuntimeError('no fo-ros graph answers on this ROS_DOMAIN_ID')
@@ -234,6 +245,9 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
     with _LOCK:
         s = session() if graph_session is None else graph_session
         node, ex = s.node, s.ex
+        if s.graph is not None:          # (a graph started elsewhere: layout unknown)
+            info['layout'] = 'composed' if s.composed else 'separate'
+
         bag_path = None
         for attempt in range(retries + 1):
             rec = _start_recorder(s, Path(bag_dir) / record, info) if record else None
