@@ -1,0 +1,133 @@
+"""fo_robot_sim.container (the four nodes composed in one process): its command line, the
+bring-up's command for it, bad input (a clear error and exit code, no hang), and a running
+container seen from another process: the same four nodes, each with its own parameters and
+services, SIGTERM ending it cleanly. (Parity and mid-run switching of the composed graph:
+test_graph.py, test_bringup.py, test_tune_graph.py, parametrised over both layouts.)"""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from fo_robot_sim.bringup import CONTAINER, Graph
+from fo_robot_sim.container import COMPONENTS, parse_args
+
+
+def test_parse_args_groups_per_node_in_start_order():
+    own, groups = parse_args(['--node', 'fo_sim', '--ros-args', '-p', 'mode:=paced', '--',
+                              '--node', 'fo_controller', '--ros-args', '--params-file', 'c.yaml',
+                              '--', '--ros-args', '--log-level', 'warn'])
+    # the simulator last (its first state finds the others up); after a closing '--' the
+    # arguments are the container's again (what ros2 launch appends)
+    assert groups == [('fo_controller', ['--ros-args', '--params-file', 'c.yaml']),
+                      ('fo_sim', ['--ros-args', '-p', 'mode:=paced'])]
+    assert own == ['--ros-args', '--log-level', 'warn']
+    own, groups = parse_args(['--ros-args', '--params-file', 'graph.yaml'])
+    assert own == ['--ros-args', '--params-file', 'graph.yaml']
+    assert [n for n, _ in groups] == list(COMPONENTS) and all(a == [] for _, a in groups)
+
+
+@pytest.mark.parametrize('argv,why', [
+    (['--node', 'fo_nope'], "unknown node 'fo_nope'"),
+    (['--node'], 'unknown node None'),
+    (['--node', 'fo_sim', '--node', 'fo_sim'], "node 'fo_sim' given twice"),
+    (['--node', 'fo_sim', '-p', 'mode:=paced'], 'start with --ros-args'),
+])
+def test_parse_args_refuses_bad_input(argv, why):
+    with pytest.raises(ValueError, match=why):
+        parse_args(argv)
+
+
+def test_graph_command_of_the_composed_layout():
+    g = Graph({'fo_sim': {'mode': 'lockstep', 'duration': 2.0},
+               'fo_controller': {'controller_type': 'FOPID'}}, params_file='c.yaml',
+              nodes=['fo_sim', 'fo_reference', 'fo_disturbance', 'fo_controller', 'fo_foxglove'],
+              composed=True)
+    assert g.processes() == [CONTAINER, 'fo_foxglove']      # the live view stays its own process
+    cmd = g.command(CONTAINER)
+    assert cmd[:3] == [sys.executable, '-m', 'fo_robot_sim.container']
+    own, groups = parse_args(cmd[3:])
+    args = dict(groups)
+    assert own == [] and sorted(args) == ['fo_controller', 'fo_disturbance', 'fo_reference', 'fo_sim']
+    # each node gets exactly what its own process would get
+    for name in args:
+        assert args[name] == g.command(name)[3:] == g.node_args(name)
+    assert args['fo_controller'] == ['--ros-args', '--params-file', 'c.yaml', '-p',
+                                     "controller_type:='FOPID'"]
+    assert Graph(composed=False).processes() == ['fo_sim', 'fo_reference', 'fo_disturbance',
+                                                 'fo_controller']
+
+
+def _run(args, env=None, timeout=120):
+    return subprocess.run([sys.executable, '-m', 'fo_robot_sim.container'] + args,
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_bad_node_name_is_a_usage_error():
+    r = _run(['--node', 'fo_nope'])
+    assert r.returncode == 2 and "unknown node 'fo_nope'" in r.stderr and 'usage:' in r.stderr
+
+
+def test_a_node_that_fails_to_start_ends_the_container_with_its_reason(ros_domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
+    r = _run(['--node', 'fo_reference', '--', '--node', 'fo_controller', '--ros-args', '-p',
+              "controller_type:='XYZ'"], env=env)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "unknown controller_type 'XYZ'" in r.stderr, r.stderr
+
+
+def test_running_container_serves_each_node_and_stops_on_sigterm(ros_domain, tmp_path):
+    """All four nodes in one process: each is a node of its own on the graph, answers its own
+    parameter services (a good value accepted, a bad one refused with the node's reason), the
+    simulator and controller run the lockstep episode (autostart), and SIGTERM ends it, exit 0."""
+    import rclpy
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    from fo_robot_sim.nodes.common import FastExecutor
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    log = open(tmp_path / 'container.log', 'w+')
+    p = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.container', '--node', 'fo_sim',
+                          '--ros-args', '-p', 'duration:=2.0', '-p', 'rt_priority:=10', '--',
+                          '--node', 'fo_reference', '--node', 'fo_disturbance',
+                          '--node', 'fo_controller'],
+                         env=env, stdout=log, stderr=subprocess.STDOUT)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    node = rclpy.create_node('container_probe', context=ctx)
+    ex = FastExecutor([node], context=ctx)
+    try:
+        want = {'fo_sim', 'fo_reference', 'fo_disturbance', 'fo_controller'}
+        assert ex.spin_until(lambda: want <= set(node.get_node_names()), 60.0), node.get_node_names()
+        cases = [('fo_sim', 'real_time_factor', 2.0, True, ''),
+                 ('fo_sim', 'mode', 'fast', False, "mode must be 'lockstep' or 'paced'"),
+                 ('fo_reference', 'trajectory', 'square', False, "unknown trajectory 'square'"),
+                 ('fo_disturbance', 'lookahead', -1, False, 'lookahead must be an int >= 0'),
+                 ('fo_controller', 'controller_type', 'FOPTID', True, ''),
+                 ('fo_controller', 'Kp', [1.0, float('nan'), 1.0], False, 'not finite')]
+        for target, name, value, ok, why in cases:
+            cli = node.create_client(SetParameters, f'/{target}/set_parameters')
+            req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+            res = ex.call(cli, req, 30.0).results[0]
+            node.destroy_client(cli)
+            assert res.successful == ok and why in res.reason, (target, name, res.reason)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and 'done at step' not in (tmp_path / 'container.log').read_text():
+            time.sleep(0.1)
+        p.send_signal(signal.SIGTERM)
+        rc = p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    log.seek(0)
+    text = log.read()
+    assert rc == 0, text
+    assert 'done at step 2000' in text, text              # the composed lockstep episode ran
+    assert 'scheduling: ' in text, text                    # SCHED_FIFO applied, or why not
