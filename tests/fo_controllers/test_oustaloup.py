@@ -215,3 +215,30 @@ def test_parallel_form_identity_and_arrays():
         assert G[i] == gi and R0[i] == r0i
         np.testing.assert_array_equal(C[:, i], ci)
         np.testing.assert_array_equal(Rk[:, i], ri)
+
+
+def _residues_numpy(wz, wp, C):
+    """The (M, M, ...) numpy form of the residue product that parallel_sections used before its
+    compiled loop (kept here as the reference the loop must match bit for bit)."""
+    M = wp.shape[0]
+    r = 2.0 * C / (wp - C)
+    diag = np.eye(M, dtype=bool).reshape((M, M) + (1,) * (wp.ndim - 1))
+    for k in range(M):
+        r = r * ((wp - wz[k]) / (wz[k] + C))
+        r = r / np.where(diag[k], 1.0, (wp - wp[k]) / (wp[k] + C))
+    return r
+
+
+@pytest.mark.parametrize('N,band', [(5, (1e-2, 1e2)), (2, (1e-3, 1e3)), (8, (0.1, 50.0))])
+def test_parallel_residues_bitwise_equal_to_the_array_form(N, band):
+    from fo_controllers.oustaloup import oustaloup_frequencies
+    dt = 1e-3
+    f = np.random.default_rng(N).uniform(0.0, 1.0, (3, 37))
+    f[0, :4] = 0.0                                      # identity lanes too
+    g, r0, c, r = parallel_sections(f, dt, N, *band)
+    wz, wp = oustaloup_frequencies(f, N, *band)
+    ref = np.where(f == 0.0, 0.0, _residues_numpy(wz, wp, 2.0 / dt))
+    assert r.shape == ref.shape == (2 * N + 1, 3, 37)
+    assert np.array_equal(r, ref)                       # not just close: the same bits
+    for i in (0, 5, 36):                                # and batch-independent
+        assert np.array_equal(parallel_sections(f[1, i], dt, N, *band)[3], r[:, 1, i])

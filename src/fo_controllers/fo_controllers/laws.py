@@ -296,9 +296,15 @@ def pack_coef(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2, out=None):
     fT = 1.0 - 1.0 / n             # tilt: s^(-1/n) = s^-1 s^(1 - 1/n)
     fT = np.where(fT >= 1.0, 0.0, fT)
     none = (1.0, 1.0, None, None)              # a channel without sections: gain 1, r0 = 1
-    gI, rI, cI, kI = parallel_sections(fI, dt, N, wb, wh) if nI else none
-    gT, rT, cT, kT = parallel_sections(fT, dt, N, wb, wh) if nT else none
-    gD, rD, cD, kD = parallel_sections(fD, dt, N, wb, wh) if nD else none
+    # the channels with sections in one call (elementwise: the same bits as one call each)
+    active = [f for f, cnt in ((fI, nI), (fT, nT), (fD, nD)) if cnt]
+    parts = iter(())
+    if active:
+        g_, r0_, c_, k_ = parallel_sections(np.stack(active), dt, N, wb, wh)
+        parts = iter([(g_[i], r0_[i], c_[:, i], k_[:, i]) for i in range(len(active))])
+    gI, rI, cI, kI = next(parts) if nI else none
+    gT, rT, cT, kT = next(parts) if nT else none
+    gD, rD, cD, kD = next(parts) if nD else none
 
     coef[:, H_VERSION, :] = LAYOUT_VERSION
     coef[:, H_NC, :] = NC

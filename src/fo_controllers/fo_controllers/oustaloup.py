@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 import numbers
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -264,11 +265,7 @@ def parallel_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     c = -a
     # r_i for all i at once, k in a fixed order (identical for scalars and arrays); the k = i
     # factor of the pole product is replaced by an exact 1
-    r = 2.0 * C / (wp - C)
-    diag = np.eye(M, dtype=bool).reshape((M, M) + (1,) * fa.ndim)
-    for k in range(M):
-        r = r * ((wp - wz[k]) / (wz[k] + C))
-        r = r / np.where(diag[k], 1.0, (wp - wp[k]) / (wp[k] + C))
+    r = _residues(wz.reshape(M, -1), wp.reshape(M, -1), C).reshape(wp.shape)
     gain = np.where(fa == 0.0, 1.0, gain)
     ident = fa == 0.0
     r0 = np.where(ident, 1.0, r0)
@@ -277,6 +274,28 @@ def parallel_sections(f, dt, N=5, wb=1e-2, wh=1e2):
     if fa.ndim == 0:
         return float(gain), float(r0), c, r
     return gain, r0, c, r
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _residues(wz, wp, C):
+    """Residues ``r[i, n] = 2C/(wp_i - C) prod_k (wp_i - wz_k)/(wz_k + C) / prod_{k != i}
+    (wp_i - wp_k)/(wp_k + C)`` of :func:`parallel_sections` for (M, K) corner frequencies, the
+    factors multiplied and divided in ascending k (the same IEEE operations in the same order
+    whatever the batch).  A compiled loop: the tuner packs a swarm every iteration, and the
+    (M, M, ...) numpy form of this product cost ~0.3 ms a channel, more than a 30-candidate
+    engine call's own overhead."""
+    M, K = wp.shape
+    r = np.empty((M, K))
+    for i in range(M):
+        for n in range(K):
+            x = wp[i, n]
+            v = (2.0 * C) / (x - C)
+            for k in range(M):
+                v = v * ((x - wz[k, n]) / (wz[k, n] + C))
+                if k != i:
+                    v = v / ((x - wp[k, n]) / (wp[k, n] + C))
+            r[i, n] = v
+    return r
 
 
 def discrete_sos(f, dt, N=5, wb=1e-2, wh=1e2):
