@@ -95,7 +95,7 @@ from fo_robot_sim.nodes.common import (QOS_EVENTS, QOS_STREAM, TOPIC_COMMAND_STA
                                        TOPIC_REFERENCE, TOPIC_TRACKING_ERROR, JOINT_NAMES,
                                        TOPIC_COMMAND_LOG, Float64ArrayCodec, JointStateCodec,
                                        decode_joint_state, dt_to_ns, encode_float64_matrix,
-                                       json_dumps, run_node)
+                                       json_dumps, raw_publisher, run_node)
 
 from .. import laws as _laws
 from ..params_file import DEFAULT_GAINS
@@ -271,6 +271,8 @@ class ControllerNode(Node):
         self.pub_err = self.create_publisher(Float64MultiArray, TOPIC_TRACKING_ERROR, QOS_STREAM)
         self.pub_changes = self.create_publisher(String, TOPIC_PARAM_CHANGES, QOS_EVENTS)
         self.pub_log = self.create_publisher(Float64MultiArray, TOPIC_COMMAND_LOG, QOS_STREAM)
+        self._pub_cmd_stamped, self._pub_cmd, self._pub_err = (
+            raw_publisher(p) for p in (self.pub_cmd_stamped, self.pub_cmd, self.pub_err))
         self.log_every = max(1, int(self.get_parameter('log_every').value))
         self._log = np.zeros((self.log_every, 10))
         self._log_n = 0
@@ -516,7 +518,7 @@ class ControllerNode(Node):
         k = ns // self.dt_ns
         if k == self.last_k:
             if self._last_cmd_ready:
-                self.pub_cmd_stamped.publish(self._last_cmd_bytes)   # repeated state: same command
+                self._pub_cmd_stamped(self._last_cmd_bytes)   # repeated state: same command
             return
         if k < self.last_k:
             if k != 0:
@@ -563,16 +565,16 @@ class ControllerNode(Node):
         js.dq[:] = de1
         js.tau[:] = u1
         b = js.encode(k * self.dt_ns)
-        self.pub_cmd_stamped.publish(b)
+        self._pub_cmd_stamped(b)
         t1 = time.perf_counter()
         self._time_to_cmd += t1 - self._t_rx
         self._last_cmd_bytes = b
         self._last_cmd_ready = True
         self._cmd.data[:] = u1
-        self.pub_cmd.publish(self._cmd.encode())
+        self._pub_cmd(self._cmd.encode())
         if self.publish_error:
             self._err.data[:] = e1
-            self.pub_err.publish(self._err.encode())
+            self._pub_err(self._err.encode())
         row = self._log[self._log_n]
         row[0] = k
         np.concatenate((e1, de1, u1), out=row[1:10])

@@ -61,7 +61,7 @@ __all__ = [
     'TOPIC_JOINT_STATES', 'TOPIC_CLOCK', 'TOPIC_COMMANDS', 'TOPIC_COMMAND_STAMPED',
     'TOPIC_REFERENCE', 'TOPIC_DISTURBANCE', 'TOPIC_TRACKING_ERROR', 'TOPIC_SIM_STATUS',
     'TOPIC_TUNER_PROGRESS', 'TOPIC_PARAM_CHANGES', 'TOPIC_SIM_TICK', 'TOPIC_COMMAND_LOG', 'JOINT_NAMES', 'IDLE_WAIT_S', 'as_f64',
-    'json_dumps',
+    'json_dumps', 'raw_publisher',
 ]
 
 # ------------------------------------------------------------------------------------------
@@ -612,6 +612,14 @@ class Float64ArrayCodec:
         return bytes(self.buf)
 
 
+def raw_publisher(pub) -> Callable[[bytes], None]:
+    """``pub.publish`` for CDR bytes without rclpy's per-call type dispatch and handle guard
+    (~2 us less a call here; seven such publishes per composed lockstep step): the bound
+    ``publish_raw`` of the publisher's handle. For the node's own executor thread only (the
+    guard kept a concurrent destroy from freeing the publisher mid-call)."""
+    return pub.handle.publish_raw
+
+
 def encode_clock(ns: int) -> bytes:
     """rosgraph_msgs/Clock."""
     return _LE_HDR + _struct.pack('<iI', *divmod(int(ns), _NS))
@@ -626,9 +634,38 @@ def decode_stamp(data: bytes) -> int:
     return sec * _NS + nsec
 
 
+#: decode_joint_state's layouts seen: (message length, frame_id length) -> (offset of the
+#: names, their CDR bytes, ((count offset, count, data offset) of position, velocity, effort))
+_JS_LAYOUTS: dict = {}
+_EMPTY_F64 = np.zeros(0)
+_EMPTY_F64.flags.writeable = False
+
+
 def decode_joint_state(data: bytes):
     """(stamp_ns, frame_id, position, velocity, effort) of a CDR sensor_msgs/JointState; the
-    arrays are read-only float64 views (copy to keep)."""
+    arrays are read-only float64 views (copy to keep).
+
+    Fast path (the per-step messages, ~1 us instead of ~6): a little-endian message whose
+    length and frame_id length were seen before is read at the offsets found then, once its
+    names (bytes) and the three counts are checked to be the same -- which fixes every offset,
+    so the result is the full decode's."""
+    if data[1] == 1:
+        sec, nsec, n = _unpack('<iII', data, 4)
+        lay = _JS_LAYOUTS.get((len(data), n))
+        if lay is not None:
+            o, names, ((c0, n0, d0), (c1, n1, d1), (c2, n2, d2)) = lay
+            if (data.startswith(names, o) and _unpack('<I', data, c0)[0] == n0
+                    and _unpack('<I', data, c1)[0] == n1 and _unpack('<I', data, c2)[0] == n2):
+                return (sec * _NS + nsec,
+                        data[16:15 + n].decode('utf-8', 'replace') if n > 1 else '',
+                        np.frombuffer(data, '<f8', n0, d0) if n0 else _EMPTY_F64,
+                        np.frombuffer(data, '<f8', n1, d1) if n1 else _EMPTY_F64,
+                        np.frombuffer(data, '<f8', n2, d2) if n2 else _EMPTY_F64)
+    return _decode_joint_state(data)
+
+
+def _decode_joint_state(data: bytes):
+    """The full decode of :func:`decode_joint_state` (remembers a little-endian layout)."""
     le = data[1] == 1
     e = '<' if le else '>'
     sec, nsec = _unpack(e + 'iI', data, 4)
@@ -637,24 +674,34 @@ def decode_joint_state(data: bytes):
     frame = data[o + 4:o + 3 + n].decode('utf-8', 'replace') if n > 1 else ''
     o += 4 + n
     o += (-(o - 4)) % 4
+    o_names = o
     (cnt,) = _unpack(e + 'I', data, o)
     o += 4
     for _ in range(cnt):
         o += (-(o - 4)) % 4
         (n,) = _unpack(e + 'I', data, o)
         o += 4 + n
+    names_end = o
     arrs = []
+    lay = []
     dt = np.dtype('<f8' if le else '>f8')
     for _ in range(3):
         o += (-(o - 4)) % 4
+        c = o
         (n,) = _unpack(e + 'I', data, o)
         o += 4
         if n:
             o += (-(o - 4)) % 8
             arrs.append(np.frombuffer(data, dtype=dt, count=n, offset=o))
-            o += 8 * n
         else:
-            arrs.append(np.zeros(0))
+            arrs.append(_EMPTY_F64)
+        lay.append((c, n, o))
+        o += 8 * n
+    if le:
+        if len(_JS_LAYOUTS) >= 64:               # bounded: a stream of odd layouts
+            _JS_LAYOUTS.clear()
+        (n_frame,) = _unpack('<I', data, 12)
+        _JS_LAYOUTS[len(data), n_frame] = (o_names, bytes(data[o_names:names_end]), tuple(lay))
     return sec * _NS + nsec, frame, arrs[0], arrs[1], arrs[2]
 
 

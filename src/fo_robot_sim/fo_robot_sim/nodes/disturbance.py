@@ -31,7 +31,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (JOINT_NAMES, QOS_CLOCK, QOS_STREAM, TOPIC_SIM_TICK, TOPIC_DISTURBANCE,
-                     JointStateCodec, LookaheadStreamer, decode_stamp, dt_to_ns, run_node)
+                     JointStateCodec, LookaheadStreamer, decode_stamp, dt_to_ns, raw_publisher,
+                     run_node)
 
 BLOCK = 4096
 
@@ -56,6 +57,7 @@ class DisturbanceNode(Node):
         self._cfg = self._read_cfg({})
         self._block = (None, None)
         self.pub = self.create_publisher(JointState, TOPIC_DISTURBANCE, QOS_STREAM)
+        self._pub = raw_publisher(self.pub)
         self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
         self.streamer.n = 2 ** 62
         self._js = JointStateCodec(JOINT_NAMES, n_pos=0, n_vel=0, n_eff=3)
@@ -125,7 +127,7 @@ class DisturbanceNode(Node):
     def _publish(self, k):
         js = self._js
         js.tau[:] = self.sample(k)
-        self.pub.publish(js.encode(k * self.dt_ns))
+        self._pub(js.encode(k * self.dt_ns))
 
 
 def main(args=None):

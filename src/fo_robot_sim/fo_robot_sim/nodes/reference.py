@@ -40,7 +40,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (JOINT_NAMES, QOS_CLOCK, QOS_STREAM, TOPIC_SIM_TICK, TOPIC_REFERENCE,
-                     JointStateCodec, LookaheadStreamer, decode_stamp, dt_to_ns, run_node)
+                     JointStateCodec, LookaheadStreamer, decode_stamp, dt_to_ns, raw_publisher,
+                     run_node)
 
 
 class ReferenceNode(Node):
@@ -55,6 +56,7 @@ class ReferenceNode(Node):
         self.dt = float(self.get_parameter('dt').value)
         self.dt_ns = dt_to_ns(self.dt)
         self.pub = self.create_publisher(JointState, TOPIC_REFERENCE, QOS_STREAM)
+        self._pub = raw_publisher(self.pub)
         self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
         self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value),
                    bool(self.get_parameter('loop').value))
@@ -140,7 +142,7 @@ class ReferenceNode(Node):
         js.q[:] = self.q[i]
         js.dq[:] = self.dq[i]
         js.tau[:] = self.ddq[i]
-        self.pub.publish(js.encode(k * self.dt_ns))
+        self._pub(js.encode(k * self.dt_ns))
 
 
 def main(args=None):

@@ -96,7 +96,7 @@ from .common import (IDLE_WAIT_S, JOINT_NAMES, QOS_CLOCK, QOS_LATCHED, QOS_STREA
                      TOPIC_CLOCK, TOPIC_COMMAND_STAMPED, TOPIC_COMMANDS, TOPIC_DISTURBANCE,
                      TOPIC_JOINT_STATES, TOPIC_SIM_STATUS, TOPIC_SIM_TICK, JointStateCodec, as_f64,
                      decode_float64_array, decode_joint_state, dt_to_ns, encode_clock,
-                     json_dumps, run_node, stop_requested)
+                     json_dumps, raw_publisher, run_node, stop_requested)
 
 _INF = math.inf
 
@@ -188,6 +188,8 @@ class SimulatorNode(Node):
         self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_CLOCK)
         self.pub_status = self.create_publisher(String, TOPIC_SIM_STATUS, QOS_LATCHED)
         self.pub_tick = self.create_publisher(Clock, TOPIC_SIM_TICK, QOS_CLOCK)
+        self._pub_js, self._pub_clock, self._pub_tick = (
+            raw_publisher(p) for p in (self.pub_js, self.pub_clock, self.pub_tick))
         self.tick_every = max(1, int(self.get_parameter('tick_every').value))
         self._tick_pending = True
         # raw CDR in and out on the per-step topics (nodes/common.py, "Raw CDR")
@@ -493,12 +495,12 @@ class SimulatorNode(Node):
         js.q[:] = self._q1
         js.dq[:] = self._dq1
         js.tau[:] = self._tau1
-        self.pub_js.publish(js.encode(ns))
+        self._pub_js(js.encode(ns))
         t1 = time.perf_counter()
         clock = encode_clock(ns)
-        self.pub_clock.publish(clock)
+        self._pub_clock(clock)
         if self._tick_pending or self.k % self.tick_every == 0:
-            self.pub_tick.publish(clock)
+            self._pub_tick(clock)
             self._tick_pending = False
         t2 = time.perf_counter()
         st = self._stats
