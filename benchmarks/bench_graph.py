@@ -3,7 +3,7 @@ node and composed in one process, side by side.
 
     python benchmarks/bench_graph.py [--duration 12] [--episodes 3] [--controller PID]
                                      [--disturbance] [--domain 77] [--pingpong]
-                                     [--layout separate|composed|both]
+                                     [--layout separate|composed|both] [--rev REV]
                                      [--mode lockstep|paced|both] [--rtf 1.0]
                                      [--foxglove [--clients read,stalled]]
 
@@ -15,7 +15,9 @@ its publishes), then the median. ``--layout both`` (the default) starts two grap
 per node on ROS_DOMAIN_ID and composed in one process (:mod:`fo_robot_sim.container`) on
 ROS_DOMAIN_ID + 1, and alternates them episode by episode (each round runs the same episode in
 both), so that a change of the host's load hits both; the summary gives each one's median and
-the per-round ratio. ``--pingpong`` first measures a bare two-process JointState
+the per-round ratio. ``--rev REV`` adds, for each layout, a graph whose node processes run
+the code of git revision REV (``git archive REV src``, put first on PYTHONPATH): an A/B of a
+change to the nodes in the same run. ``--pingpong`` first measures a bare two-process JointState
 ping-pong with the same executor and raw CDR (the floor the graph cannot beat on this machine).
 Compare numbers only from the same machine and load (``uptime`` is printed).
 
@@ -207,6 +209,35 @@ def cpu_snapshot(sess, live):
     return out
 
 
+def export_rev(rev):
+    """``src/`` of git revision ``rev`` exported to a temporary folder (``--rev``)."""
+    import tempfile
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = tempfile.mkdtemp(prefix='bench_graph_rev_')
+    archive = subprocess.run(['git', '-C', root, 'archive', rev, 'src'], capture_output=True,
+                             check=True).stdout
+    subprocess.run(['tar', '-x', '-C', out], input=archive, check=True)
+    return os.path.join(out, 'src')
+
+
+def start_session(composed, domain, tree=None):
+    """A graph_eval session with its own graph on ``domain``; its node processes import the
+    packages from ``tree`` (an exported src/, ``--rev``) when given, else the working tree."""
+    from fo_tuner import graph_eval
+    old = os.environ.get('PYTHONPATH')
+    if tree is not None:        # put first on sys.path, ahead of the editable installs' finders
+        os.environ['PYTHONPATH'] = os.pathsep.join(
+            [os.path.join(tree, p) for p in ('fo_robot_sim', 'fo_controllers', 'fo_tuner')]
+            + ([old] if old else []))
+    try:
+        return graph_eval.GraphSession(composed=composed, domain=domain)
+    finally:
+        if old is None:
+            os.environ.pop('PYTHONPATH', None)
+        else:
+            os.environ['PYTHONPATH'] = old
+
+
 def paced_episode(sess, duration, rtf, timeout=120.0):
     """One paced episode at ``rtf``: (achieved real-time factor, simulator timing dict)."""
     import json
@@ -241,6 +272,9 @@ def main(argv=None):
                     help='the graph as one process per node, composed in one process '
                          '(fo_robot_sim.container), or both side by side, alternating per round '
                          '(default both; separate with --foxglove)')
+    ap.add_argument('--rev', default=None, metavar='REV',
+                    help='A/B of a code change: also run each layout with the node processes of '
+                         'git revision REV (src/ exported; the tuner side is this tree), alternating')
     ap.add_argument('--foxglove', action='store_true',
                     help='A/B: without and with the live Foxglove server (+ clients)')
     ap.add_argument('--source', choices=('log', 'topics'), default='log',
@@ -251,7 +285,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.layout is None:
         args.layout = 'separate' if args.foxglove else 'both'
-    if args.foxglove and args.layout == 'both':
+    if args.foxglove and (args.layout == 'both' or args.rev):
         ap.error('--foxglove measures one layout (the live view joins the first graph)')
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -269,11 +303,17 @@ def main(argv=None):
     except Exception:
         x = np.array([350, 5, 350, 350, 190, 350, 350, 350, 22], dtype=float)
     layouts = {'both': ['separate', 'composed']}.get(args.layout, [args.layout])
+    src = {lay: None for lay in layouts}        # graph -> source tree of its node processes
+    if args.rev:
+        tree = export_rev(args.rev)
+        for lay in list(layouts):
+            layouts.append(f'{lay}@{args.rev}')
+            src[layouts[-1]] = tree
     sessions = {}
     for j, lay in enumerate(layouts):    # the first on ROS_DOMAIN_ID (the live view's), then +1
         t0 = time.monotonic()
-        sessions[lay] = graph_eval.GraphSession(composed=lay == 'composed',
-                                                domain=int(os.environ['ROS_DOMAIN_ID']) + j)
+        sessions[lay] = start_session(lay.split('@')[0] == 'composed',
+                                      int(os.environ['ROS_DOMAIN_ID']) + j, src[lay])
         print(f'graph up in {time.monotonic() - t0:.1f} s ({lay}: '
               f'{", ".join(sessions[lay].graph.procs)}; ROS_DOMAIN_ID {sessions[lay].domain})')
     rtf = {lay: [] for lay in layouts}
@@ -333,10 +373,13 @@ def main(argv=None):
             print(f'median real-time factor{" (" + lay + ")" if len(layouts) > 1 else ""}: '
                   f'{statistics.median(rtf[lay]):.2f}x (min {min(rtf[lay]):.2f}x, max '
                   f'{max(rtf[lay]):.2f}x)  (load {os.getloadavg()[0]:.2f})')
-    if len(layouts) > 1 and all(rtf[lay] for lay in layouts):
-        ratio = [c / s_ for s_, c in zip(rtf['separate'], rtf['composed'])]
-        print(f'composed / separate, same round: median {statistics.median(ratio):.2f}x '
-              f'({", ".join(f"{v:.2f}" for v in ratio)})')
+    pairs = [('composed', 'separate')] if {'composed', 'separate'} <= set(layouts) else []
+    pairs += [(lay, f'{lay}@{args.rev}') for lay in layouts if args.rev and '@' not in lay]
+    for a, b in pairs:
+        if rtf[a] and rtf[b]:
+            ratio = [x / y for x, y in zip(rtf[a], rtf[b])]
+            print(f'{a} / {b}, same round: median {statistics.median(ratio):.2f}x '
+                  f'({", ".join(f"{v:.2f}" for v in ratio)})')
     if args.foxglove or args.mode != 'lockstep':
         print('summary (median over rounds; cost relative to no live view):')
         for lay in layouts:
