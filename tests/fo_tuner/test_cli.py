@@ -284,3 +284,30 @@ def test_margins_in_results_and_summary(tmp_path, capsys):
     assert cli.main(["--runs", "1", "--iterations", "2", "--population", "8", "--controllers", "PID",
                      "--no-ros", "--jobs", "1", "--quiet", "--no-margins", "--out", str(out2)]) == 0
     assert "margins" not in json.loads((out2 / "results.json").read_text())
+
+
+@pytest.mark.parametrize("extra", [[], ["--robust"]])
+def test_runs_side_by_side_equal_runs_alone(tmp_path, extra):
+    """tune_runs evaluates the proposals of several runs in one engine call per iteration: each
+    run's record (best, costs, convergence, pruned or not) is that of the run tuned alone."""
+    args = ["--runs", "3", "--iterations", "4", "--population", "7", "--controllers", "FOPTID",
+            "--duration", "0.4", "--no-ros", "--no-margins", "--quiet", *extra]
+    settings = cli.settings_from_args(cli.build_parser().parse_args([*args, "--out", "x"]))
+    calls = []
+    f = cli._objective(settings, "FOPTID")
+    inner = cli._OBJECTIVES
+    key = next(k for k, v in inner.items() if v is f)
+
+    def counting(X, thresholds=None):
+        calls.append(len(X))
+        return f(X, thresholds)
+    inner[key] = counting
+    try:
+        together = cli.tune_runs(settings, "FOPTID", [0, 1, 2], tmp_path / "together")
+    finally:
+        inner[key] = f
+    assert calls[0] == 21 and set(calls) == {21}       # one call of 3 x 7 per iteration
+    for r in range(3):
+        alone = cli.tune_run(settings, "FOPTID", r, tmp_path / f"alone{r}")
+        for k in ("best_x", "cost", "convergence", "evaluations", "iterations", "metrics"):
+            assert together[r][k] == alone[k], (r, k)

@@ -17,7 +17,9 @@ again with the same ``--out`` (after a crash, SIGKILL included) keeps the comple
 the others from their last checkpoint and ends with exactly the numbers of an uninterrupted
 tuning. ``--fresh`` discards what the folder holds.
 
-Runs are spread over ``--jobs`` processes ('spawn'), each with ``cores // jobs`` numba threads.
+Runs are spread over ``--jobs`` processes ('spawn'), each with ``cores // jobs`` numba threads; a
+process tunes its share of a type's runs side by side, one engine call per iteration for all of
+them (``tune_runs``: each run's numbers are those of the run tuned alone).
 
 Outputs (``--out``, default ``results/``): ``results.json`` (settings, versions, gains, costs,
 metrics of each run's best, per-iteration convergence of every run, timing), ``table1.csv``
@@ -43,7 +45,7 @@ from . import checkpoint as ck
 from .metrics import OBJECTIVES
 
 __all__ = ["main", "build_parser", "settings_from_args", "run_settings", "derive_seed",
-           "tune_run", "tune", "spec_from_settings", "Progress", "OPTIMIZER_NAMES"]
+           "tune_run", "tune_runs", "batches", "tune", "spec_from_settings", "Progress", "OPTIMIZER_NAMES"]
 
 OPTIMIZER_NAMES = ("gwo-pso", "gwo", "pso")
 ALL_TYPES = ("PID", "FOPID", "PTID", "FOPTID")
@@ -408,84 +410,115 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
     """Tune run ``run`` of ``ctype`` (resuming its checkpoint) and return its record.
 
     ``progress(ctype, run, tells_done, tells_total, best_f)`` is called after every iteration."""
+    return tune_runs(settings, ctype, [run], out, progress)[0]
+
+
+def tune_runs(settings: dict, ctype: str, runs, out, progress=None) -> list:
+    """Tune the runs ``runs`` of ``ctype`` side by side and return their records (in order).
+
+    Each run has its own optimiser, seed, checkpoint and record, exactly as if tuned alone; every
+    iteration evaluates the proposals of all the unfinished runs in ONE objective call (the
+    engine's lanes are independent, so each candidate's cost has the same bits as in a call of its
+    own run; tested). One call of 10 x 30 candidates instead of ten of 30 fills the engine's
+    8-lane chunks (30 candidates pad to 32 lanes) and shares the per-call cost: about 9 % less
+    CPU for the FOPTID protocol (``benchmarks/bench_engine.py --protocol``, README). Runs that
+    are complete are loaded; the others resume from their checkpoints."""
     from fo_controllers.laws import candidate_bounds, param_names
     from .optimizers import make_optimizer
     rs = run_settings(settings)
-    key = ck.run_key(rs, ctype, run)
-    rp = ck.run_path(out, ctype, run)
-    if rp.exists():
-        rec = ck.read_json(rp)
-        if rec.get("run_key") != key:
-            raise ck.CheckpointMismatch(f"{rp} was made with other settings; use another --out "
-                                        f"or --fresh")
-        return rec
     lo, hi = candidate_bounds(ctype)
-    seed = derive_seed(settings["seed"], ctype, run)
-    opt = make_optimizer(settings["optimizer"], lo, hi, population=settings["population"],
-                         iterations=settings["iterations"], seed=seed)
-    cp = ck.checkpoint_path(out, ctype, run)
-    wall = 0.0
-    doc = None
-    if cp.exists():
-        try:
-            doc = ck.read_json(cp)
-        except (ValueError, OSError) as exc:
-            sys.stderr.write(f"fo-tune: ignoring unreadable checkpoint {cp} ({exc}); "
-                             f"{ctype} run {run} starts again\n")
-    if doc is not None:
-        if doc.get("run_key") != key:
-            raise ck.CheckpointMismatch(f"{cp} was made with other settings; use another --out "
-                                        f"or --fresh")
-        try:
-            opt.load_state_dict(doc["optimizer"])
-        except ValueError as exc:
-            raise ck.CheckpointMismatch(f"{cp}: {exc}") from None
-        wall = float(doc.get("wall_s", 0.0))
-    f = _objective(settings, ctype)
-    total = settings["iterations"] + 1
-    t0 = time.perf_counter()
-    prune = bool(settings.get("prune", True)) and settings.get("evaluator", "engine") == "engine"
-    last_write = -np.inf
-    while not opt.done:
-        X = opt.ask()
-        # exact pruning: a candidate that cannot change the optimiser's state stops early
-        opt.tell(f(X, opt.prune_thresholds()) if prune else f(X))
-        now = time.perf_counter()
-        if now - last_write < CHECKPOINT_INTERVAL and not opt.done:
-            if progress is not None:
-                progress(ctype, run, len(opt.history), total, opt.best_f)
-            if _DELAY > 0:                  # test hook: widen the window for a kill -9
-                time.sleep(_DELAY)
+    recs = {}
+    live = []                     # [run, key, seed, opt, checkpoint path, wall, last write]
+    for run in runs:
+        key = ck.run_key(rs, ctype, run)
+        rp = ck.run_path(out, ctype, run)
+        if rp.exists():
+            rec = ck.read_json(rp)
+            if rec.get("run_key") != key:
+                raise ck.CheckpointMismatch(f"{rp} was made with other settings; use another "
+                                            f"--out or --fresh")
+            recs[run] = rec
             continue
-        last_write = now
-        ck.atomic_write_json(cp, {
-            "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run), "seed": seed,
-            "run_key": key, "settings": rs, "iteration": opt.iteration,
-            "evaluations": opt.evaluations, "wall_s": wall + time.perf_counter() - t0,
-            "optimizer": opt.state_dict(),
-        }, durable=False)
-        if progress is not None:
-            progress(ctype, run, len(opt.history), total, opt.best_f)
-        if _DELAY > 0:                      # test hook: widen the window for a kill -9
-            time.sleep(_DELAY)
-    wall += time.perf_counter() - t0
-    best = opt.best_x
+        seed = derive_seed(settings["seed"], ctype, run)
+        opt = make_optimizer(settings["optimizer"], lo, hi, population=settings["population"],
+                             iterations=settings["iterations"], seed=seed)
+        cp = ck.checkpoint_path(out, ctype, run)
+        wall = 0.0
+        doc = None
+        if cp.exists():
+            try:
+                doc = ck.read_json(cp)
+            except (ValueError, OSError) as exc:
+                sys.stderr.write(f"fo-tune: ignoring unreadable checkpoint {cp} ({exc}); "
+                                 f"{ctype} run {run} starts again\n")
+        if doc is not None:
+            if doc.get("run_key") != key:
+                raise ck.CheckpointMismatch(f"{cp} was made with other settings; use another "
+                                            f"--out or --fresh")
+            try:
+                opt.load_state_dict(doc["optimizer"])
+            except ValueError as exc:
+                raise ck.CheckpointMismatch(f"{cp}: {exc}") from None
+            wall = float(doc.get("wall_s", 0.0))
+        live.append([run, key, seed, opt, cp, wall, -np.inf])
+    if live:
+        f = _objective(settings, ctype)
+    total = settings["iterations"] + 1
+    prune = bool(settings.get("prune", True)) and settings.get("evaluator", "engine") == "engine"
     names = list(param_names(ctype))
     P = len(names)
-    rec = {
-        "format": ck.RUN_FORMAT, "ctype": ctype, "run": int(run), "seed": seed, "run_key": key,
-        "settings": rs, "param_names": names,
-        "best_x": [float(v) for v in best],
-        "gains": [{n: float(best[j * P + i]) for i, n in enumerate(names)} for j in range(3)],
-        "cost": float(opt.best_f),
-        "metrics": _metrics_of(settings, ctype, best),
-        "convergence": [float(v) for v in opt.history],
-        "evaluations": int(opt.evaluations),
-        "iterations": int(opt.iteration),
-        "wall_s": wall,
-    }
-    ck.atomic_write_json(rp, rec)
-    return rec
+    while live:
+        t0 = time.perf_counter()
+        asks = [e[3].ask() for e in live]
+        X = np.concatenate(asks) if len(asks) > 1 else asks[0]
+        if prune:
+            # exact pruning: a candidate that cannot change its optimiser's state stops early
+            thr = [e[3].prune_thresholds() for e in live]
+            F = f(X, np.concatenate(thr) if len(thr) > 1 else thr[0])
+        else:
+            F = f(X)
+        F = np.asarray(F, dtype=np.float64)
+        i0 = 0
+        for e, Xi in zip(live, asks):
+            e[3].tell(F[i0:i0 + len(Xi)])
+            i0 += len(Xi)
+        now = time.perf_counter()
+        share = (now - t0) / len(live)           # each run's part of the shared call
+        for e in list(live):
+            run, key, seed, opt, cp, wall, last_write = e
+            e[5] = wall = wall + share
+            if now - last_write >= CHECKPOINT_INTERVAL or opt.done:
+                e[6] = now
+                ck.atomic_write_json(cp, {
+                    "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run),
+                    "seed": seed, "run_key": key, "settings": rs, "iteration": opt.iteration,
+                    "evaluations": opt.evaluations, "wall_s": wall,
+                    "optimizer": opt.state_dict(),
+                }, durable=False)
+            if progress is not None:
+                progress(ctype, run, len(opt.history), total, opt.best_f)
+            if not opt.done:
+                continue
+            live.remove(e)
+            best = opt.best_x
+            rec = {
+                "format": ck.RUN_FORMAT, "ctype": ctype, "run": int(run), "seed": seed,
+                "run_key": key, "settings": rs, "param_names": names,
+                "best_x": [float(v) for v in best],
+                "gains": [{n: float(best[j * P + i]) for i, n in enumerate(names)}
+                          for j in range(3)],
+                "cost": float(opt.best_f),
+                "metrics": _metrics_of(settings, ctype, best),
+                "convergence": [float(v) for v in opt.history],
+                "evaluations": int(opt.evaluations),
+                "iterations": int(opt.iteration),
+                "wall_s": wall,
+            }
+            ck.atomic_write_json(ck.run_path(out, ctype, run), rec)
+            recs[run] = rec
+        if _DELAY > 0:                          # test hook: widen the window for a kill -9
+            time.sleep(_DELAY)
+    return [recs[r] for r in runs]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -610,8 +643,28 @@ def _worker_progress(ctype, run, k, n, best):
         _QUEUE.put((ctype, run, k, n, best))
 
 
-def _worker_run(settings, ctype, run, out):
-    return tune_run(settings, ctype, run, out, _worker_progress)
+def _worker_runs(settings, ctype, runs, out):
+    return tune_runs(settings, ctype, runs, out, _worker_progress)
+
+
+def batches(pending, jobs):
+    """The pending (type, run) tasks as batches of runs of one type, tuned side by side
+    (:func:`tune_runs`): each type's runs split into ``jobs`` nearly equal batches, so that every
+    process gets a share of every type; longest types first (FOPTID > FOPID > PTID > PID) so that
+    the processes finish together."""
+    cost_rank = {"FOPTID": 0, "FOPID": 1, "PTID": 2, "PID": 3}
+    by_type = {}
+    for c, r in pending:
+        by_type.setdefault(c, []).append(r)
+    out = []
+    for c in sorted(by_type, key=lambda c: cost_rank.get(c, 9)):
+        runs = sorted(by_type[c])
+        k = max(1, min(int(jobs), len(runs)))
+        for i in range(k):
+            part = runs[i::k]
+            if part:
+                out.append((c, part))
+    return out
 
 
 def _drain(q, progress):
@@ -651,9 +704,7 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
     cores = _cores()
     jobs = max(1, min(settings["jobs"], len(pending))) if pending else 1
     threads = settings.get("threads") or max(1, cores // jobs)
-    # longest runs first (FOPTID > FOPID > PTID > PID) so that the processes finish together
-    cost_rank = {"FOPTID": 0, "FOPID": 1, "PTID": 2, "PID": 3}
-    pending.sort(key=lambda t: (cost_rank.get(t[0], 9), t[1]))
+    work = batches(pending, jobs)
     if pending and jobs > 1:
         # compile the engine once here when needed, so that the workers load it from the cache
         # instead of all compiling it at the same time
@@ -663,16 +714,16 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
     if jobs == 1:
         import numba
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-        for c, r in pending:
-            rec = tune_run(settings, c, r, out, progress.update)
-            records[(c, r)] = rec
-            progress.finish(rec)
+        for c, runs in work:
+            for rec in tune_runs(settings, c, runs, out, progress.update):
+                records[(c, rec["run"])] = rec
+                progress.finish(rec)
     else:
         ctx = mp.get_context("spawn")
         q = ctx.Queue()
         with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                     initargs=(threads, q)) as pool:
-            futs = {pool.submit(_worker_run, settings, c, r, str(out)): (c, r) for c, r in pending}
+            futs = {pool.submit(_worker_runs, settings, c, runs, str(out)): c for c, runs in work}
             not_done = set(futs)
             try:
                 while not_done:
@@ -680,9 +731,9 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
                                              return_when=cf.FIRST_COMPLETED)
                     _drain(q, progress)
                     for fu in done:
-                        rec = fu.result()
-                        records[futs[fu]] = rec
-                        progress.finish(rec)
+                        for rec in fu.result():
+                            records[(futs[fu], rec["run"])] = rec
+                            progress.finish(rec)
             except BaseException:
                 for fu in not_done:
                     fu.cancel()
