@@ -195,9 +195,11 @@ ROBUST = ["--runs", "1", "--iterations", "3", "--population", "8", "--controller
           "--duration", "0.5", "--no-ros", "--robust", "--jobs", "1", "--quiet", "--no-margins"]
 
 
-def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path):
+def test_robust_tuning_records_scenarios_prunes_exactly_and_resumes(tmp_path, capsys):
     ref = tmp_path / "ref"
     assert cli.main([*ROBUST, "--out", str(ref)]) == 0
+    table1 = capsys.readouterr().out.splitlines()[0]
+    assert "robust: mean over 8 scenarios" in table1 and "friction" not in table1
     doc = _load(ref)
     rob = doc["robust"]
     assert rob["stat"] == "mean" and len(rob["scenarios"]) == 8

@@ -202,10 +202,16 @@ def format_tables(results) -> str:
     s = results["settings"]
     lines = []
     n_runs = s.get("runs")
+    if s.get("robust"):       # friction, delay and inertia vary over the scenarios
+        plant = (f"robust: {s.get('robust_stat', 'mean')} over {len(s.get('scenarios') or [])} "
+                 f"scenarios; MAE of the nominal episode")
+    else:
+        plant = f"friction {'on' if s['friction'] else 'off'}"
+        if s.get("delay"):
+            plant += f", delay {s['delay']} samples"
     lines.append(f"Table 1: best of {n_runs} runs per controller ({s['optimizer']}, "
                  f"{s['iterations']} iterations x {s['population']}, objective "
-                 f"{s['objective']}, trajectory {s['trajectory']}, friction "
-                 f"{'on' if s['friction'] else 'off'})")
+                 f"{s['objective']}, trajectory {s['trajectory']}, {plant})")
     hdr = f"{'joint':>5} {'controller':>10}" + "".join(f"{p:>10}" for p in TABLE1_PARAMS) \
         + f"{'MAE [rad]':>12}{'MAE [deg]':>11}"
     lines.append(hdr)
