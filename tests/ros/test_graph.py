@@ -196,3 +196,27 @@ def test_switching_and_refusals(sess):
     pu, pe = _plain_switch_loop(n, 'PID', 'FOPTID', ks, gains)
     assert np.array_equal(u, pu) and np.array_equal(e, pe)
     assert math.isfinite(r['status']['q'][0])
+
+
+def test_scaled_disturbance_is_recorded_with_the_episode(sess, tmp_path):
+    """The resistible Eq. 31 variant (peak at a fraction of the rated torque, as fo-reproduce
+    runs it) through the graph: the same costs as the engine's, and the episode's bag documents
+    the setting in /parameter_events (sent while its recorder runs)."""
+    from fo_robot_sim.bag import read_bag
+    rated = [float(v) for v in ep._rated_torque()]
+    dur = 2.5
+    try:
+        g = graph_eval.evaluate_in_graph('FOPTID', FOPTID, duration=dur, disturbance=True,
+                                         disturbance_params={'peak_fraction': 0.5,
+                                                             'rated_torque': rated},
+                                         record='scaled', bag_dir=str(tmp_path))
+    finally:
+        sess.node.set_params(sess.ex, 'fo_disturbance', {'peak_fraction': 0.0}, True)
+    p = ep.run_episode(ep.EpisodeSpec(duration=dur, disturbance=True, disturbance_scale=0.5),
+                       'FOPTID', FOPTID)
+    assert g['steps_completed'] == 2500 and g['itae'] == float(p.itae[0])
+    seen = []
+    for _topic, msg, _t in read_bag(g['bag'], topics=['/parameter_events'], decode='rclpy'):
+        if msg.node.endswith('fo_disturbance'):
+            seen += [(q.name, q.value.double_value) for q in msg.changed_parameters]
+    assert ('peak_fraction', 0.5) in seen, seen

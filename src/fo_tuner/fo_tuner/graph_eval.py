@@ -195,7 +195,7 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                       oustaloup: Sequence = (5, 1e-2, 1e2), objective: str = 'itae',
                       dq_limit_factor: float = 10.0, timeout: Optional[float] = None,
                       retries: int = 1, delay: int = 0, graph_session: Optional[GraphSession] = None,
-                      **_ignored) -> Dict:
+                      disturbance_params: Optional[Dict] = None, **_ignored) -> Dict:
     """One lockstep episode of candidate ``params`` ((3*P,) or (3, P)) through the graph.
 
     Returns a dict: ``itae, iae, ise, itse`` (floats), ``itae_joint`` ... ``mae``, ``rms_torque``
@@ -263,8 +263,9 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
                     sim['actuation_delay'] = delay
                 node.set_params(ex, 'fo_sim', sim, force)
                 node.set_params(ex, 'fo_reference', {'trajectory': trajectory, 'duration': dur}, force)
-                try:
-                    node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance)}, force)
+                try:     # (disturbance_params, e.g. peak_fraction: recorded with the episode)
+                    node.set_params(ex, 'fo_disturbance', {'enabled': bool(disturbance),
+                                                           **(disturbance_params or {})}, force)
                 except GraphError:
                     if disturbance:
                         raise

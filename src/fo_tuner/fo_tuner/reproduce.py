@@ -371,15 +371,16 @@ def step_tests(args):
                 name = '%s_%s_%s' % (args.bag_prefix, test, ctype)
                 _log('test %-18s %-6s through the ROS 2 graph (lockstep), bag %s/%s/' % (
                     test, ctype, args.bags, name), args.quiet)
-                if extra:   # the node's resistible variant (the same eq31 call as the engine's series)
-                    sess = graph.session()
-                    sess.node.set_params(sess.ex, 'fo_disturbance', {
-                        'peak_fraction': float(scale), 'rated_torque': list(extra['rated_torque'])}, True)
+                # the node's resistible variant (the same eq31 call as the engine's series), set
+                # while the episode's recorder runs, so that its /parameter_events document it
+                dist = ({'peak_fraction': float(scale), 'rated_torque': list(extra['rated_torque'])}
+                        if extra else None)
                 try:
                     g = graph.evaluate_in_graph(ctype, x, trajectory=spec.trajectory, friction=spec.friction,
                                                 disturbance=spec.disturbance, duration=spec.duration,
                                                 record=name, bag_dir=args.bags,
-                                                oustaloup=(spec.oustaloup_N, spec.wb, spec.wh))
+                                                oustaloup=(spec.oustaloup_N, spec.wb, spec.wh),
+                                                disturbance_params=dist)
                 finally:
                     if extra:
                         sess = graph.session()
