@@ -217,6 +217,136 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
         assert np.array_equal(deserialize_message(p, Float64MultiArray).data, qr[k] - q[k])
 
 
+def _log_source_node(ctx, port, **params):
+    """/fo_foxglove (source log) with publishers of the reference and of the command log."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from fo_robot_sim.nodes.common import QOS_STREAM
+    node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port)] + [
+        Parameter(k, value=v) for k, v in params.items()])
+    pn = rclpy.create_node('fo_foxglove_test_feed', context=ctx)
+    pub_ref = pn.create_publisher(JointState, '/fo_reference/joint_reference', QOS_STREAM)
+    pub_log = pn.create_publisher(Float64MultiArray, '/fo_controller/command_log', QOS_STREAM)
+    return node, pn, pub_ref, pub_log
+
+
+def _feed(ex, pub_ref, pub_log, b0, codec):
+    """One batch of 100 steps from step b0, as the graph sends it: the reference ahead, then the
+    controller's rows [k, e, de, u]."""
+    from fo_robot_sim.nodes.common import encode_float64_matrix
+    ks = np.arange(b0, b0 + 100)
+    for k in ks:
+        codec.q[:] = 1e-3 * k
+        pub_ref.publish(codec.encode(int(k) * 1_000_000))
+    ex.spin_once(0.005)
+    rows = np.column_stack([ks, np.full((100, 6), 1e-3), np.ones((100, 3))])
+    pub_log.publish(encode_float64_matrix(rows, ('steps', 'k_e_de_u')))
+
+
+def test_slow_client_policy(ros_domain):
+    """A client that never reads (4 KiB receive buffer, subscribed to everything) next to one that
+    reads, while the loop runs far faster than real time: the node streams one grid sample in
+    ``stride`` (at most ``max_wall_hz`` per wall second), counts what it skips, and the reading
+    client keeps receiving fresh samples."""
+    import threading
+    import rclpy
+    from fo_robot_sim.nodes.common import FastExecutor, JointStateCodec
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    port = _free_port()
+    node, pn, pub_ref, pub_log = _log_source_node(ctx, port, scene=True, max_wall_hz=10.0)
+    ex = FastExecutor([node, pn], context=ctx)
+    codec = JointStateCodec()
+    stalled = F.WsClient(port=port, timeout=5.0, keep=False, recv_buffer=4096)
+    reader = F.WsClient(port=port, timeout=5.0)
+    stop = threading.Event()
+    try:
+        for c in (stalled, reader):
+            assert c.pump_until(lambda: c.channel_id('/joint_states') is not None, 5.0)
+        stalled.subscribe(list(stalled.channels))
+        reader.subscribe([reader.channel_id('/joint_states')])
+        ex.spin_until(lambda: pub_ref.get_subscription_count() > 0
+                      and pub_log.get_subscription_count() > 0, 5.0)
+
+        def pump():
+            while not stop.is_set():
+                reader.pump(0.05)
+        th = threading.Thread(target=pump, daemon=True)
+        th.start()
+        b0, t_end = 0, time.monotonic() + 3.0
+        while time.monotonic() < t_end:              # as fast as it goes: many times real time
+            _feed(ex, pub_ref, pub_log, b0, codec)
+            ex.spin_once(0.002)
+            b0 += 100
+        last_ns = (b0 - 100) * 1_000_000
+        ex.spin_until(lambda: False, 0.3)
+        # the reading client is not held up by the stalled one: it has the newest samples
+        stride_ns = node.stride * node.grid_ns
+        fresh = lambda: bool(reader.messages) and \
+            max(t for _, t, _ in reader.messages) >= last_ns - stride_ns - 100_000_000  # noqa: E731
+        end = time.monotonic() + 5.0
+        while not fresh() and time.monotonic() < end:
+            ex.spin_once(0.05)
+        stop.set()
+        th.join(5.0)
+        assert fresh(), (last_ns, node.stride, max((t for _, t, _ in reader.messages), default=None))
+        sim_rate = b0 * 1e-3 / 3.0
+        assert sim_rate > 1.0, sim_rate          # the premise: faster than real time
+        # what it skips is counted; it streams one grid point in `stride`, on the grid
+        st = node.stats
+        assert st['stride'] > 1 and st['skipped'] > 0 and st['samples'] > 0, st
+        assert st['samples'] + st['skipped'] == len(range(0, b0, 20)), (st, b0)
+        stamps = sorted(t for _, t, _ in reader.messages)
+        assert stamps and all(t % 20_000_000 == 0 for t in stamps)
+        late = [t for t in stamps if t >= stamps[-1] - 1_000_000_000]    # after the start
+        assert all(b - a >= 20_000_000 * (node.stride - 1) for a, b in zip(late, late[1:])), late
+        assert len(stamps) < 0.5 * len(range(0, b0, 20)), (len(stamps), b0)
+    finally:
+        stop.set()
+        reader.close()
+        stalled.close()
+        ex.shutdown()
+        node.destroy_node()
+        pn.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_stop_with_a_stalled_client(ros_domain):
+    """The SDK's server stop waits until a Close frame is written to each client; for a client
+    that stopped reading (its socket full) that never happens. The node's shutdown must not hang
+    on it (stop_timeout)."""
+    import threading
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    port = _free_port()
+    node, pn, _, _ = _log_source_node(ctx, port, scene=False, stop_timeout=1.0)
+    stalled = F.WsClient(port=port, timeout=5.0, keep=False, recv_buffer=4096)
+    done = threading.Event()
+    try:
+        assert stalled.pump_until(lambda: stalled.channel_id('/fo_sim/status') is not None, 5.0)
+        stalled.subscribe(list(stalled.channels))
+        time.sleep(0.3)
+        big = b'\0' * 65536
+        for i in range(400):                      # 26 MB: more than the socket buffers hold
+            node._log('/fo_sim/status', big, i)
+            if i % 20 == 0:
+                time.sleep(0.01)
+        time.sleep(0.5)
+        th = threading.Thread(target=lambda: (node.destroy_node(), done.set()), daemon=True)
+        th.start()
+        th.join(15.0)
+        assert done.is_set(), 'destroy_node hangs on a client that does not read'
+    finally:
+        stalled.close()
+        if not done.is_set():
+            pass
+        pn.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 # ------------------------------------------------------------------------------------------
 # the whole graph: fo-bringup --foxglove PORT
 @pytest.fixture(scope='module')

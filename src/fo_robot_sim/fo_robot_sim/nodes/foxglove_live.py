@@ -12,7 +12,7 @@ Channels (as foxglove_bridge advertises them: ``encoding: cdr``, ``schemaEncodin
 
 * ``/joint_states``, ``/effort_controller/commands`` (torque), ``/fo_controller/tracking_error``,
   ``/fo_reference/joint_reference``, ``/fo_disturbance/torque``: one sample per 1/``rate_hz``
-  of sim time (50 Hz: 20 ms; Foxglove draws at ~60 frames/s, and lockstep runs at ~3x), see
+  of sim time (50 Hz: 20 ms), and at most ``max_wall_hz`` (60) per second of wall time, see
   below;
 * every message: ``/fo_sim/status``, ``/fo_controller/parameter_changes``;
 * the 3D scene, as in the bags (:class:`fo_robot_sim.bag._Scene`: ``/tf`` from the model's D-H
@@ -47,10 +47,28 @@ exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench
   = ``u + d`` of the step before (the torque the simulator applied, without an actuation delay).
 
 ``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
-emptied ``rate_hz`` times per *wall* second (for a graph without our controller). Best effort everywhere: no publisher retransmits to, or waits for, this
-node. Messages leave through the SDK, whose per-client queue (``message_backlog``, 256) drops
-the oldest data message when a client does not read; the server runs on the SDK's own threads.
-A stalled or vanished client therefore costs nothing upstream.
+emptied ``rate_hz`` times per *wall* second (for a graph without our controller).
+
+**The wall-time cap** (``max_wall_hz``, 60; 0: none). Foxglove draws ~60 frames/s, but the
+lockstep loop runs at ~3x real time or more, which would make 150+ grid samples per wall second
+(each: three messages, the transforms from the forward kinematics, and the path markers'
+points), work in Python for frames nobody sees. From the sim rate over the last 0.5 s of wall
+time the node streams one grid point in ``stride`` = ceil(sim rate x ``rate_hz`` /
+``max_wall_hz``): at 3x, every 3rd (60 ms of sim time apart, still on the grid); paced at 1x,
+all. Latest wins: a skipped sample is counted (``stats['skipped']``, logged at shutdown and on a
+change of stride), never queued.
+
+**Slow clients.** Best effort everywhere: no publisher retransmits to, or waits for, this node.
+What a client gets is bounded by the cap above; it leaves through the SDK, whose per-client
+queue (``message_backlog``, 256) drops the oldest data message when the client does not read
+(a reading client next to it keeps getting fresh data: each client has its own queue), and a
+client whose control queue (time, status) overflows is disconnected. The server runs on the
+SDK's threads; a client that stopped reading costs them nothing once its socket is full (the
+SDK then only drops). This node cannot see one client's queue, so it keeps producing for a
+stalled client what it would for a reading one, within the cap. One thing in the SDK (0.30.3)
+does wait on a client: ``stop()`` writes a Close frame to each and waits until it is written,
+forever for a client whose socket is full; :meth:`FoxgloveLive.stop_server` gives it
+``stop_timeout`` (2 s) in a thread of its own and leaves it behind, so the node still exits.
 
 Parameters (Foxglove's Parameters panel; capability ``parameters``)
 -------------------------------------------------------------------
@@ -64,8 +82,9 @@ and the panel gets the unchanged value. Changes from elsewhere (``ros2 param set
 reach subscribed clients through ``/parameter_events``.
 
 Node parameters: ``port`` (8765; 0: any free port, printed), ``host`` (127.0.0.1), ``rate_hz``
-(50.0), ``source`` (log | topics), ``message_backlog`` (256), ``parameter_nodes``, ``scene``
-(true), ``call_timeout`` (2.0 s), ``dt`` (1e-3 s, the simulator's step).
+(50.0), ``max_wall_hz`` (60.0), ``source`` (log | topics), ``message_backlog`` (256),
+``parameter_nodes``, ``scene`` (true), ``call_timeout`` (2.0 s), ``stop_timeout`` (2.0 s),
+``dt`` (1e-3 s, the simulator's step), ``nice`` (10).
 
 :class:`WsClient` is a minimal client of the protocol (standard library only), used by the
 tests and ``benchmarks/bench_graph.py --foxglove``.
@@ -422,6 +441,9 @@ def _node_class():
             self.declare_parameter('call_timeout', 2.0)
             self.declare_parameter('source', 'log')
             self.declare_parameter('dt', 1e-3)
+            # at most this many grid samples per wall second reach the clients (module doc)
+            self.declare_parameter('max_wall_hz', 60.0)
+            self.declare_parameter('stop_timeout', 2.0)
             # the live view is best effort: it yields the CPU to the control loop (niceness added
             # to this process; 0 keeps the scheduler's default)
             self.declare_parameter('nice', 10)
@@ -447,8 +469,16 @@ def _node_class():
             self._types: Dict[str, int] = {}         # full parameter name -> ROS type
             self.last_stamp = -1
             self.grid_ns = max(1, int(round(1e9 / self.rate_hz)))
+            self.max_wall_hz = float(gp('max_wall_hz'))
+            if not self.max_wall_hz >= 0:
+                raise ValueError(f'max_wall_hz must be >= 0 (0: no cap), got {self.max_wall_hz}')
+            self.stop_timeout = float(gp('stop_timeout'))
             self._next_ahead = {t: 0 for t in AHEAD_TOPICS}
-            self.stats = {'ticks': 0, 'logged': 0}
+            # grid samples streamed / skipped by the wall-time cap; stride: one grid point in
+            # ``stride`` is streamed (1: all), from the sim rate over the last window
+            self.stats = {'ticks': 0, 'logged': 0, 'samples': 0, 'skipped': 0, 'stride': 1}
+            self.stride = 1
+            self._rate_mark: Optional[Tuple[float, int]] = None   # (wall s, sim ns) at window start
             self.channels: Dict[str, object] = {}
             for topic, (typ, _) in list(SAMPLED_TOPICS.items()) + list(EVENT_TOPICS.items()):
                 self._channel(topic, typ)
@@ -689,10 +719,37 @@ def _node_class():
                     if log and is_ref:
                         _, _, qr, dqr, _ = decode_joint_state(data)
                         self._ref[t // dt_ns] = (qr.copy(), dqr.copy())
+                    if (t // g) % self.stride:              # the wall-time cap (module doc)
+                        continue
                     self._log(topic, data, t)
                     if scene and is_ref:
                         self._feed_scene(topic, data, t)
             self._next_ahead[topic] = nxt
+            if is_ref:
+                self._update_stride(nxt)
+
+        def _update_stride(self, t_ns):
+            """The wall-time cap: from the sim rate over the last >= 0.5 s of wall time, stream
+            one grid point in ``stride`` so that at most ``max_wall_hz`` grid samples per wall
+            second go out (lockstep at 3x real time, 50 Hz grid, cap 60: every 3rd, 60 ms of sim
+            time apart; paced at 1x: all). Latest wins: the skipped ones are counted, not queued."""
+            now = time.monotonic()
+            if self._rate_mark is None or t_ns < self._rate_mark[1]:
+                self._rate_mark = (now, t_ns)
+                return
+            w0, t0 = self._rate_mark
+            if now - w0 < 0.5:
+                return
+            self._rate_mark = (now, t_ns)
+            sim_rate = (t_ns - t0) * 1e-9 / (now - w0)           # sim s per wall s
+            want = sim_rate * self.rate_hz / self.max_wall_hz if self.max_wall_hz > 0 else 1.0
+            stride = max(1, int(np.ceil(want - 1e-9)))
+            if stride != self.stride:
+                self.get_logger().info(
+                    f'{sim_rate:.2f}x real time: streaming every {stride}. grid sample '
+                    f'(max_wall_hz {self.max_wall_hz:g}; {self.stats["skipped"]} skipped so far)',
+                    throttle_duration_sec=10.0)
+            self.stride = self.stats['stride'] = stride
 
         def _on_command_log(self, data):
             """``source = log``: rows [k, e, de, u] of 100 steps; the grid rows become
@@ -714,7 +771,15 @@ def _node_class():
                 self._prev_u = np.zeros(3)
                 if self.scene is not None:
                     self.scene = self._new_scene()
-            for i in np.flatnonzero(ks % g == 0):
+            on_grid = np.flatnonzero(ks % g == 0)
+            mine = ks[on_grid] % (g * self.stride) == 0
+            streamed = on_grid[mine]
+            for k in ks[on_grid[~mine]]:                        # skipped by the wall-time cap
+                self._ref.pop(int(k), None)
+                self._dist.pop(int(k) - 1, None)
+            self.stats['samples'] += streamed.size
+            self.stats['skipped'] += on_grid.size - streamed.size
+            for i in streamed:
                 k = int(ks[i])
                 e, de, u = rows[i, 1:4], rows[i, 4:7], rows[i, 7:10]
                 u_prev = rows[i - 1, 7:10] if i > 0 else self._prev_u
@@ -864,11 +929,32 @@ def _node_class():
             if ps:
                 self.server.publish_parameter_values(ps)
 
+        def stop_server(self) -> bool:
+            """Stops the WebSocket server; False if that did not finish within
+            ``stop_timeout``. (The SDK sends each client a Close frame and waits until it is
+            written: for a client that stopped reading, whose socket is full, that wait never ends,
+            so it runs in a daemon thread that is left behind.)"""
+            done = threading.Event()
+
+            def stop():
+                try:
+                    self.server.stop()
+                except Exception:
+                    pass
+                done.set()
+            threading.Thread(target=stop, name='fo_foxglove_stop', daemon=True).start()
+            if done.wait(self.stop_timeout):
+                return True
+            self.get_logger().warning(
+                f'server stop did not finish within {self.stop_timeout:g} s (a client that '
+                'does not read); leaving it behind')
+            return False
+
         def destroy_node(self):
-            try:
-                self.server.stop()
-            except Exception:
-                pass
+            self.stop_server()
+            self.get_logger().info(
+                f'streamed {self.stats["samples"]} grid samples, {self.stats["skipped"]} skipped '
+                f'by the wall-time cap (max_wall_hz {self.max_wall_hz:g})')
             for sub, _ in self.samplers.values():
                 try:
                     sub.destroy()
