@@ -35,6 +35,8 @@ hits all of them; the summary gives each arm's median and its cost relative to t
 (target: <= 10 %), and the CPU time all processes spent per second of sim time (from /proc: a
 figure that a loaded, shared host disturbs less than wall-clock speed). The server is started
 and left to finish its start-up (its CPU use settles) before the arm's episodes.
+``ARM@KEY:=VALUE`` gives the node a parameter in that arm (``read@max_wall_hz:=0``: a reading
+client without the node's wall-time cap).
 """
 from __future__ import annotations
 
@@ -131,7 +133,7 @@ print(json.dumps({'mode': mode, 'closed': c.closed, 'messages': sum(c.counts.val
 class LiveView:
     """/fo_foxglove and its clients as processes on this ROS domain (the --foxglove arm)."""
 
-    def __init__(self, clients, port=None, source='log'):
+    def __init__(self, clients, port=None, source='log', params=()):
         import socket
         if port is None:
             s = socket.socket()
@@ -142,7 +144,8 @@ class LiveView:
         env = dict(os.environ)
         self.node = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.nodes.foxglove_live',
                                       '--ros-args', '-p', f'port:={port}', '-p',
-                                      f'source:={source}'], env=env,
+                                      f'source:={source}'] + [a for kv in params
+                                                              for a in ('-p', kv)], env=env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.clients = [subprocess.Popen([sys.executable, '-c', CLIENT, str(port), m], env=env,
                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
@@ -281,7 +284,8 @@ def main(argv=None):
                     help="--foxglove: the node's source parameter (default log)")
     ap.add_argument('--clients', default='read,stalled',
                     help='--foxglove arms, comma separated: idle (the server, no client) | read | '
-                         'stalled | read+stalled ...')
+                         'stalled | read+stalled ...; ARM@KEY:=VALUE gives /fo_foxglove a '
+                         'parameter in that arm (read@max_wall_hz:=0: without the wall-time cap)')
     args = ap.parse_args(argv)
     if args.layout is None:
         args.layout = 'separate' if args.foxglove else 'both'
@@ -328,7 +332,9 @@ def main(argv=None):
                 for arm in arms:
                     live = None
                     if arm != 'none':
-                        live = LiveView([c for c in arm.split('+') if c != 'idle'], source=args.source)
+                        clients, _, param = arm.partition('@')
+                        live = LiveView([c for c in clients.split('+') if c != 'idle'],
+                                        source=args.source, params=[param] if param else ())
                     try:
                         for mode in modes:
                             c0 = cpu_snapshot(sess, live)
