@@ -4,6 +4,7 @@ node and composed in one process, side by side.
     python benchmarks/bench_graph.py [--duration 12] [--episodes 3] [--controller PID]
                                      [--disturbance] [--domain 77] [--pingpong]
                                      [--layout separate|composed|both] [--rev REV]
+                                     [--chain-ab]
                                      [--mode lockstep|paced|both] [--rtf 1.0]
                                      [--foxglove [--clients read,stalled]]
 
@@ -17,7 +18,8 @@ ROS_DOMAIN_ID + 1, and alternates them episode by episode (each round runs the s
 both), so that a change of the host's load hits both; the summary gives each one's median and
 the per-round ratio. ``--rev REV`` adds, for each layout, a graph whose node processes run
 the code of git revision REV (``git archive REV src``, put first on PYTHONPATH): an A/B of a
-change to the nodes in the same run. ``--pingpong`` first measures a bare two-process JointState
+change to the nodes in the same run. ``--chain-ab`` adds a composed graph without the
+executor's chained delivery (``FO_EXECUTOR_CHAIN=0``, nodes/common.py). ``--pingpong`` first measures a bare two-process JointState
 ping-pong with the same executor and raw CDR (the floor the graph cannot beat on this machine).
 Compare numbers only from the same machine and load (``uptime`` is printed).
 
@@ -223,22 +225,26 @@ def export_rev(rev):
     return os.path.join(out, 'src')
 
 
-def start_session(composed, domain, tree=None):
+def start_session(composed, domain, tree=None, env=None):
     """A graph_eval session with its own graph on ``domain``; its node processes import the
-    packages from ``tree`` (an exported src/, ``--rev``) when given, else the working tree."""
+    packages from ``tree`` (an exported src/, ``--rev``) when given, else the working tree, and
+    get ``env`` in their environment."""
     from fo_tuner import graph_eval
-    old = os.environ.get('PYTHONPATH')
+    extra = dict(env or {})
     if tree is not None:        # put first on sys.path, ahead of the editable installs' finders
-        os.environ['PYTHONPATH'] = os.pathsep.join(
+        extra['PYTHONPATH'] = os.pathsep.join(
             [os.path.join(tree, p) for p in ('fo_robot_sim', 'fo_controllers', 'fo_tuner')]
-            + ([old] if old else []))
+            + ([os.environ['PYTHONPATH']] if os.environ.get('PYTHONPATH') else []))
+    saved = {k: os.environ.get(k) for k in extra}
+    os.environ.update(extra)    # the graph's processes inherit this process's environment
     try:
         return graph_eval.GraphSession(composed=composed, domain=domain)
     finally:
-        if old is None:
-            os.environ.pop('PYTHONPATH', None)
-        else:
-            os.environ['PYTHONPATH'] = old
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def paced_episode(sess, duration, rtf, timeout=120.0):
@@ -278,6 +284,9 @@ def main(argv=None):
     ap.add_argument('--rev', default=None, metavar='REV',
                     help='A/B of a code change: also run each layout with the node processes of '
                          'git revision REV (src/ exported; the tuner side is this tree), alternating')
+    ap.add_argument('--chain-ab', action='store_true',
+                    help="also a composed graph without the executor's chained delivery "
+                         '(FO_EXECUTOR_CHAIN=0), alternating')
     ap.add_argument('--foxglove', action='store_true',
                     help='A/B: without and with the live Foxglove server (+ clients)')
     ap.add_argument('--source', choices=('log', 'topics'), default='log',
@@ -289,7 +298,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.layout is None:
         args.layout = 'separate' if args.foxglove else 'both'
-    if args.foxglove and (args.layout == 'both' or args.rev):
+    if args.foxglove and (args.layout == 'both' or args.rev or args.chain_ab):
         ap.error('--foxglove measures one layout (the live view joins the first graph)')
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -313,11 +322,15 @@ def main(argv=None):
         for lay in list(layouts):
             layouts.append(f'{lay}@{args.rev}')
             src[layouts[-1]] = tree
+    env = {lay: {} for lay in layouts}           # graph -> extra environment of its processes
+    if args.chain_ab and 'composed' in layouts:
+        layouts.append('composed-nochain')
+        src['composed-nochain'], env['composed-nochain'] = None, {'FO_EXECUTOR_CHAIN': '0'}
     sessions = {}
     for j, lay in enumerate(layouts):    # the first on ROS_DOMAIN_ID (the live view's), then +1
         t0 = time.monotonic()
-        sessions[lay] = start_session(lay.split('@')[0] == 'composed',
-                                      int(os.environ['ROS_DOMAIN_ID']) + j, src[lay])
+        sessions[lay] = start_session(lay.split('@')[0].split('-')[0] == 'composed',
+                                      int(os.environ['ROS_DOMAIN_ID']) + j, src[lay], env[lay])
         print(f'graph up in {time.monotonic() - t0:.1f} s ({lay}: '
               f'{", ".join(sessions[lay].graph.procs)}; ROS_DOMAIN_ID {sessions[lay].domain})')
     rtf = {lay: [] for lay in layouts}
@@ -380,7 +393,9 @@ def main(argv=None):
                   f'{statistics.median(rtf[lay]):.2f}x (min {min(rtf[lay]):.2f}x, max '
                   f'{max(rtf[lay]):.2f}x)  (load {os.getloadavg()[0]:.2f})')
     pairs = [('composed', 'separate')] if {'composed', 'separate'} <= set(layouts) else []
-    pairs += [(lay, f'{lay}@{args.rev}') for lay in layouts if args.rev and '@' not in lay]
+    pairs += [(lay, f'{lay}@{args.rev}') for lay in layouts if args.rev and '@' not in lay
+              and f'{lay}@{args.rev}' in layouts]
+    pairs += [('composed', 'composed-nochain')] if 'composed-nochain' in layouts else []
     for a, b in pairs:
         if rtf[a] and rtf[b]:
             ratio = [x / y for x, y in zip(rtf[a], rtf[b])]

@@ -26,6 +26,8 @@ subscription again, taking what is queued, for as long as a round takes anything
 controller -> command -> simulator -> next state) then costs one such round per step instead of
 two waits and two wait-set builds (~100-200 us in Python here). Order is kept: each callback
 runs on its own messages in arrival order, the subscriptions in the same fixed order.
+``FO_EXECUTOR_CHAIN=0`` turns it off where it is not asked for explicitly
+(``benchmarks/bench_graph.py --chain-ab``).
 
 Shutdown: :func:`run_node` installs Python SIGINT/SIGTERM handlers (rclpy's own handlers are not
 installed, ``SignalHandlerOptions.NO``); waits are bounded (``IDLE_WAIT_S``) so the handler runs
@@ -201,8 +203,11 @@ class FastExecutor:
 
     @property
     def chain(self) -> bool:
-        """Chained delivery (module doc): on when asked for, else when it serves several nodes."""
-        return len(self._nodes) > 1 if self._chain_arg is None else bool(self._chain_arg)
+        """Chained delivery (module doc): on when asked for, else when it serves several nodes
+        (and the environment does not say ``FO_EXECUTOR_CHAIN=0``: the A/B of the benchmark)."""
+        if self._chain_arg is not None:
+            return bool(self._chain_arg)
+        return len(self._nodes) > 1 and os.environ.get('FO_EXECUTOR_CHAIN', '1') != '0'
 
     def remove_node(self, node) -> None:
         if node in self._nodes:
