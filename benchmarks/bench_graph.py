@@ -37,7 +37,7 @@ hits all of them; the summary gives each arm's median and its cost relative to t
 (target: <= 10 %), and the CPU time all processes spent per second of sim time (from /proc: a
 figure that a loaded, shared host disturbs less than wall-clock speed). The server is started
 and left to finish its start-up (its CPU use settles) before the arm's episodes.
-``ARM@KEY:=VALUE`` gives the node a parameter in that arm (``read@max_wall_hz:=0``: a reading
+``ARM@KEY:=VALUE`` gives the node a parameter in that arm (``read@max_wall_hz:=0.0``: a reading
 client without the node's wall-time cap).
 """
 from __future__ import annotations
@@ -294,7 +294,7 @@ def main(argv=None):
     ap.add_argument('--clients', default='read,stalled',
                     help='--foxglove arms, comma separated: idle (the server, no client) | read | '
                          'stalled | read+stalled ...; ARM@KEY:=VALUE gives /fo_foxglove a '
-                         'parameter in that arm (read@max_wall_hz:=0: without the wall-time cap)')
+                         'parameter in that arm (read@max_wall_hz:=0.0: no wall-time cap)')
     args = ap.parse_args(argv)
     if args.layout is None:
         args.layout = 'separate' if args.foxglove else 'both'
