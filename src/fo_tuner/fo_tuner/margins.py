@@ -179,34 +179,79 @@ def controller_matrices(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2):
 
 def controller_ss(ctype, params, dt=1e-3, N=5, wb=1e-2, wh=1e2):
     """The per-joint laws as python-control discrete ``StateSpace`` (inputs e, de; output u)."""
-    ct = _control()
-    return [ct.ss(A, B, C, D, dt) for A, B, C, D in
-            controller_matrices(ctype, params, dt, N, wb, wh)]
+    return [_ss(m, dt) for m in controller_matrices(ctype, params, dt, N, wb, wh)]
 
 
-# ----------------------------------------------------------------------------- plant, loop
-def joint_plant_ss(D_jj, Fv_j=0.0, dt=1e-3):
-    """ZOH discretisation of D_jj ddq + Fv_j dq = tau: input tau, outputs (q, dq)."""
-    ct = _control()
-    D_jj, Fv_j = float(D_jj), float(Fv_j)
-    if not (D_jj > 0 and math.isfinite(D_jj)) or not (Fv_j >= 0 and math.isfinite(Fv_j)):
-        raise ValueError('joint_plant_ss: need D_jj > 0 and Fv_j >= 0, got %r, %r'
-                         % (D_jj, Fv_j))
-    Pc = ct.ss([[0.0, 1.0], [0.0, -Fv_j / D_jj]], [[0.0], [1.0 / D_jj]], np.eye(2),
-               np.zeros((2, 1)))
-    return ct.c2d(Pc, dt, method='zoh')
+# ----------------------------------------------------------------------------- plain state space
+# Systems are (A, B, C, D) tuples of arrays here; the python-control objects of the public
+# builders (``controller_ss``, ``joint_plant_ss``, ``arm_plant_ss``, ``loop_ss``) wrap the same
+# matrices, laid out as python-control lays them out (``append``, ``StateSpace.__mul__``), so
+# that both give the same bits (tested).
+def _zoh(A, B, dt):
+    """Zero-order hold (Ad, Bd) = blocks of expm([[A, B], [0, 0]] dt): the computation of
+    ``scipy.signal.cont2discrete(method='zoh')``, which python-control's ``c2d`` calls."""
+    from scipy.linalg import expm
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    n, m = B.shape
+    em = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))
+    ms = expm(dt * em)[:n, :]
+    return ms[:, :n], ms[:, n:]
 
 
-def _delay_ss(d, dt):
-    ct = _control()
+def _append(*systems):
+    """Block-diagonal (A, B, C, D) of the systems (python-control's ``append``)."""
+    dims = [(s[0].shape[0], s[1].shape[1], s[2].shape[0]) for s in systems]
+    n, m, p = (sum(x) for x in zip(*dims))
+    A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((p, n)), np.zeros((p, m))
+    i = k = o = 0
+    for (a, b, c, d), (ni, mi, pi) in zip(systems, dims):
+        A[i:i + ni, i:i + ni] = a
+        B[i:i + ni, k:k + mi] = b
+        C[o:o + pi, i:i + ni] = c
+        D[o:o + pi, k:k + mi] = d
+        i, k, o = i + ni, k + mi, o + pi
+    return A, B, C, D
+
+
+def _series(first, then):
+    """``then`` fed by ``first`` (python-control's ``then * first``): states (first, then)."""
+    A1, B1, C1, D1 = first
+    A2, B2, C2, D2 = then
+    A = np.concatenate((np.concatenate((A1, np.zeros((A1.shape[0], A2.shape[1]))), axis=1),
+                        np.concatenate((B2 @ C1, A2), axis=1)), axis=0)
+    return (A, np.concatenate((B1, B2 @ D1), axis=0), np.concatenate((D2 @ C1, C2), axis=1),
+            D2 @ D1)
+
+
+def _delay_matrices(d):
+    """z^-d as (A, B, C, D): a shift register of d samples."""
     if d == 0:
-        return ct.ss([], [], [], [[1.0]], dt)
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
     A = np.eye(d, k=-1)
     B = np.zeros((d, 1))
     B[0, 0] = 1.0
     C = np.zeros((1, d))
     C[0, -1] = 1.0
-    return ct.ss(A, B, C, [[0.0]], dt)
+    return A, B, C, np.zeros((1, 1))
+
+
+def _ss(mats, dt):
+    return _control().ss(*mats, dt)
+
+
+# ----------------------------------------------------------------------------- plant, loop
+def joint_plant_ss(D_jj, Fv_j=0.0, dt=1e-3):
+    """ZOH discretisation of D_jj ddq + Fv_j dq = tau: input tau, outputs (q, dq)."""
+    D_jj, Fv_j = float(D_jj), float(Fv_j)
+    if not (D_jj > 0 and math.isfinite(D_jj)) or not (Fv_j >= 0 and math.isfinite(Fv_j)):
+        raise ValueError('joint_plant_ss: need D_jj > 0 and Fv_j >= 0, got %r, %r'
+                         % (D_jj, Fv_j))
+    Ad, Bd = _zoh([[0.0, 1.0], [0.0, -Fv_j / D_jj]], [[0.0], [1.0 / D_jj]], dt)
+    return _ss((Ad, Bd, np.eye(2), np.zeros((2, 1))), dt)
+
+
+def _delay_ss(d, dt):
+    return _ss(_delay_matrices(int(d)), dt)
 
 
 def loop_ss(ctrl, plant, delay=0):
@@ -216,6 +261,13 @@ def loop_ss(ctrl, plant, delay=0):
     if d < 0:
         raise ValueError('loop_ss: delay must be >= 0')
     return ctrl * plant * _delay_ss(d, plant.dt)
+
+
+def _mimo_loop(ctrls, plant, delay=0):
+    """The 3-joint loop u -> u' = K(z) P(z) z^-delay as (A, B, C, D), in the layout of
+    python-control's ``append(*ctrls) * plant * append(*[delay_ss] * 3)``."""
+    return _series(_append(*[_delay_matrices(int(delay))] * 3),
+                   _series(plant, _append(*ctrls)))
 
 
 def _cl_matrix(A, B, C, d):
@@ -238,20 +290,26 @@ def _rho(M):
     return float(np.abs(np.linalg.eigvals(M)).max()) if M.size else 0.0
 
 
-def _matrices(L):
-    A, B, C, D = (np.asarray(x, dtype=float) for x in (L.A, L.B, L.C, L.D))
+def _strictly_proper(mats):
+    A, B, C, D = (np.asarray(x, dtype=float) for x in mats)
     if np.any(D != 0.0):
         raise ValueError('margins: the loop must be strictly proper (ZOH plant)')
     return A, B, C
 
 
-def _eig_delay_margin(L, d_cap=50, steps=None, ratio=2.0):
-    """Largest integer d with the closed loop of L (SISO or square MIMO, every channel delayed
-    by d' samples) stable for all d' <= d (spectral radius < 1); -1: unstable at d = 0.
-    With ``steps``, also the finite-horizon margin: the largest d with rho(d')^steps <= ratio
-    for all d' <= d (a mode that grows by less than ``ratio`` over ``steps`` samples is
-    tolerated). Returns the strict margin, or (strict, finite-horizon, [rho(d)])."""
-    A, B, C = _matrices(L)
+def _matrices(L):
+    return _strictly_proper((L.A, L.B, L.C, L.D))
+
+
+def _eig_delay_margin(mats, d_cap=50, steps=None, ratio=2.0):
+    """Largest integer d with the closed loop of the strictly proper loop ``mats`` = (A, B, C)
+    (SISO or square MIMO, every channel delayed by d' samples) stable for all d' <= d
+    (spectral radius < 1); -1: unstable at d = 0. With ``steps``, also the finite-horizon
+    margin: the largest d with rho(d')^steps <= ratio for all d' <= d (a mode that grows by less
+    than ``ratio`` over ``steps`` samples is tolerated). Returns the strict margin, or (strict,
+    finite-horizon, [rho(d)]); rho(0) is the spectral radius of the closed loop itself.
+    A linear scan in d: the criterion is "every d' <= d", which no bisection can decide."""
+    A, B, C = mats
     strict = horizon = -1
     rhos = []
     for d in range(int(d_cap) + 1):
@@ -267,44 +325,176 @@ def _eig_delay_margin(L, d_cap=50, steps=None, ratio=2.0):
     return strict if steps is None else (strict, horizon, rhos)
 
 
-def loop_margins(L, n_grid=3000, w_min=1e-2, eig=True, d_cap=100):
-    """Margins of a SISO strictly proper discrete loop L (StateSpace, L.dt > 0), negative unit
-    feedback: dict with gain_margin, gain_margin_db, phase_margin_deg, crossover_rad_s,
-    phase_crossover_rad_s, delay_margin_ms, delay_margin_samples (from PM / wc),
-    delay_margin_samples_eig (closed-loop eigenvalues with z^-d, when ``eig``), stable."""
-    ct = _control()
-    dt = float(L.dt)
-    w = np.logspace(math.log10(w_min), math.log10(math.pi / dt * (1 - 1e-9)), int(n_grid))
-    mats = _matrices(L)
-    with _one_blas_thread():
-        resp = siso_response(*mats, np.exp(1j * w * dt))
-        return _margins_from_response(ct, resp, w, dt, L if eig else None, mats, d_cap)
+# ----------------------------------------------------------------------------- responses
+def _grid(dt, n_grid=3000, w_min=1e-2):
+    """The frequency grid (rad/s): n_grid points, log-spaced from w_min to just below Nyquist."""
+    return np.logspace(math.log10(w_min), math.log10(math.pi / dt * (1 - 1e-9)), int(n_grid))
+
+
+def _schur_form(A, B, C):
+    """(T, b, c) with A = U T U^H (complex Schur form), b = U^H B (n, m), c = C U (n,)."""
+    from scipy.linalg import schur
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    n = A.shape[0]
+    B = B.reshape(n, B.shape[1] if B.ndim == 2 else 1)
+    if n == 0:
+        return np.zeros((0, 0), complex), B.astype(complex), np.zeros(0, complex)
+    T, U = schur(A.astype(complex), output='complex')
+    return T, U.conj().T @ B, np.asarray(C, dtype=float).reshape(-1) @ U
+
+
+def _schur_response(T, b, c, z):
+    """c (z I - T)^-1 b at every point of z, shape (m, len(z)): the back substitution of the
+    upper-triangular systems (z I - T) x = b, one row at a time, each row one numpy operation
+    over all the points and inputs at once (instead of one triangular solve per point)."""
+    z = np.asarray(z, dtype=complex).reshape(-1)
+    n, m = b.shape
+    nz = len(z)
+    if n == 0:
+        return np.zeros((m, nz), complex)
+    zz = np.tile(z, m)                       # column k * nz + i: input k at point i
+    X = np.empty((n, m * nz), complex)
+    X[n - 1] = np.repeat(b[n - 1], nz) / (zz - T[n - 1, n - 1])
+    for i in range(n - 2, -1, -1):
+        X[i] = (np.repeat(b[i], nz) + T[i, i + 1:] @ X[i + 1:]) / (zz - T[i, i])
+    return (c @ X).reshape(m, nz)
 
 
 def siso_response(A, B, C, z):
-    """C (z I - A)^-1 B at the points z (SISO): complex Schur form of A once, then one
-    triangular solve per point (python-control's general evaluation is O(n^3) per point)."""
-    from scipy.linalg import schur, solve_triangular
-    A = np.asarray(A, dtype=float)
-    if A.shape[0] == 0:
-        return np.zeros(len(z), complex)
-    T, U = schur(A.astype(complex), output='complex')
-    b = U.conj().T @ np.asarray(B, dtype=float).reshape(-1)
-    c = np.asarray(C, dtype=float).reshape(-1) @ U
-    n = A.shape[0]
-    out = np.empty(len(z), complex)
-    eye = np.eye(n)
-    for i, zi in enumerate(z):
-        out[i] = c @ solve_triangular(zi * eye - T, b, check_finite=False)
+    """C (z I - A)^-1 B at the points z (SISO): complex Schur form of A once, then the
+    triangular back substitution vectorised over all the points (:func:`_schur_response`)."""
+    return _schur_response(*_schur_form(A, B, C), z)[0]
+
+
+class _JointLoops:
+    """The loop-at-a-time transfers of the 3-joint loop L_p(z) = z^-d K(z) P_p(z) at path points
+    p: for joint j (its loop broken, the other two closed in negative unit feedback),
+    L_j = L_jj - L_jo (I + L_oo)^-1 L_oj, o the other two joints. The same transfer as the
+    state space of the loop with the other channels closed (A - B S C), evaluated exactly from
+    its parts: the three laws by their Schur forms (once, for every point), the 6-state plants
+    by batched solves. ``plants``: (Ad, Bd, C, D) per point."""
+
+    def __init__(self, ctrls, plants, delay=0):
+        self.laws = [(_schur_form(A, B, C), np.asarray(D, dtype=float).reshape(-1))
+                     for A, B, C, D in ctrls]
+        self.Ad = np.stack([np.asarray(p[0], dtype=float) for p in plants])
+        self.Bd = np.stack([np.asarray(p[1], dtype=float) for p in plants])
+        self.Cp = np.asarray(plants[0][2], dtype=float)
+        self.delay = int(delay)
+
+    def controller(self, z):
+        """K_j(z) of each joint, (len(z), 3 joints, 2 inputs (e, de))."""
+        out = np.empty((len(z), 3, 2), complex)
+        for j, (form, D) in enumerate(self.laws):
+            out[:, j, :] = _schur_response(*form, z).T + D
+        return out
+
+    def __call__(self, z, p, Kz=None):
+        """(len(z), 3): L_j at z[k] and point p[k] (``p``: int or int array)."""
+        z = np.asarray(z, dtype=complex).reshape(-1)
+        nz, ns = len(z), self.Ad.shape[1]
+        Kz = self.controller(z) if Kz is None else Kz
+        p = np.broadcast_to(np.asarray(p), (nz,))
+        X = np.linalg.solve(z[:, None, None] * np.eye(ns) - self.Ad[p], self.Bd[p] + 0j)
+        Pz = (self.Cp @ X).reshape(nz, 3, 2, 3)              # outputs (q_j, dq_j) x inputs
+        Lz = np.einsum('njk,njki->nji', Kz, Pz)              # u_i -> u'_j
+        if self.delay:
+            Lz *= (z ** -self.delay)[:, None, None]
+        out = np.empty((nz, 3), complex)
+        eye2 = np.eye(2)
+        for j in range(3):
+            o = [i for i in range(3) if i != j]
+            s = np.linalg.solve(eye2 + Lz[:, o][:, :, o], Lz[:, o, j][:, :, None])[:, :, 0]
+            out[:, j] = Lz[:, j, j] - (Lz[:, j, o] * s).sum(axis=1)
+        return out
+
+
+# ----------------------------------------------------------------------------- margins
+def _refine(f, a, b, fa, fb, rtol=1e-12, maxiter=200):
+    """Roots of f in the brackets [a_i, b_i] (fa_i fb_i <= 0), all at once: regula falsi with the
+    Illinois modification, and a bisection step wherever three steps did not shrink the bracket
+    four-fold, until b - a <= rtol b. ``f(x, idx)`` evaluates the brackets idx at the points x."""
+    a, b, fa, fb = (np.array(v, dtype=float).reshape(-1) for v in (a, b, fa, fb))
+    n = len(a)
+    done = (fa == 0) | (fb == 0)
+    root = np.where(fa == 0, a, b)
+    last = np.zeros(n, int)                 # which end the last step moved: -1 a, +1 b
+    ref, age = b - a, np.zeros(n, int)
+    for _ in range(maxiter):
+        act = ~done & (b - a > rtol * np.abs(b))
+        if not act.any():
+            break
+        i = np.flatnonzero(act)
+        ai, bi, fai, fbi = a[i], b[i], fa[i], fb[i]
+        x = bi - fbi * (bi - ai) / (fbi - fai)
+        bis = (age[i] >= 3) | ~((x > ai) & (x < bi))
+        x = np.where(bis, 0.5 * (ai + bi), x)
+        fx = np.asarray(f(x, i), dtype=float)
+        zero = fx == 0
+        done[i[zero]] = True
+        root[i[zero]] = x[zero]
+        same_b = (np.sign(fx) == np.sign(fbi)) & ~zero
+        same_a = ~same_b & ~zero
+        ib, ia = i[same_b], i[same_a]
+        fa[ib] = np.where(last[ib] == 1, fa[ib] * 0.5, fa[ib])      # Illinois
+        b[ib], fb[ib], last[ib] = x[same_b], fx[same_b], 1
+        fb[ia] = np.where(last[ia] == -1, fb[ia] * 0.5, fb[ia])
+        a[ia], fa[ia], last[ia] = x[same_a], fx[same_a], -1
+        age[i] += 1
+        shrunk = (b[i] - a[i]) <= 0.25 * ref[i]
+        reset = shrunk | bis
+        ref[i[reset]] = b[i[reset]] - a[i[reset]]
+        age[i[reset]] = 0
+    return np.where(done, root, 0.5 * (a + b))
+
+
+def _cross_values(L, kind):
+    """|L| - 1 (kind 0, gain crossover) or angle(-L) (kind 1, phase crossover at -180 deg)."""
+    return np.where(kind == 0, np.abs(L) - 1.0, np.angle(-L))
+
+
+def _crossings_exact(resp, w, evaluate):
+    """Gain and phase crossovers of every loop in ``resp`` (n_loops, n_w), the response on the
+    grid w: bracketed by the sign changes on the grid exactly as ``control.stability_margins``
+    brackets them on frequency-response data (|L| - 1; angle(-L), kept where Re L <= 0 at the
+    bracket's left end), then each root refined on the exact response, ``evaluate(w_k, loop_k)
+    -> L_k``. Per loop: (gm, pm_deg, w_pc, w_gc) arrays, ascending in frequency."""
+    gain, phase = np.abs(resp) - 1.0, np.angle(-resp)
+    lg, ig = np.nonzero(np.diff(np.sign(gain), axis=1))
+    lp, ip = np.nonzero(np.diff(np.sign(phase), axis=1))
+    keep = resp[lp, ip].real <= 0
+    lp, ip = lp[keep], ip[keep]
+    loop = np.concatenate((lg, lp))
+    idx = np.concatenate((ig, ip))
+    kind = np.concatenate((np.zeros(len(lg), int), np.ones(len(lp), int)))
+    fa = np.where(kind == 0, gain[loop, idx], phase[loop, idx])
+    fb = np.where(kind == 0, gain[loop, idx + 1], phase[loop, idx + 1])
+    x = _refine(lambda xk, k: _cross_values(evaluate(xk, loop[k]), kind[k]),
+                w[idx], w[idx + 1], fa, fb)
+    Lx = evaluate(x, loop) if len(x) else np.zeros(0, complex)
+    out = []
+    for li in range(resp.shape[0]):
+        g = (loop == li) & (kind == 0)
+        p = (loop == li) & (kind == 1)
+        with np.errstate(divide='ignore'):
+            gm = 1.0 / np.abs(Lx[p])
+        pm = np.remainder(np.angle(Lx[g], deg=True), 360.0) - 180.0
+        out.append((gm, pm, x[p], x[g]))
     return out
 
 
-def _margins_from_response(ct, resp, w, dt, L_eig, mats, d_cap=100):
-    fr = ct.frd(resp, w, smooth=True)
-    gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(fr, returnall=True)
-    gm, pm, wpc, wgc = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (gm, pm, wpc, wgc))
-    A, B, C = mats
-    stable = _rho(_cl_matrix(A, B, C, 0)) < 1.0 - 1e-12
+def _crossings_frd(resp, w):
+    """The reference: ``control.stability_margins`` on the frequency-response data (spline-
+    interpolated, ``smooth=True``): (gm, pm_deg, w_pc, w_gc)."""
+    ct = _control()
+    gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(ct.frd(resp, w, smooth=True),
+                                                       returnall=True)
+    return tuple(np.atleast_1d(np.asarray(v, dtype=float)) for v in (gm, pm, wpc, wgc))
+
+
+def _summarise(crossings, stable, dt):
+    """The margins dict of one loop from its crossovers (gm, pm_deg, w_pc, w_gc)."""
+    gm, pm, wpc, wgc = crossings
     # delay margin over every gain crossover: the extra phase lag that brings L to -1 there
     dm = math.inf
     pm_min, wc_min = math.inf, math.nan
@@ -326,13 +516,44 @@ def _margins_from_response(ct, resp, w, dt, L_eig, mats, d_cap=100):
         dms = int(math.ceil(dm / dt - 1e-9)) - 1     # largest integer d with d dt < PM / wc
     else:
         dms = 10 ** 6
-    out = {'gain_margin': gmin,
-           'gain_margin_db': 20 * math.log10(gmin) if math.isfinite(gmin) else math.inf,
-           'phase_margin_deg': pm_min, 'crossover_rad_s': wc_min, 'phase_crossover_rad_s': wp,
-           'delay_margin_ms': float(dm * 1e3), 'delay_margin_samples': dms,
-           'stable': bool(stable)}
-    if L_eig is not None:
-        out['delay_margin_samples_eig'] = _eig_delay_margin(L_eig, d_cap)
+    return {'gain_margin': gmin,
+            'gain_margin_db': 20 * math.log10(gmin) if math.isfinite(gmin) else math.inf,
+            'phase_margin_deg': pm_min, 'crossover_rad_s': wc_min,
+            'phase_crossover_rad_s': wp, 'delay_margin_ms': float(dm * 1e3),
+            'delay_margin_samples': dms, 'stable': bool(stable)}
+
+
+_METHODS = ('exact', 'frd')
+
+
+def _check_method(method):
+    if method not in _METHODS:
+        raise ValueError('margins: method must be one of %s, got %r' % (_METHODS, method))
+
+
+def loop_margins(L, n_grid=3000, w_min=1e-2, eig=True, d_cap=100, method='exact'):
+    """Margins of a SISO strictly proper discrete loop L (StateSpace, L.dt > 0), negative unit
+    feedback: dict with gain_margin, gain_margin_db, phase_margin_deg, crossover_rad_s,
+    phase_crossover_rad_s, delay_margin_ms, delay_margin_samples (from PM / wc),
+    delay_margin_samples_eig (closed-loop eigenvalues with z^-d, when ``eig``), stable.
+    ``method``: 'exact' (crossovers refined on the exact response) or 'frd'
+    (``control.stability_margins`` on the spline-interpolated response; the reference)."""
+    _check_method(method)
+    dt = float(L.dt)
+    w = _grid(dt, n_grid, w_min)
+    mats = _matrices(L)
+    with _one_blas_thread():
+        form = _schur_form(*mats)
+        resp = _schur_response(*form, np.exp(1j * w * dt))[0]
+        if method == 'frd':
+            cross = _crossings_frd(resp, w)
+        else:
+            cross = _crossings_exact(
+                resp[None], w, lambda x, _k: _schur_response(*form, np.exp(1j * x * dt))[0])[0]
+        stable = _rho(_cl_matrix(*mats, 0)) < 1.0 - 1e-12
+        out = _summarise(cross, stable, dt)
+        if eig:
+            out['delay_margin_samples_eig'] = _eig_delay_margin(mats, d_cap)
     return out
 
 
@@ -375,11 +596,8 @@ def arm_linearization(arm, q, dq, ddq, friction=False, h=1e-6):
     return A, B
 
 
-def arm_plant_ss(D, Fv=(0.0, 0.0, 0.0), dt=1e-3, AB=None):
-    """ZOH discretisation of a 3-joint linear plant, input tau (3), outputs
-    (q1, dq1, q2, dq2, q3, dq3): ``AB = (A, B)`` from :func:`arm_linearization`, or else the
-    inertial part only, D ddq + diag(Fv) dq = tau (``D`` (3, 3))."""
-    ct = _control()
+def _arm_plant_matrices(D, Fv=(0.0, 0.0, 0.0), dt=1e-3, AB=None):
+    """(Ad, Bd, C, D) of :func:`arm_plant_ss`."""
     if AB is not None:
         A, B = (np.asarray(x, dtype=float) for x in AB)
     else:
@@ -395,63 +613,66 @@ def arm_plant_ss(D, Fv=(0.0, 0.0, 0.0), dt=1e-3, AB=None):
     for j in range(3):
         C[2 * j, j] = 1.0
         C[2 * j + 1, 3 + j] = 1.0
-    return ct.c2d(ct.ss(A, B, C, np.zeros((6, 3))), dt, method='zoh')
+    Ad, Bd = _zoh(A, B, dt)
+    return Ad, Bd, C, np.zeros((6, 3))
+
+
+def arm_plant_ss(D, Fv=(0.0, 0.0, 0.0), dt=1e-3, AB=None):
+    """ZOH discretisation of a 3-joint linear plant, input tau (3), outputs
+    (q1, dq1, q2, dq2, q3, dq3): ``AB = (A, B)`` from :func:`arm_linearization`, or else the
+    inertial part only, D ddq + diag(Fv) dq = tau (``D`` (3, 3))."""
+    return _ss(_arm_plant_matrices(D, Fv, dt, AB), dt)
 
 
 def _loop_at_a_time(L, j):
     """SISO loop of channel j with the other channels closed (negative unit feedback)."""
-    ct = _control()
     A, B, C = _matrices(L)
     S = np.ones(B.shape[1])
     S[j] = 0.0
     Aj = A - B @ (S[:, None] * C)
-    return ct.ss(Aj, B[:, j:j + 1], C[j:j + 1], [[0.0]], L.dt)
+    return _ss((Aj, B[:, j:j + 1], C[j:j + 1], [[0.0]]), L.dt)
 
 
 def frequency_margins(ctype, params, spec=None, arm=None, n_points=12, delay=0, eig=True,
-                      d_cap=21, full=True, loops=True, ratio=2.0):
+                      d_cap=21, full=True, loops=True, ratio=2.0, method='exact'):
     """Margins at ``n_points`` path points, worst over the points (module doc). ``full``: the
     full linearisation (:func:`arm_linearization`); False: inertia (and Fv) only. ``loops``:
-    the per-joint loop-at-a-time margins (the costly part); ``eig``: the delay margins of the
-    3-joint loop by eigenvalues."""
+    the per-joint loop-at-a-time margins; ``eig``: the delay margins of the 3-joint loop by
+    eigenvalues. ``method``: 'exact' (the fast path) or 'frd' (the reference: python-control
+    on each loop-at-a-time state space, see :func:`loop_margins`)."""
+    _check_method(method)
     with _one_blas_thread():
         return _frequency_margins(ctype, params, spec, arm, n_points, delay, eig, d_cap, full,
-                                  loops, ratio)
+                                  loops, ratio, method)
 
 
 def _frequency_margins(ctype, params, spec, arm, n_points, delay, eig, d_cap, full, loops,
-                       ratio):
+                       ratio, method):
     from fo_robot_sim.model import Arm
-    from .episode import EpisodeSpec
-    ct = _control()
+    from .episode import EpisodeSpec, episode_data
     spec = spec or EpisodeSpec()
     arm = arm or Arm.rx60()
     ts, qs, dqs, ddqs = path_points(spec, n_points, full=True)
-    from .episode import episode_data
     path_t = episode_data(spec).t
     Dm = arm.mass_matrix(qs)                                   # (n, 3, 3)
-    ctrls = controller_ss(ctype, params, spec.dt, spec.oustaloup_N, spec.wb, spec.wh)
-    K = ct.append(*ctrls)                  # inputs (e1, de1, e2, de2, e3, de3), outputs u1..u3
+    ctrls = controller_matrices(ctype, params, spec.dt, spec.oustaloup_N, spec.wb, spec.wh)
     Fv = np.asarray(arm.Fv) if spec.friction else np.zeros(3)
-    dly = ct.append(*[_delay_ss(int(delay), spec.dt)] * 3)
-    per = [[None] * len(ts) for _ in range(3)]
+    plants = [_arm_plant_matrices(Dm[p], Fv, spec.dt, arm_linearization(
+        arm, qs[p], dqs[p], ddqs[p], bool(spec.friction)) if full else None)
+        for p in range(len(ts))]
+    mimo_loops = [_strictly_proper(_mimo_loop(ctrls, P, delay)) for P in plants]  # u -> u'
     mimo, mimo_h, rhos = [], [], []
     dwell = max(int(round(len(path_t) / len(ts))), 1)     # samples the path spends per point
-    for p in range(len(ts)):
-        if full:
-            AB = arm_linearization(arm, qs[p], dqs[p], ddqs[p], bool(spec.friction))
-        else:
-            AB = None
-        L = K * arm_plant_ss(Dm[p], Fv, spec.dt, AB) * dly     # 3x3 loop u -> u'
+    for mats in mimo_loops:
         if eig:
-            m_s, m_h, r = _eig_delay_margin(L, d_cap, steps=dwell, ratio=ratio)
+            m_s, m_h, r = _eig_delay_margin(mats, d_cap, steps=dwell, ratio=ratio)
             mimo.append(m_s)
             mimo_h.append(m_h)
             rhos.append(r)
-        if loops:
-            for j in range(3):
-                per[j][p] = loop_margins(_loop_at_a_time(L, j), eig=False)
     joints = []
+    if loops:
+        per = _joint_margins(ctrls, plants, mimo_loops, delay, spec.dt, method,
+                             [r[0] for r in rhos] if eig else None)
     for j in range(3 if loops else 0):
         pj = per[j]
         worst = min(range(len(pj)), key=lambda i: (pj[i]['delay_margin_ms'],
@@ -486,6 +707,29 @@ def _frequency_margins(ctype, params, spec, arm, n_points, delay, eig, d_cap, fu
     return out
 
 
+def _joint_margins(ctrls, plants, mimo_loops, delay, dt, method, rho0=None):
+    """per[j][p]: the margins of joint j's loop at a time at point p (:func:`_summarise`).
+    'exact': every loop of every point from :class:`_JointLoops` on one grid, all crossovers
+    refined together; stability of each point from the spectral radius of its closed loop
+    (``rho0``, else computed), the closed loop of every joint's loop at a time alike.
+    'frd': python-control per loop-at-a-time state space (:func:`loop_margins`)."""
+    n = len(plants)
+    if method == 'frd':
+        return [[loop_margins(_loop_at_a_time(_ss(m + (np.zeros((3, 3)),), dt), j), eig=False,
+                              method='frd') for m in mimo_loops] for j in range(3)]
+    if rho0 is None:
+        rho0 = [_rho(_cl_matrix(*m, 0)) for m in mimo_loops]
+    w = _grid(dt)
+    z = np.exp(1j * w * dt)
+    ev = _JointLoops(ctrls, plants, delay)
+    Kz = ev.controller(z)
+    resp = np.concatenate([ev(z, p, Kz).T for p in range(n)])        # row 3 p + j
+    cross = _crossings_exact(
+        resp, w, lambda x, k: ev(np.exp(1j * x * dt), k // 3)[np.arange(len(k)), k % 3])
+    return [[_summarise(cross[3 * p + j], rho0[p] < 1.0 - 1e-12, dt) for p in range(n)]
+            for j in range(3)]
+
+
 # ----------------------------------------------------------------------------- time domain
 def time_delay_margin(ctype, params, spec=None, d_max=20, ratio=2.0):
     """Largest d <= d_max with every delay 0..d alive and ITAE <= ratio x ITAE(0) (module doc)."""
@@ -514,10 +758,11 @@ def time_delay_margin(ctype, params, spec=None, d_max=20, ratio=2.0):
             'itae': itae, 'diverged': div, 'd_max': d_max, 'ratio': float(ratio)}
 
 
-def margins(ctype, params, spec=None, arm=None, n_points=12, d_max=20, ratio=2.0, loops=True):
+def margins(ctype, params, spec=None, arm=None, n_points=12, d_max=20, ratio=2.0, loops=True,
+            method='exact'):
     """Time- and frequency-domain margins of one controller (module doc)."""
     td = time_delay_margin(ctype, params, spec, d_max, ratio)
     fd = frequency_margins(ctype, params, spec, arm, n_points, d_cap=d_max + 1, loops=loops,
-                           ratio=ratio)
+                           ratio=ratio, method=method)
     d_f = min(fd['delay_margin_samples_horizon'], d_max)
     return {'time': td, 'frequency': fd, 'agree': abs(td['delay_margin'] - d_f) <= 1}
