@@ -9,7 +9,9 @@ here = os.path.dirname(os.path.abspath(__file__))
 
 
 def _rel(pattern):
-    return sorted(os.path.relpath(f, here) for f in glob(os.path.join(here, pattern)))
+    # files only (a launch/__pycache__ folder of a working tree is no data file)
+    return sorted(os.path.relpath(f, here) for f in glob(os.path.join(here, pattern))
+                  if os.path.isfile(f))
 
 
 data_files = [
