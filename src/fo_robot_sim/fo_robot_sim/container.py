@@ -1,5 +1,5 @@
-"""The graph's nodes composed in one process (console script ``fo-container``; ``fo-bringup
---composed``; ``Graph(composed=True)``): the rclpy counterpart of an rclcpp component container.
+"""The graph's nodes composed in one process (console script ``fo-container``; what ``fo-bringup``
+starts by default; ``Graph(composed=True)``): the rclpy counterpart of an rclcpp component container.
 
 ``/fo_sim``, ``/fo_reference``, ``/fo_disturbance`` and ``/fo_controller`` are the very Node
 classes of the separate processes, with the same names, parameters, topics and services, here on
@@ -34,16 +34,17 @@ import importlib
 import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 
+from .bringup import NODE_MODULES
+
 __all__ = ['COMPONENTS', 'parse_args', 'main']
 
-#: node name -> (module, Node class): the components this container can load, in start order
-#: (the simulator last, so that its first state finds the others up)
+#: node name -> (module, Node class): the components this container can load (the modules of
+#: the node processes, :data:`fo_robot_sim.bringup.NODE_MODULES`), in start order (the
+#: simulator last, so that its first state finds the others up)
 COMPONENTS: Dict[str, Tuple[str, str]] = {
-    'fo_reference': ('fo_robot_sim.nodes.reference', 'ReferenceNode'),
-    'fo_disturbance': ('fo_robot_sim.nodes.disturbance', 'DisturbanceNode'),
-    'fo_controller': ('fo_controllers.nodes.controller', 'ControllerNode'),
-    'fo_sim': ('fo_robot_sim.nodes.simulator', 'SimulatorNode'),
-}
+    name: (NODE_MODULES[name], cls) for name, cls in (
+        ('fo_reference', 'ReferenceNode'), ('fo_disturbance', 'DisturbanceNode'),
+        ('fo_controller', 'ControllerNode'), ('fo_sim', 'SimulatorNode'))}
 
 USAGE = ('usage: fo-container [--ros-args ... --] [--node NAME [--ros-args ...] [--]] ...\n'
          f'  NAME: one of {", ".join(COMPONENTS)} (none given: all four)')
@@ -71,7 +72,8 @@ def parse_args(argv: Sequence[str]) -> Tuple[List[str], List[Tuple[str, List[str
             else:
                 cur.append(a)
         elif a in ('-h', '--help') and '--ros-args' not in own:
-            raise SystemExit(print(__doc__.split('\n\n')[0] + '\n\n' + USAGE) or 0)
+            print(__doc__.split('\n\n')[0] + '\n\n' + USAGE)
+            raise SystemExit(0)
         else:
             own.append(a)
     for _, args in groups:
