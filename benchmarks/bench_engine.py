@@ -6,6 +6,7 @@
                                                       #   (fo-tune defaults, via the CLI code)
     python benchmarks/bench_engine.py --robust-protocol --protocol-only   # fo-tune --robust
     python benchmarks/bench_engine.py --protocol --protocol-only --no-prune   # without pruning
+    python benchmarks/bench_engine.py --side-by-side-ab --controllers FOPTID  # tune_runs A/B
 
 Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
@@ -119,6 +120,35 @@ def _protocol(jobs, extra=()):
     return rc, wall, doc
 
 
+def _side_by_side_ab(types, repeat):
+    """CPU seconds of one type's 10 runs (jobs 1, one numba thread, pruning on) tuned side by side
+    (``cli.tune_runs``: one engine call per iteration for the 10 runs, the default) and one run
+    per engine call, alternating ``repeat`` times; the results must be equal."""
+    import json
+    from fo_tuner import cli
+    orig = cli.batches
+    one = lambda pending, jobs: [(c, [r]) for c, runs in orig(pending, jobs) for r in runs]  # noqa: E731
+    for c in types:
+        cpu = {"side by side": [], "one run a call": []}
+        docs = {}
+        for _ in range(repeat):
+            for name, fn in (("side by side", orig), ("one run a call", one)):
+                cli.batches = fn
+                with tempfile.TemporaryDirectory() as d:
+                    out = os.path.join(d, "res")
+                    c0 = time.process_time()
+                    cli.main(["--controllers", c, "--out", out, "--jobs", "1", "--threads", "1",
+                              "--quiet", "--no-ros", "--no-margins"])
+                    cpu[name].append(time.process_time() - c0)
+                    docs[name] = json.load(open(os.path.join(out, "results.json")))["controllers"]
+                cli.batches = orig
+        same = docs["side by side"] == docs["one run a call"]
+        a, b = min(cpu["side by side"]), min(cpu["one run a call"])
+        print(f"\n{c}, 10 runs, jobs 1, 1 thread, best of {repeat}: side by side {a:.2f} CPU-s, "
+              f"one run a call {b:.2f} CPU-s ({100 * (1 - a / b):.1f} % less); results equal: {same}")
+        sys.stdout.flush()
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=240)
@@ -138,6 +168,8 @@ def main(argv=None):
     p.add_argument("--protocol-only", dest="protocol_only", action="store_true",
                    help="skip the per-type engine rates")
     p.add_argument("--jobs", type=int, default=2, help="--jobs of the protocol run")
+    p.add_argument("--side-by-side-ab", dest="side_by_side", action="store_true",
+                   help="CPU of --controllers' 10 runs tuned side by side vs one run an engine call")
     a = p.parse_args(argv)
     import numba
     if a.threads:
@@ -178,6 +210,8 @@ def main(argv=None):
         print(f"{c:>7} {rate:13.0f} {rate_cpu:12.0f} {div:>9d} {rate10:11.0f} {ivp:16.4f} "
               f"{rate / ivp:10.3g} {itae_ivp:13.6g} / {itae_eng:<13.6g}")
         sys.stdout.flush()
+    if a.side_by_side:
+        _side_by_side_ab(types, a.repeat)
     extra = [] if a.prune else ["--no-prune"]
     how = "exact pruning on" if a.prune else "no pruning"
     if a.protocol:
