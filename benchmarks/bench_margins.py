@@ -1,0 +1,146 @@
+"""Benchmark of the stability-margins step (``fo_tuner.margins.margins``, what ``fo-tune`` and
+``fo-reproduce`` run for each type's best; issue #11.2).
+
+    python benchmarks/bench_margins.py [--repeat 3] [--gains shipped|default] [--no-frd]
+                                       [--no-cold]
+
+* per type, wall time of ``margins(ctype, gains)`` on the tuning episode (12 path points x 3
+  joints, time-domain margin d = 0..20) for the fast path (``method='exact'``) and for the
+  python-control reference (``method='frd'``: ``control.stability_margins`` on the
+  spline-interpolated response of each loop-at-a-time state space, the path fo-tune ran
+  before), the two arms interleaved round by round; min and median over ``--repeat`` rounds;
+* the first call of the process (the engine's load, the kernels' cache) apart;
+* ``cold``: a fresh process that imports fo_tuner.margins and computes the four types, per arm
+  (the reference arm also pays python-control's import);
+* the agreement of the two arms: integers and flags equal, largest relative difference of the
+  floats (the reference's spline error; ``tests/fo_tuner/test_margins.py`` bounds it).
+
+Gains: ``src/fo_controllers/config/fo_controller.yaml`` (the shipped, robust-tuned sets;
+``--gains default``: ``fo_controllers.params_file.DEFAULT_GAINS``). The host's load average is
+printed at the start and the end (the machine may be shared).
+"""
+import argparse
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TYPES = ('PID', 'FOPID', 'PTID', 'FOPTID')
+
+
+def load_gains(which):
+    from fo_controllers.params_file import DEFAULT_GAINS, read_params_file
+    if which == 'default':
+        return {c: DEFAULT_GAINS[c] for c in TYPES}
+    sets = read_params_file(ROOT / 'src/fo_controllers/config/fo_controller.yaml')['sets']
+    return {c: sets[c].tolist() for c in TYPES}
+
+
+def _flat(d, pre=''):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, pre + k + '.'))
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for i, x in enumerate(v):
+                out.update(_flat(x, '%s%s%d.' % (pre, k, i)))
+        else:
+            out[pre + k] = v
+    return out
+
+
+def agreement(a, b):
+    """(fields that differ although they must not, largest relative float difference)."""
+    fa, fb = _flat(a), _flat(b)
+    bad, worst = [], 0.0
+    for k, va in fa.items():
+        vb = fb.get(k)
+        if isinstance(va, float) and isinstance(vb, float):
+            if math.isfinite(va) and math.isfinite(vb):
+                worst = max(worst, abs(va - vb) / max(abs(va), abs(vb), 1e-300))
+            elif not (va == vb or (math.isnan(va) and math.isnan(vb))):
+                bad.append(k)
+        elif va != vb:
+            bad.append(k)
+    return bad, worst
+
+
+COLD = '''
+import sys, time, json
+t0 = time.perf_counter()
+from fo_tuner import margins as M
+gains = json.loads(sys.argv[2])
+for c in %r:
+    M.margins(c, gains[c], method=sys.argv[1])
+print('%%.3f %%d' %% (time.perf_counter() - t0, 'control' in sys.modules))
+''' % (TYPES,)
+
+
+def cold(method, gains):
+    import json
+    out = subprocess.run([sys.executable, '-c', COLD, method, json.dumps(gains)], check=True,
+                         capture_output=True, text=True, timeout=600).stdout.split()
+    return float(out[0]), bool(int(out[1]))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--repeat', type=int, default=3)
+    ap.add_argument('--gains', choices=('shipped', 'default'), default='shipped')
+    ap.add_argument('--no-frd', dest='frd', action='store_false',
+                    help='the fast path only (no python-control reference arm)')
+    ap.add_argument('--no-cold', dest='cold', action='store_false',
+                    help='skip the fresh-process figures')
+    args = ap.parse_args(argv)
+    print('load average at start: %.2f %.2f %.2f (%d cores)' % (os.getloadavg()
+                                                                  + (os.cpu_count(),)))
+    gains = load_gains(args.gains)
+    arms = ('exact', 'frd') if args.frd else ('exact',)
+    t = time.perf_counter()
+    from fo_tuner import margins as M
+    M.margins('PID', gains['PID'], n_points=1)
+    print('first call in the process (imports, engine load, kernels from the cache): %.2f s'
+          % (time.perf_counter() - t))
+    times = {(a, c): [] for a in arms for c in TYPES}
+    res = {}
+    for r in range(max(args.repeat, 1)):
+        for c in TYPES:
+            for a in (arms if r % 2 == 0 else arms[::-1]):      # interleaved, order alternates
+                t = time.perf_counter()
+                res[a, c] = M.margins(c, gains[c], method=a)
+                times[a, c].append(time.perf_counter() - t)
+    print('\nmargins(ctype, %s gains) wall s, %d rounds: min / median' % (args.gains,
+                                                                        args.repeat))
+    print('%-8s' % 'type' + ''.join('%22s' % a for a in arms))
+    for c in TYPES:
+        print('%-8s' % c + ''.join('%12.3f / %7.3f' % (min(times[a, c]),
+                                                       statistics.median(times[a, c]))
+                                   for a in arms))
+    tot = {a: [sum(times[a, c][r] for c in TYPES) for r in range(args.repeat)] for a in arms}
+    print('%-8s' % 'all 4' + ''.join('%12.3f / %7.3f' % (min(tot[a]), statistics.median(tot[a]))
+                                     for a in arms))
+    if args.frd:
+        print('speed-up (median of the 4 types): %.1fx'
+              % (statistics.median(tot['frd']) / statistics.median(tot['exact'])))
+        worst, bad = 0.0, []
+        for c in TYPES:
+            b, w = agreement(res['exact', c], res['frd', c])
+            bad += ['%s %s' % (c, k) for k in b]
+            worst = max(worst, w)
+        print('agreement exact vs frd: %s; largest relative float difference %.2e'
+              % ('integers, flags and worst points equal' if not bad else 'DIFFER: %s' % bad,
+                 worst))
+    if args.cold:
+        for a in arms:
+            wall, imported = cold(a, gains)
+            print('cold process, %-5s: import + 4 types %.2f s (python-control imported: %s)'
+                  % (a, wall, imported))
+    print('load average at end: %.2f %.2f %.2f' % os.getloadavg())
+
+
+if __name__ == '__main__':
+    main()
