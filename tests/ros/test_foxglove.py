@@ -291,7 +291,8 @@ def test_slow_client_policy(ros_domain):
             ex.spin_once(0.05)
         stop.set()
         th.join(5.0)
-        assert fresh(), (last_ns, node.stride, max((t for _, t, _ in reader.messages), default=None))
+        assert fresh(), (last_ns, node.stride, max((t for _, t, _ in reader.messages),
+                                                   default=None))
         sim_rate = b0 * 1e-3 / 3.0
         assert sim_rate > 1.0, sim_rate          # the premise: faster than real time
         # what it skips is counted; it streams one grid point in `stride`, on the grid

@@ -48,12 +48,15 @@ exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench
 
 ``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
 emptied ``rate_hz`` times per *wall* second (for a graph without our controller).
+With no client subscribed to any channel, the node takes nothing from its samplers (their
+keep-last history holds the newest samples) and skips the command log's rows.
 
 **The wall-time cap** (``max_wall_hz``, 60; 0: none). Foxglove draws ~60 frames/s, but the
-lockstep loop runs at ~3x real time or more, which would make 150+ grid samples per wall second
-(each: three messages, the transforms from the forward kinematics, and the path markers'
-points), work in Python for frames nobody sees. From the sim rate over the last 0.5 s of wall
-time the node streams one grid point in ``stride`` = ceil(sim rate x ``rate_hz`` /
+lockstep loop runs at ~3x real time (one process per node) to ~15x (composed), which would
+make 150-750 grid samples per wall second (each: five messages, the transforms from the forward
+kinematics, the path markers' points), work in Python for frames nobody sees. From the sim rate
+over the last 0.2 s of wall time in which the sim advanced (so it holds across the pause between
+episodes) the node streams one grid point in ``stride`` = ceil(sim rate x ``rate_hz`` /
 ``max_wall_hz``): at 3x, every 3rd (60 ms of sim time apart, still on the grid); paced at 1x,
 all. Latest wins: a skipped sample is counted (``stats['skipped']``, logged at shutdown and on a
 change of stride), never queued.
@@ -586,6 +589,10 @@ def _node_class():
             # few ms of Python for a 6 s path)
             return self._Scene(arm=self.arm, marker_period_ns=500_000_000, window_s=6.0)
 
+        def _streaming(self):
+            """Whether any client is subscribed to any channel."""
+            return any(ch is not None and ch.has_sinks() for ch in self.channels.values())
+
         def _scene_wanted(self):
             return any(self.channels.get(t) is not None and self.channels[t].has_sinks()
                        for t in (self._Scene.TOPIC_TF, self._Scene.TOPIC_PATH,
@@ -693,7 +700,10 @@ def _node_class():
 
         def _take_ahead(self, topic, sub, scene):
             """Everything queued; logs the samples on the sim-time grid (one per ``grid_ns``).
-            (The hot loop of this node: ~2 messages per sim step, so kept lean.)"""
+            (The hot loop of this node: ~2 messages per sim step, so kept lean.) With no client
+            subscribed it takes nothing: the reader's keep-last history holds the newest."""
+            if not self._streaming():
+                return
             nxt = self._next_ahead[topic]
             g, dt_ns = self.grid_ns, self.dt_ns
             log = self.source == 'log'
@@ -729,7 +739,7 @@ def _node_class():
                 self._update_stride(nxt)
 
         def _update_stride(self, t_ns):
-            """The wall-time cap: from the sim rate over the last >= 0.5 s of wall time, stream
+            """The wall-time cap: from the sim rate over the last >= 0.2 s of wall time, stream
             one grid point in ``stride`` so that at most ``max_wall_hz`` grid samples per wall
             second go out (lockstep at 3x real time, 50 Hz grid, cap 60: every 3rd, 60 ms of sim
             time apart; paced at 1x: all). Latest wins: the skipped ones are counted, not queued."""
@@ -738,9 +748,11 @@ def _node_class():
                 self._rate_mark = (now, t_ns)
                 return
             w0, t0 = self._rate_mark
-            if now - w0 < 0.5:
+            if now - w0 < 0.2:
                 return
             self._rate_mark = (now, t_ns)
+            if t_ns == t0:                  # paused (between episodes): keep the last stride
+                return
             sim_rate = (t_ns - t0) * 1e-9 / (now - w0)           # sim s per wall s
             want = sim_rate * self.rate_hz / self.max_wall_hz if self.max_wall_hz > 0 else 1.0
             stride = max(1, int(np.ceil(want - 1e-9)))
@@ -761,6 +773,10 @@ def _node_class():
             except Exception:
                 return
             if not rows.shape[0]:
+                return
+            if not self._streaming():                   # no client: only the state kept
+                self._prev_u = rows[-1, 7:10].copy()
+                self._last_k = int(rows[-1, 0])
                 return
             scene = self.scene is not None and self._scene_wanted()
             for topic, (sub, _) in self.samplers.items():   # the references up to now
