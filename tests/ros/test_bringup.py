@@ -75,7 +75,7 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, rea
             p.wait()
     text = ''.join(lines)
     assert p.returncode == 0, text
-    assert 'bag finalised' in text, text
+    assert 'bag finalised' in text and 'bag incomplete' not in text, text
     time.sleep(0.2)
     assert not [k for k in kids if _alive(k)], 'orphan node processes'
     bag = tmp_path / 'sigint'

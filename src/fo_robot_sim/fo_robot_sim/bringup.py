@@ -226,6 +226,7 @@ class Recorder:
         self.subs = {}
         self.clock_ns = 0
         self.count = 0
+        self.counts: Dict[str, int] = {}      # messages recorded per topic
         self.last_rx = time.monotonic()
         self.closed = False
 
@@ -260,6 +261,7 @@ class Recorder:
                 self.writer.register(name, types[0], qos=[qos_profile(i.qos_profile) for i in infos])
             except Exception:
                 self.writer.register(name, types[0])
+            self.counts[name] = 0
             cb = self._make_cb(name, stamp_kind)
             self.subs[name] = self.node.create_subscription(cls, name, cb, qos, raw=True)
             added += 1
@@ -269,10 +271,13 @@ class Recorder:
         write = self.writer.write_serialized
         unpack = struct.unpack_from
 
+        counts = self.counts
+
         def cb(data):
             if self.closed:
                 return
             self.count += 1
+            counts[topic] += 1
             self.last_rx = time.monotonic()
             t = self.clock_ns
             if kind and len(data) >= 12:
@@ -364,6 +369,26 @@ def wait_graph_ready(ex, node, timeout=60.0, disturbance=True, graph: Optional[G
         if graph is not None and graph.failed():
             good = False
     return good
+
+
+def _halt_simulator(ex, node, timeout=2.0) -> bool:
+    """``/fo_sim/run false``, also after a stop request (which ends :meth:`FastExecutor.call`'s
+    waits at once): the simulator stops stepping, so that a recorder can catch up."""
+    from std_srvs.srv import SetBool
+    cli = node.create_client(SetBool, '/fo_sim/run')
+    try:
+        end = time.monotonic() + timeout
+        while not cli.service_is_ready() and time.monotonic() < end:
+            ex.spin_once(0.02)
+        if not cli.service_is_ready():
+            return False
+        fut = cli.call_async(SetBool.Request(data=False))
+        while not fut.done() and time.monotonic() < end:
+            ex.spin_once(0.02)
+        ex.spin_once(0.05)                          # its 'stopped' status
+        return fut.done()
+    finally:
+        node.destroy_client(cli)
 
 
 def call_service(ex, node, srv_type, name, request=None, timeout=10.0):
@@ -571,9 +596,15 @@ def main(argv=None) -> int:
         pass
     finally:
         if rec is not None:     # drain what is queued (the graph is idle or stopping)
+            if status.get('state') == 'running' and not graph.failed():
+                _halt_simulator(ex, node)    # (else a lockstep graph races the recorder)
             end = time.monotonic() + 10.0
             while time.monotonic() < end and rec.idle_for() < 0.3:
                 ex.spin_once(0.05)
+            states, steps = rec.counts.get('/joint_states', 0), int(status.get('step', 0))
+            if states < steps:
+                say(f'bag incomplete: {states} /joint_states messages for {steps} steps (the '
+                    'recorder fell behind the graph: a shorter run, or paced mode)')
         codes = graph.stop(args.grace)
         bad = {n: c for n, c in codes.items() if c not in (0, -2, 130)}
         if bad:
