@@ -2,18 +2,25 @@
 ``fo-reproduce`` run for each type's best; issue #11.2).
 
     python benchmarks/bench_margins.py [--repeat 3] [--gains shipped|default] [--no-frd]
-                                       [--no-cold]
+                                       [--no-cold] [--crossings] [--baseline REV]
 
 * per type, wall time of ``margins(ctype, gains)`` on the tuning episode (12 path points x 3
   joints, time-domain margin d = 0..20) for the fast path (``method='exact'``) and for the
   python-control reference (``method='frd'``: ``control.stability_margins`` on the
   spline-interpolated response of each loop-at-a-time state space, the path fo-tune ran
   before), the two arms interleaved round by round; min and median over ``--repeat`` rounds;
+* ``--baseline REV``: a third arm, ``fo_tuner/margins.py`` as it was at git revision REV
+  (e.g. 044d194, before the fast path: per-point triangular solves, python-control's FRD
+  margins), loaded as a module beside the current one;
 * the first call of the process (the engine's load, the kernels' cache) apart;
 * ``cold``: a fresh process that imports fo_tuner.margins and computes the four types, per arm
   (the reference arm also pays python-control's import);
 * the agreement of the two arms: integers and flags equal, largest relative difference of the
-  floats (the reference's spline error; ``tests/fo_tuner/test_margins.py`` bounds it).
+  floats (the reference's spline error; ``tests/fo_tuner/test_margins.py`` bounds it);
+* ``--crossings``: every gain and phase crossover of the 36 loops of each type (shipped and
+  default gains): the count, the exact finder's residual on the exact response, the spline's
+  interpolation error at python-control's roots (the exact crossing function there), and the
+  largest differences of crossover frequency and phase margin between the two finders.
 
 Gains: ``src/fo_controllers/config/fo_controller.yaml`` (the shipped, robust-tuned sets;
 ``--gains default``: ``fo_controllers.params_file.DEFAULT_GAINS``). The host's load average is
@@ -80,11 +87,78 @@ print('%%.3f %%d' %% (time.perf_counter() - t0, 'control' in sys.modules))
 ''' % (TYPES,)
 
 
+def load_baseline(rev):
+    """fo_tuner/margins.py at git revision ``rev`` as the module fo_tuner._margins_at_REV."""
+    import importlib.util
+    import fo_tuner  # noqa: F401  (the package its relative imports resolve in)
+    src = subprocess.run(['git', '-C', str(ROOT), 'show',
+                          '%s:src/fo_tuner/fo_tuner/margins.py' % rev], check=True,
+                         capture_output=True, text=True).stdout
+    name = 'fo_tuner._margins_at_%s' % rev
+    spec = importlib.util.spec_from_loader(name, loader=None)
+    mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = 'fo_tuner'
+    sys.modules[name] = mod
+    exec(compile(src, '%s:margins.py' % rev, 'exec'), mod.__dict__)
+    return mod
+
+
 def cold(method, gains):
     import json
     out = subprocess.run([sys.executable, '-c', COLD, method, json.dumps(gains)], check=True,
                          capture_output=True, text=True, timeout=600).stdout.split()
     return float(out[0]), bool(int(out[1]))
+
+
+def crossings(gain_sets):
+    """Crossover-level agreement of the exact finder and python-control's (module doc)."""
+    import numpy as np
+    from fo_robot_sim.model import Arm
+    from fo_tuner import margins as M
+    from fo_tuner.episode import EpisodeSpec
+    spec, arm = EpisodeSpec(), Arm.rx60()
+    dt = spec.dt
+    ts, qs, dqs, ddqs = M.path_points(spec, 12, full=True)
+    plants = [M._arm_plant_matrices(arm.mass_matrix(qs[p]), np.zeros(3), dt,
+                                    M.arm_linearization(arm, qs[p], dqs[p], ddqs[p]))
+              for p in range(len(ts))]
+    w = M._grid(dt)
+    z = np.exp(1j * w * dt)
+    st = {'n': 0, 'resid_exact': 0.0, 'spline_err': 0.0, 'dw_rel': 0.0, 'dpm_deg': 0.0,
+          'same_count': True}
+    for label, gains in gain_sets.items():
+        for c in TYPES:
+            ev = M._JointLoops(M.controller_matrices(c, gains[c]), plants)
+            Kz = ev.controller(z)
+            resp = np.concatenate([ev(z, p, Kz).T for p in range(len(ts))])
+
+            def f(x, k):
+                return ev(np.exp(1j * x * dt), k // 3)[np.arange(len(k)), k % 3]
+            ours = M._crossings_exact(resp, w, f)
+            for k in range(resp.shape[0]):
+                ref = M._crossings_frd(resp[k], w)
+                for kind, mine, theirs in ((0, ours[k][3], ref[3]), (1, ours[k][2], ref[2])):
+                    if len(mine) != len(theirs):
+                        st['same_count'] = False
+                        continue
+                    if not len(mine):
+                        continue
+                    idx = np.full(len(mine), k)
+                    st['n'] += len(mine)
+                    st['resid_exact'] = max(st['resid_exact'], np.abs(
+                        M._cross_values(f(mine, idx), kind)).max())
+                    st['spline_err'] = max(st['spline_err'], np.abs(
+                        M._cross_values(f(theirs, idx), kind)).max())
+                    st['dw_rel'] = max(st['dw_rel'], (np.abs(mine - theirs) / mine).max())
+                if len(ours[k][1]) == len(ref[1]) and len(ref[1]):
+                    st['dpm_deg'] = max(st['dpm_deg'], np.abs(ours[k][1] - ref[1]).max())
+    print('\ncrossovers (%s gains, 4 types x 12 points x 3 joints): %d, same count in both '
+          'finders: %s' % (' and '.join(gain_sets), st['n'], st['same_count']))
+    print('  exact finder: largest residual on the exact response %.1e' % st['resid_exact'])
+    print('  python-control (spline): largest residual on the exact response (its '
+          'interpolation error) %.1e' % st['spline_err'])
+    print('  largest difference: crossover frequency %.1e relative, phase margin %.3f deg'
+          % (st['dw_rel'], st['dpm_deg']))
 
 
 def main(argv=None):
@@ -95,6 +169,11 @@ def main(argv=None):
                     help='the fast path only (no python-control reference arm)')
     ap.add_argument('--no-cold', dest='cold', action='store_false',
                     help='skip the fresh-process figures')
+    ap.add_argument('--baseline', metavar='REV',
+                    help='also time fo_tuner/margins.py as it was at this git revision')
+    ap.add_argument('--crossings', action='store_true',
+                    help='crossover-level agreement of the two finders (shipped and default '
+                         'gains)')
     args = ap.parse_args(argv)
     print('load average at start: %.2f %.2f %.2f (%d cores)' % (os.getloadavg()
                                                                   + (os.cpu_count(),)))
@@ -103,6 +182,10 @@ def main(argv=None):
     t = time.perf_counter()
     from fo_tuner import margins as M
     M.margins('PID', gains['PID'], n_points=1)
+    base = None
+    if args.baseline:
+        base = load_baseline(args.baseline)
+        arms += (args.baseline,)
     print('first call in the process (imports, engine load, kernels from the cache): %.2f s'
           % (time.perf_counter() - t))
     times = {(a, c): [] for a in arms for c in TYPES}
@@ -111,7 +194,10 @@ def main(argv=None):
         for c in TYPES:
             for a in (arms if r % 2 == 0 else arms[::-1]):      # interleaved, order alternates
                 t = time.perf_counter()
-                res[a, c] = M.margins(c, gains[c], method=a)
+                if a == args.baseline:
+                    res[a, c] = base.margins(c, gains[c])
+                else:
+                    res[a, c] = M.margins(c, gains[c], method=a)
                 times[a, c].append(time.perf_counter() - t)
     print('\nmargins(ctype, %s gains) wall s, %d rounds: min / median' % (args.gains,
                                                                         args.repeat))
@@ -123,19 +209,21 @@ def main(argv=None):
     tot = {a: [sum(times[a, c][r] for c in TYPES) for r in range(args.repeat)] for a in arms}
     print('%-8s' % 'all 4' + ''.join('%12.3f / %7.3f' % (min(tot[a]), statistics.median(tot[a]))
                                      for a in arms))
-    if args.frd:
-        print('speed-up (median of the 4 types): %.1fx'
-              % (statistics.median(tot['frd']) / statistics.median(tot['exact'])))
+    for a in arms[1:]:
+        print('speed-up of exact over %s (sum of the 4 types, medians): %.1fx'
+              % (a, statistics.median(tot[a]) / statistics.median(tot['exact'])))
         worst, bad = 0.0, []
         for c in TYPES:
-            b, w = agreement(res['exact', c], res['frd', c])
+            b, w = agreement(res['exact', c], res[a, c])
             bad += ['%s %s' % (c, k) for k in b]
             worst = max(worst, w)
-        print('agreement exact vs frd: %s; largest relative float difference %.2e'
-              % ('integers, flags and worst points equal' if not bad else 'DIFFER: %s' % bad,
-                 worst))
+        print('agreement exact vs %s: %s; largest relative float difference %.2e'
+              % (a, 'integers, flags and worst points equal' if not bad else
+                 'DIFFER: %s' % bad, worst))
+    if args.crossings:
+        crossings({g: load_gains(g) for g in ('shipped', 'default')})
     if args.cold:
-        for a in arms:
+        for a in arms[:2]:
             wall, imported = cold(a, gains)
             print('cold process, %-5s: import + 4 types %.2f s (python-control imported: %s)'
                   % (a, wall, imported))

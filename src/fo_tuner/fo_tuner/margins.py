@@ -1,5 +1,6 @@
 """Stability margins of a tuned controller: time-domain delay margin and per-joint frequency-domain
-margins (gain, phase, crossover, delay) computed with python-control (issue #10, point 2).
+margins (gain, phase, crossover, delay) of the exact discrete loop (issue #10, point 2), checked
+against python-control, which stays the tests' reference (fast path: issue #11, point 2).
 
 API (every function returns plain-Python / JSON-able values)
 -------------------------------------------------------------
@@ -11,7 +12,7 @@ API (every function returns plain-Python / JSON-able values)
     diverges), ``delay_margin_ms``, ``itae`` (list, d = 0..d_max), ``diverged`` (list of bool),
     ``d_max``, ``ratio``.
 ``frequency_margins(ctype, params, spec=None, arm=None, n_points=12, delay=0, loops=True,
-ratio=2.0) -> dict``
+ratio=2.0, method='exact') -> dict``
     The loop linearised at ``n_points`` points of the path (equally spaced in time along
     ``spec.trajectory``), worst over the points. Keys:
 
@@ -31,11 +32,14 @@ ratio=2.0) -> dict``
       (largest integer d with d dt < that), ``stable``, ``worst_point``, ``D_jj`` (per point);
     * ``loop_delay_margin_samples`` / ``_ms`` (min over joints), ``stable``, ``points_t`` (s),
       ``delay``, ``model`` (text).
-``margins(ctype, params, spec=None, arm=None, n_points=12, d_max=20, ratio=2.0, loops=True)``
+``margins(ctype, params, spec=None, arm=None, n_points=12, d_max=20, ratio=2.0, loops=True,
+method='exact')``
     Both: ``{'time': time_delay_margin(...), 'frequency': frequency_margins(...),
     'agree': |d_time - min(d_freq_horizon, d_max)| <= 1}`` (what ``results.json`` / the report
-    carry). Cost (2-core host under load): ~0.5 s with ``loops=False``, ~5-10 s with the
-    per-joint loops (3000-point frequency responses, 12 points x 3 joints).
+    carry). Cost per type (``benchmarks/bench_margins.py``, 2-core host under load): 0.17-0.30 s
+    (``method='frd'``, the python-control path fo-tune ran before: 3.3-4.0 s; the code before
+    the fast path: 5-14 s). The first call of a process also loads the engine (~0.5-1.3 s).
+    ``method='frd'``: the per-joint margins by python-control (below), for tests and benchmarks.
 
 Lower-level pieces: ``controller_matrices`` / ``controller_ss`` (the law's exact discrete state
 space per joint), ``arm_linearization`` and ``arm_plant_ss`` (the ZOH 3-joint plant),
@@ -58,11 +62,44 @@ Model (design choices, README "Margins and Monte Carlo")
   zero-order hold at dt with outputs (q, dq): the episode samples q and dq at step k, computes
   u_k and holds it over the step. ``full=False``: inertia and Fv only.
 * Loop: L(z) = K(z) P(z) z^-d with e = -q, de = -dq (negative unit feedback). Per-joint margins
-  from the exact frequency response of the loop-at-a-time L_j on a dense grid up to Nyquist
-  (complex Schur form, one triangular solve per frequency), by ``control.stability_margins`` on
-  that frequency-response data. Delay margins of the 3-joint loop from the eigenvalues of the
-  closed loop with the delay line appended (one OpenBLAS thread: threaded LAPACK on a loaded
-  2-core host was 70x slower).
+  from the exact frequency response of the loop-at-a-time L_j on a grid of 3000 log-spaced
+  frequencies from 0.01 rad/s to Nyquist (below). Delay margins of the 3-joint loop from the
+  eigenvalues of the closed loop with the delay line appended (one OpenBLAS thread: threaded
+  LAPACK on a loaded 2-core host was 70x slower); a linear scan in d, since the criterion is
+  "stable for every d' <= d" (not monotonic in general, so no bisection).
+
+Computation and accuracy (the definitions are python-control's; only the arithmetic is ours)
+--------------------------------------------------------------------------------------------
+* Response (``_JointLoops``): L_j = L_jj - L_jo (I + L_oo)^-1 L_oj (o: the other two joints
+  closed), the same transfer as the state space A - B S C of the loop at a time, built from its
+  parts: each joint's law by its complex Schur form (once per type, for all 12 points), the
+  back substitution of (zI - T) x = b vectorised over all frequencies (``_schur_response``),
+  and the 6-state ZOH plant of each point by batched solves. It equals python-control's own
+  evaluation of the 110-state loop-at-a-time system to 1e-9 relative wherever
+  1e-4 < |L| < 1e4 (tested; the response itself is no better conditioned than that at the far
+  ends of the grid, near the double integrators and near Nyquist, for any method), and the
+  vectorised solve equals per-point LAPACK solves to 1e-12 on random systems.
+* Crossovers (``_crossings_exact``): bracketed by the sign changes on the grid exactly as
+  ``control.stability_margins`` brackets them on frequency-response data (|L| - 1 for gain
+  crossovers; angle(-L) for -180 deg, kept where Re L <= 0 at the bracket's left end), then
+  every root refined on the exact response (not on python-control's interpolating cubic spline
+  of the 3000 points) by a vectorised Illinois regula falsi to 1e-12 relative in w, all loops of
+  all points at once. GM = 1 / |L(w_pc)|, PM = (angle L(w_gc) mod 360) - 180 and the choice of
+  the reported margin (``_summarise``) are unchanged.
+* Agreement with python-control (``method='frd'``, FRD with ``smooth=True``): the same
+  crossovers (count and order) on the shipped and default gains; our roots have residuals
+  <= 6.5e-11 on the exact response, python-control's up to 5e-2: that is the spline's own
+  interpolation error where the grid does not resolve a sharp feature (crossover frequencies
+  differ by up to 3.3e-3 relative, a phase margin by up to 1.85 deg at such a crossing; the
+  test bounds our root by 1.5x the first-order error that python-control's residual implies).
+  In the reported per-joint figures (worst over the points) integers, flags and worst points
+  are equal and floats differ by <= 3.2e-4 relative (default gains, ``--gains default``; 2e-9
+  for the shipped ones; ``benchmarks/bench_margins.py --crossings``). Where they differ, ours
+  are the exact ones.
+* The hot path imports no python-control (~1-2 s; tested in a fresh process): ZOH by
+  ``scipy.linalg.expm`` as ``scipy.signal.cont2discrete`` computes it, and ``append`` / series
+  in python-control's state layout, equal to python-control's matrices bit for bit (tested),
+  so the eigenvalue delay margins are unchanged to the bit.
 * Frozen-point analysis is conservative for a time-varying loop: the tuned FOPID is frozen-
   unstable at d = 1 at 2 of 12 points (spectral radius 1.0006, e-folding in 1.6 s) and survives
   d = 2 in the episode; hence the finite-horizon criterion for the comparison.
