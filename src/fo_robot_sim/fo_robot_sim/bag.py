@@ -742,7 +742,9 @@ class _Scene:
             if start is None:
                 return None
             out += start
-        if not self.started or pos.shape != (self.arm.n,):
+        # (reference samples that come before the first joint state are kept: they run ahead of
+        # the sim, and a recorder may take a whole queue of them first)
+        if pos.shape != (self.arm.n,):
             return out
         if topic == '/joint_states':
             self.last_stamp = stamp
