@@ -553,7 +553,10 @@ def main(argv=None) -> int:
             end = time.monotonic() + 3.0
             while time.monotonic() < end and not stop_requested():
                 rec.discover()
-                if {'/joint_states', '/clock', '/fo_controller/command_stamped'} <= set(rec.subs):
+                # (the reference too: its samples run ahead of the sim, and the bag's 3D scene
+                # draws the reference path from them)
+                if {'/joint_states', '/clock', '/fo_controller/command_stamped',
+                        '/fo_reference/joint_reference'} <= set(rec.subs):
                     break
                 ex.spin_once(0.05)
             ex.spin_until(lambda: all(s.get_publisher_count() > 0 for s in rec.subs.values()), 2.0)
