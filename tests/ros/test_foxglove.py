@@ -158,12 +158,8 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
     port = _free_port()
     node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
                                                             Parameter('scene', value=False)])
-    # no reader on the per-step topics; the disturbance only while /fo_disturbance is enabled
-    assert node.source == 'log' and set(node.samplers) == {'/fo_reference/joint_reference'}
-    node._set_dist(True)
-    assert set(node.samplers) == set(F.AHEAD_TOPICS)
-    node._set_dist(False)
-    assert set(node.samplers) == {'/fo_reference/joint_reference'}
+    # no reader on the per-step topics, none at all while no client is subscribed
+    assert node.source == 'log' and not node.samplers
     pn = rclpy.create_node('fo_foxglove_test_log', context=ctx)
     pub_ref = pn.create_publisher(JointState, '/fo_reference/joint_reference', QOS_STREAM)
     pub_log = pn.create_publisher(Float64MultiArray, '/fo_controller/command_log', QOS_STREAM)
@@ -182,6 +178,13 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
         topics = ('/joint_states', '/effort_controller/commands', '/fo_controller/tracking_error')
         client.subscribe([client.channel_id(t) for t in topics])
         client.pump_until(lambda: False, 0.3)
+        # with a client: the reference; the disturbance only while /fo_disturbance is enabled
+        ex.spin_until(lambda: bool(node.samplers), 5.0)
+        assert set(node.samplers) == {'/fo_reference/joint_reference'}
+        node._set_dist(True)
+        assert set(node.samplers) == set(F.AHEAD_TOPICS)
+        node._set_dist(False)
+        assert set(node.samplers) == {'/fo_reference/joint_reference'}
         ex.spin_until(lambda: pub_ref.get_subscription_count() > 0
                       and pub_log.get_subscription_count() > 0, 5.0)
         for b0 in range(0, N, 100):             # the reference ahead, then the controller's log
@@ -192,6 +195,9 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
             pub_log.publish(encode_float64_matrix(rows[b0:b0 + 100], ('steps', 'k_e_de_u')))
             ex.spin_until(lambda: False, 0.05)
         client.pump_until(lambda: sum(client.counts.values()) >= 3 * N // 20, 3.0)
+        client.close()                          # the last client gone: the readers go too
+        ex.spin_until(lambda: not node.samplers, 5.0)
+        assert not node.samplers
     finally:
         if client is not None:
             client.close()

@@ -48,8 +48,10 @@ exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench
 
 ``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
 emptied ``rate_hz`` times per *wall* second (for a graph without our controller).
-With no client subscribed to any channel, the node takes nothing from its samplers (their
-keep-last history holds the newest samples) and skips the command log's rows.
+While no client is subscribed to any channel the node has no sampler at all (they are created
+at the first subscription and destroyed when the last client leaves: no delivery per step for
+their publishers, which in the composed graph run in the loop's own thread) and skips the
+command log's rows.
 
 **The wall-time cap** (``max_wall_hz``, 60; 0: none). Foxglove draws ~60 frames/s, but the
 lockstep loop runs at ~3x real time (one process per node) to ~15x (composed), which would
@@ -58,7 +60,8 @@ kinematics, the path markers' points), work in Python for frames nobody sees. Fr
 over the last 0.2 s of wall time in which the sim advanced (so it holds across the pause between
 episodes) the node streams one grid point in ``stride`` = ceil(sim rate x ``rate_hz`` /
 ``max_wall_hz``): at 3x, every 3rd (60 ms of sim time apart, still on the grid); paced at 1x,
-all. Latest wins: a skipped sample is counted (``stats['skipped']``, logged at shutdown and on a
+all; the path markers likewise every 0.5 s x ``stride`` of sim time (~2 per wall second). Latest
+wins: a skipped sample is counted (``stats['skipped']``, logged at shutdown and on a
 change of stride), never queued.
 
 **Slow clients.** Best effort everywhere: no publisher retransmits to, or waits for, this node.
@@ -424,6 +427,7 @@ def _node_class():
                            reliability=ReliabilityPolicy.BEST_EFFORT,
                            durability=DurabilityPolicy.VOLATILE)
     TOPIC_DISTURBANCE = '/fo_disturbance/torque'
+    MARKER_PERIOD_NS = 500_000_000       # path markers every 0.5 s of sim time (x stride)
 
     class FoxgloveLive(Node):
         """``/fo_foxglove`` (module doc)."""
@@ -492,12 +496,6 @@ def _node_class():
             from fo_robot_sim.bag import message_class as get_message
             self.samplers = {}
             self._get_message = get_message
-            for topic, (typ, stamped) in SAMPLED_TOPICS.items():
-                if self.source == 'log' and topic not in AHEAD_TOPICS:
-                    continue
-                if self.source == 'log' and topic == TOPIC_DISTURBANCE:
-                    continue                  # only while /fo_disturbance is enabled (_set_dist)
-                self._add_sampler(topic)
             self._dist_enabled = None if self.source == 'log' else True
             self._dist_fut = None
             for topic, (typ, latched) in EVENT_TOPICS.items():
@@ -587,7 +585,8 @@ def _node_class():
         def _new_scene(self):
             # the bags' scene, with fewer and shorter path markers (each is rebuilt whole: a
             # few ms of Python for a 6 s path)
-            return self._Scene(arm=self.arm, marker_period_ns=500_000_000, window_s=6.0)
+            return self._Scene(arm=self.arm, marker_period_ns=MARKER_PERIOD_NS * self.stride,
+                               window_s=6.0)
 
         def _streaming(self):
             """Whether any client is subscribed to any channel."""
@@ -628,20 +627,33 @@ def _node_class():
             self._subscriptions.remove(sub)          # not in the executor's wait set
             self.samplers[topic] = (sub, stamped)
 
-        def _set_dist(self, on):
-            """``source = log``: read /fo_disturbance/torque only while the node is enabled
-            (disabled, it publishes zeros: one reader fewer on a 1 kHz topic)."""
-            on = bool(on)
-            if on == self._dist_enabled:
-                return
-            self._dist_enabled = on
-            if on and TOPIC_DISTURBANCE not in self.samplers:
-                self._add_sampler(TOPIC_DISTURBANCE)
-                self._next_ahead[TOPIC_DISTURBANCE] = 0
-            elif not on and TOPIC_DISTURBANCE in self.samplers:
-                sub, _ = self.samplers.pop(TOPIC_DISTURBANCE)
+        def _wanted_samplers(self):
+            """The per-step topics to read now: none while no client is subscribed (no reader:
+            no delivery per step for their publishers); ``source = log``: the ahead topics, the
+            disturbance only while /fo_disturbance is enabled (disabled, it publishes zeros);
+            ``topics``: all."""
+            if not self._streaming():
+                return set()
+            if self.source == 'topics':
+                return set(SAMPLED_TOPICS)
+            return {t for t in AHEAD_TOPICS if t != TOPIC_DISTURBANCE or self._dist_enabled}
+
+        def _sync_samplers(self):
+            """Creates and destroys the samplers to match :meth:`_wanted_samplers`."""
+            want = self._wanted_samplers()
+            for topic in want - set(self.samplers):
+                self._add_sampler(topic)
+                self._next_ahead[topic] = 0
+            for topic in set(self.samplers) - want:
+                sub, _ = self.samplers.pop(topic)
                 sub.destroy()
-                self._dist.clear()
+                if self.source == 'log':
+                    (self._dist if topic == TOPIC_DISTURBANCE else self._ref).clear()
+
+        def _set_dist(self, on):
+            """``source = log``: whether /fo_disturbance is enabled (its torque read only then)."""
+            self._dist_enabled = bool(on)
+            self._sync_samplers()
 
         def _poll_dist(self):
             """Ask /fo_disturbance whether it is enabled, until it has answered once (then
@@ -665,6 +677,7 @@ def _node_class():
 
         def _tick(self):
             self.stats['ticks'] += 1
+            self._sync_samplers()
             if self.source == 'log':
                 self._poll_dist()
             if self._status_q:
@@ -762,6 +775,8 @@ def _node_class():
                     f'(max_wall_hz {self.max_wall_hz:g}; {self.stats["skipped"]} skipped so far)',
                     throttle_duration_sec=10.0)
             self.stride = self.stats['stride'] = stride
+            if self.scene is not None:          # path markers: ~2 per wall second, likewise
+                self.scene.marker_period = MARKER_PERIOD_NS * stride
 
         def _on_command_log(self, data):
             """``source = log``: rows [k, e, de, u] of 100 steps; the grid rows become
