@@ -172,8 +172,9 @@ def test_scene_in_a_written_bag(tmp_path):
     d = _synthetic_bag(tmp_path / 'scene')
     c = check_scene(d)
     assert c['tf'] == 150 and c['joint_states'] == 1500
-    # every 0.25 s of sim time; the reference's first one once a reference was seen
-    assert c['markers'] == {'/fo_scene/wrist_path': 6, '/fo_scene/reference_path': 5}
+    # every 0.25 s of sim time, each path from its own input's stream (the reference's too from
+    # its first sample: whatever order a recorder takes the two in)
+    assert c['markers'] == {'/fo_scene/wrist_path': 6, '/fo_scene/reference_path': 6}
     # foxglove layout paths resolve against it for the topics it has (3D panel included)
     import importlib.util
     spec = importlib.util.spec_from_file_location(

@@ -1,7 +1,7 @@
 """The bag's 3D scene draws the reference path whatever the order in which a recorder takes the
 two inputs: with the nodes composed in one process a lockstep episode can be over before the
-recorder's first wake, which then takes the whole reference queue (published ahead of the sim)
-before the first joint state."""
+recorder's first wake, which may then take the whole reference queue (published ahead of the
+sim) before the first joint state, or every joint state before the reference."""
 import numpy as np
 
 from fo_robot_sim.bag import _Scene
@@ -34,5 +34,4 @@ def test_reference_path_whichever_input_comes_first():
                   ('/joint_states', '/fo_reference/joint_reference')):
         got = _markers(order)
         assert got.get(_Scene.TOPIC_PATH, 0) == 4, (order, got)
-        if order[0] == '/fo_reference/joint_reference':
-            assert got.get(_Scene.TOPIC_REF_PATH, 0) == 4, (order, got)
+        assert got.get(_Scene.TOPIC_REF_PATH, 0) == 4, (order, got)

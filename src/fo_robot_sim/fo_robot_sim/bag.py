@@ -655,7 +655,9 @@ class _Scene:
       the whole path of the last ``window`` s in each marker (so a seek in Foxglove shows it at
       once), one marker each every ``marker_period`` (0.25 s of sim time).
 
-    Log times are those of the joint state that produced them.
+    Log times are those of the input message that produced them (each path marker is drawn
+    from its own input's stream, so the order in which a recorder takes the two does not
+    matter).
     """
 
     INPUTS = ('/joint_states', '/fo_reference/joint_reference')
@@ -679,7 +681,7 @@ class _Scene:
         self.window = int(window_s * 1e9)
         self.started = False
         self.next_tf = 0
-        self.next_marker = 0
+        self.next_marker = {t: 0 for t in self.INPUTS}     # each input draws its own path
         self.next_point = {t: 0 for t in self.INPUTS}
         self.paths: Dict[str, Any] = {t: [] for t in self.INPUTS}    # [(stamp, xyz)]
         self.owned: set = set()        # topics this scene writes
@@ -687,7 +689,8 @@ class _Scene:
         self.blocked: set = set()      # topics the recording carries itself: not written here
 
     def _restart(self) -> None:
-        self.next_tf = self.next_marker = 0
+        self.next_tf = 0
+        self.next_marker = {t: 0 for t in self.INPUTS}
         self.next_point = {t: 0 for t in self.INPUTS}
         self.paths = {t: [] for t in self.INPUTS}
         self.last_stamp = 0
@@ -730,20 +733,20 @@ class _Scene:
             stamp = self._decode_stamp(data)
             if topic == '/joint_states' and stamp < self.last_stamp - self.tf_period:
                 self._restart()           # sim time went back (a new episode): start over
-            if stamp < self.next_point[topic] and (topic != '/joint_states' or (
-                    stamp < self.next_tf and stamp < self.next_marker)):
+            if stamp < self.next_point[topic] and stamp < self.next_marker[topic] and (
+                    topic != '/joint_states' or stamp < self.next_tf):
                 return []
         stamp, _, pos, _, _ = self._decode_js(data)
         out: list = []
-        if topic == '/joint_states' and not self.started:
+        if not self.started:
+            # the first input starts the scene, whichever topic: a recorder may take a whole
+            # queue of reference samples (published ahead of the sim) before the first state
             from rclpy.serialization import deserialize_message
             from sensor_msgs.msg import JointState
             start = self._start(log_time, deserialize_message(data, JointState).name)
             if start is None:
                 return None
             out += start
-        # (reference samples that come before the first joint state are kept: they run ahead of
-        # the sim, and a recorder may take a whole queue of them first)
         if pos.shape != (self.arm.n,):
             return out
         if topic == '/joint_states':
@@ -754,24 +757,20 @@ class _Scene:
             path.append((stamp, fk(pos, self.arm)))
             while path and path[0][0] < stamp - self.window:
                 path.pop(0)
-        if topic != '/joint_states':
-            return out
-        if stamp >= self.next_tf:
+        if topic == '/joint_states' and stamp >= self.next_tf:
             self.next_tf = (stamp // self.tf_period + 1) * self.tf_period
             out.append((self.TOPIC_TF, T.TF_MESSAGE_TYPE,
                         T.tf_message_cdr(stamp, T.joint_transforms(pos, self.arm)), log_time,
                         None))
-        if stamp >= self.next_marker:
-            self.next_marker = (stamp // self.marker_period + 1) * self.marker_period
-            path = self.paths['/joint_states']
-            if path[-1][0] != stamp:          # the actual path ends at the wrist, now
+        if stamp >= self.next_marker[topic]:   # each path drawn from its own input's stream
+            self.next_marker[topic] = (stamp // self.marker_period + 1) * self.marker_period
+            path = self.paths[topic]
+            if path[-1][0] != stamp:          # the path ends at the wrist, now
                 path = path + [(stamp, fk(pos, self.arm))]
-            for src, dst, rgba in ((path, self.TOPIC_PATH, (0.36, 0.84, 0.66, 1.0)),
-                                   (self.paths['/fo_reference/joint_reference'],
-                                    self.TOPIC_REF_PATH, (0.97, 0.87, 0.44, 1.0))):
-                if src:
-                    out.append((dst, 'visualization_msgs/msg/Marker',
-                                self._marker(stamp, dst, src, rgba), log_time, None))
+            dst, rgba = ((self.TOPIC_PATH, (0.36, 0.84, 0.66, 1.0)) if topic == '/joint_states'
+                         else (self.TOPIC_REF_PATH, (0.97, 0.87, 0.44, 1.0)))
+            out.append((dst, 'visualization_msgs/msg/Marker', self._marker(stamp, dst, path, rgba),
+                        log_time, None))
         return out
 
     @staticmethod
