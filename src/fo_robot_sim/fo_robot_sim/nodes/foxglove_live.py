@@ -714,7 +714,7 @@ def _node_class():
         def _take_ahead(self, topic, sub, scene):
             """Everything queued; logs the samples on the sim-time grid (one per ``grid_ns``).
             (The hot loop of this node: ~2 messages per sim step, so kept lean.) With no client
-            subscribed it takes nothing: the reader's keep-last history holds the newest."""
+            subscribed it takes nothing (the samplers go at the next tick)."""
             if not self._streaming():
                 return
             nxt = self._next_ahead[topic]
