@@ -4,7 +4,7 @@ The kernel is driven from an njit loop (as the tuner's swarm engine does), so th
 kernel's own cost without Python call overhead.  Usage::
 
     python benchmarks/bench_control.py [--steps 300] [--B 8 32] [--repeat 200] [--with-plant]
-                                       [--align]
+                                       [--align] [--pack]
 
 ``--with-plant`` adds a column for one closed-loop step as in the episode (errors from a fixed
 reference, control_step, plant_step of ``fo_robot_sim.plant`` with substeps = 1).
@@ -12,6 +12,10 @@ reference, control_step, plant_step of ``fo_robot_sim.plant`` with substeps = 1)
 ``--align`` times every case twice, on arrays whose data start on a cache line (64 bytes, as the
 engine's chunk buffers, ``fo_robot_sim.fastmath.zeros_aligned``) and 32 bytes past one (where
 numpy and numba put them): an 8-lane row then straddles two lines.
+
+``--pack`` times ``pack_coef`` (validation, Oustaloup sections, packing) of a 30-candidate swarm
+per type, what the tuner pays per iteration and run, and the Oustaloup residues of those
+swarms' FOPTID orders in the compiled loop against the (M, M, ...) numpy form it replaced.
 
 Many short repeats, best taken: on a shared machine a long run mostly measures the other
 processes (time slices of a few ms).
@@ -119,6 +123,50 @@ def bench(ctype, B, steps, repeat, seed=0, offset=None):
     return best / (steps * B)
 
 
+def bench_pack(repeat=200):
+    """(Runs on older trees too, e.g. ``PYTHONPATH=<git archive of REV>/src/...``: the residue
+    comparison is skipped where the compiled loop does not exist.)"""
+    from fo_controllers import oustaloup
+    rng = np.random.default_rng(0)
+    print(f'pack_coef of 30 candidates, best of {repeat} (ms)')
+    for ct in CONTROLLER_TYPES:
+        lo, hi = candidate_bounds(ct)
+        X = lo + (hi - lo) * rng.random((30, lo.size))
+        pack_coef(ct, X)
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter_ns()
+            pack_coef(ct, X)
+            best = min(best, time.perf_counter_ns() - t0)
+        print(f'{ct:8s}{best / 1e6:10.3f}')
+    if not hasattr(oustaloup, '_residues'):
+        return
+    _residues, oustaloup_frequencies = oustaloup._residues, oustaloup.oustaloup_frequencies
+    f = rng.uniform(0.0, 1.0, (3, 3, 30))           # three channels, three joints, 30 lanes
+    wz, wp = oustaloup_frequencies(f)
+    C = 2.0 / 1e-3
+    M = wp.shape[0]
+
+    def numpy_form():
+        r = 2.0 * C / (wp - C)
+        diag = np.eye(M, dtype=bool).reshape((M, M) + (1,) * f.ndim)
+        for k in range(M):
+            r = r * ((wp - wz[k]) / (wz[k] + C))
+            r = r / np.where(diag[k], 1.0, (wp - wp[k]) / (wp[k] + C))
+        return r
+
+    def compiled():
+        return _residues(wz.reshape(M, -1), wp.reshape(M, -1), C).reshape(wp.shape)
+    assert np.array_equal(numpy_form(), compiled())
+    for name, fn in (('numpy form', numpy_form), ('compiled', compiled)):
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter_ns()
+            fn()
+            best = min(best, time.perf_counter_ns() - t0)
+        print(f'residues of the FOPTID swarm, {name}: {best / 1e6:.3f} ms')
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--steps', type=int, default=300)
@@ -128,7 +176,10 @@ def main(argv=None):
                     help='also time control_step + plant_step (needs fo_robot_sim.plant)')
     ap.add_argument('--align', action='store_true',
                     help='time each case on cache-line aligned and on 32-byte offset arrays')
+    ap.add_argument('--pack', action='store_true', help='time pack_coef of a 30-candidate swarm')
     a = ap.parse_args(argv)
+    if a.pack:
+        bench_pack()
     offsets = (0, 32) if a.align else (None,)
     tag = {None: '', 0: ' al', 32: ' +32'}
     cols = [f'B={B}{tag[o]}' for B in a.B for o in offsets]

@@ -7,6 +7,7 @@
     python benchmarks/bench_engine.py --robust-protocol --protocol-only   # fo-tune --robust
     python benchmarks/bench_engine.py --protocol --protocol-only --no-prune   # without pruning
     python benchmarks/bench_engine.py --side-by-side-ab --controllers FOPTID  # tune_runs A/B
+    python benchmarks/bench_engine.py --protocol-only --baseline REV   # protocol, REV vs now
 
 Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
@@ -149,6 +150,48 @@ def _side_by_side_ab(types, repeat):
         sys.stdout.flush()
 
 
+def _baseline_ab(rev, rounds, extra=()):
+    """The default protocol (``fo-tune --no-ros --no-margins``, jobs 2) of git revision ``rev``
+    (its src/ exported to a temporary folder, first on PYTHONPATH) and of this tree, alternating
+    ``rounds`` times in separate processes: wall and CPU seconds (children's rusage), and
+    whether the runs' bests and costs are equal."""
+    import json
+    import resource
+    import subprocess
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", root, "archive", rev, "src"], check=True,
+                              capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
+        old = os.pathsep.join(os.path.join(tmp, "src", p) for p in
+                              ("fo_robot_sim", "fo_controllers", "fo_tuner"))
+        res, docs = {rev: [], "this tree": []}, {}
+        for r in range(rounds):
+            for arm in res:
+                env = dict(os.environ)
+                if arm == rev:
+                    env["PYTHONPATH"] = old
+                with tempfile.TemporaryDirectory() as d:
+                    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    t0 = time.perf_counter()
+                    subprocess.run([sys.executable, "-m", "fo_tuner.cli", "--out", d + "/r",
+                                    "--quiet", "--no-ros", "--no-margins", *extra], env=env,
+                                   check=True, stdout=subprocess.DEVNULL)
+                    wall = time.perf_counter() - t0
+                    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    cpu = c1.ru_utime - c0.ru_utime + c1.ru_stime - c0.ru_stime
+                    doc = json.load(open(d + "/r/results.json"))["controllers"]
+                    docs[arm] = {c: [(x["best_x"], x["cost"]) for x in v["runs"]]
+                                 for c, v in doc.items()}
+                res[arm].append((wall, cpu))
+                print(f"round {r} {arm}: {wall:.1f} s wall, {cpu:.1f} CPU-s "
+                      f"(load {os.getloadavg()[0]:.2f})")
+                sys.stdout.flush()
+    for arm, v in res.items():
+        print(f"{arm}: best {min(w for w, _ in v):.1f} s wall, {min(c for _, c in v):.1f} CPU-s")
+    print(f"results equal: {docs[rev] == docs['this tree']}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=240)
@@ -170,7 +213,14 @@ def main(argv=None):
     p.add_argument("--jobs", type=int, default=2, help="--jobs of the protocol run")
     p.add_argument("--side-by-side-ab", dest="side_by_side", action="store_true",
                    help="CPU of --controllers' 10 runs tuned side by side vs one run an engine call")
+    p.add_argument("--baseline", default=None, metavar="REV",
+                   help="the default protocol of git revision REV and of this tree, alternating "
+                        "--repeat times (separate processes)")
     a = p.parse_args(argv)
+    if a.baseline:
+        _baseline_ab(a.baseline, a.repeat, [] if a.prune else ["--no-prune"])
+        if a.protocol_only and not (a.protocol or a.robust_protocol or a.side_by_side):
+            return
     import numba
     if a.threads:
         numba.set_num_threads(a.threads)

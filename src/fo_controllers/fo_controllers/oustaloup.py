@@ -281,9 +281,10 @@ def _residues(wz, wp, C):
     """Residues ``r[i, n] = 2C/(wp_i - C) prod_k (wp_i - wz_k)/(wz_k + C) / prod_{k != i}
     (wp_i - wp_k)/(wp_k + C)`` of :func:`parallel_sections` for (M, K) corner frequencies, the
     factors multiplied and divided in ascending k (the same IEEE operations in the same order
-    whatever the batch).  A compiled loop: the tuner packs a swarm every iteration, and the
-    (M, M, ...) numpy form of this product cost ~0.3 ms a channel, more than a 30-candidate
-    engine call's own overhead."""
+    whatever the batch).  A compiled loop: the tuner packs a swarm every iteration
+    (``benchmarks/bench_control.py --pack``: the residues of a 30-candidate FOPTID swarm take
+    0.21 ms in the (M, M, ...) numpy form, 0.11 ms here; with the channels in one call,
+    ``pack_coef`` went from 0.62 to 0.30 ms)."""
     M, K = wp.shape
     r = np.empty((M, K))
     for i in range(M):
