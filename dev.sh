@@ -24,7 +24,7 @@ find_python() {
 install_deps() {
     local stamp="$VENV/.fo-ros-installed"
     local want
-    want="$(cat requirements.txt requirements-test.txt src/*/setup.py src/*/package.xml | sha256sum | cut -d' ' -f1)"
+    want="$(cat requirements.txt requirements-test.txt src/*/setup.py src/*/setup.cfg src/*/pyproject.toml src/*/package.xml | sha256sum | cut -d' ' -f1)"
     if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
         return 0
     fi
