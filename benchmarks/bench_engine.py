@@ -158,13 +158,9 @@ def _baseline_ab(rev, rounds, extra=()):
     import json
     import resource
     import subprocess
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    import revs
     with tempfile.TemporaryDirectory() as tmp:
-        arch = subprocess.run(["git", "-C", root, "archive", rev, "src"], check=True,
-                              capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
-        old = os.pathsep.join(os.path.join(tmp, "src", p) for p in
-                              ("fo_robot_sim", "fo_controllers", "fo_tuner"))
+        old = revs.pythonpath(revs.export_src(rev, tmp))
         res, docs = {rev: [], "this tree": []}, {}
         for r in range(rounds):
             for arm in res:

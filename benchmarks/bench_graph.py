@@ -49,6 +49,8 @@ import subprocess
 import sys
 import time
 
+import revs  # benchmarks/revs.py (this script's folder)
+
 PING = r'''
 import sys, time, os
 import rclpy
@@ -214,17 +216,6 @@ def cpu_snapshot(sess, live):
     return out
 
 
-def export_rev(rev):
-    """``src/`` of git revision ``rev`` exported to a temporary folder (``--rev``)."""
-    import tempfile
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out = tempfile.mkdtemp(prefix='bench_graph_rev_')
-    archive = subprocess.run(['git', '-C', root, 'archive', rev, 'src'], capture_output=True,
-                             check=True).stdout
-    subprocess.run(['tar', '-x', '-C', out], input=archive, check=True)
-    return os.path.join(out, 'src')
-
-
 def start_session(composed, domain, tree=None, env=None):
     """A graph_eval session with its own graph on ``domain``; its node processes import the
     packages from ``tree`` (an exported src/, ``--rev``) when given, else the working tree, and
@@ -232,9 +223,7 @@ def start_session(composed, domain, tree=None, env=None):
     from fo_tuner import graph_eval
     extra = dict(env or {})
     if tree is not None:        # put first on sys.path, ahead of the editable installs' finders
-        extra['PYTHONPATH'] = os.pathsep.join(
-            [os.path.join(tree, p) for p in ('fo_robot_sim', 'fo_controllers', 'fo_tuner')]
-            + ([os.environ['PYTHONPATH']] if os.environ.get('PYTHONPATH') else []))
+        extra['PYTHONPATH'] = revs.pythonpath(tree, inherit=True)
     saved = {k: os.environ.get(k) for k in extra}
     os.environ.update(extra)    # the graph's processes inherit this process's environment
     try:
@@ -318,7 +307,7 @@ def main(argv=None):
     layouts = {'both': ['separate', 'composed']}.get(args.layout, [args.layout])
     src = {lay: None for lay in layouts}        # graph -> source tree of its node processes
     if args.rev:
-        tree = export_rev(args.rev)
+        tree = revs.export_src(args.rev)
         for lay in list(layouts):
             layouts.append(f'{lay}@{args.rev}')
             src[layouts[-1]] = tree
