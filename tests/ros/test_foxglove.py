@@ -111,9 +111,7 @@ def test_topics_sampling_and_scene_in_process(ros_domain):
         node.destroy_node()
         pub_node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    by = {}
-    for cid, t, payload in client.messages:
-        by.setdefault(client.channels[cid]['topic'], []).append((t, payload))
+    by = client.by_topic()
     js = by.get('/joint_states', [])
     # decimated: 50 Hz of wall time out of ~1 kHz published (latest sample at each tick)
     assert 20 <= len(js) <= 110 and len(js) < k / 5, (len(js), k)
@@ -205,9 +203,7 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
         node.destroy_node()
         pn.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    by = {}
-    for cid, t, payload in client.messages:
-        by.setdefault(client.channels[cid]['topic'], []).append((t, payload))
+    by = client.by_topic()
     grid = np.arange(0, N, 20)                  # rate_hz = 50 per second of sim time
     for topic in topics:
         assert [t for t, _ in by[topic]] == list(grid * 1_000_000), topic
@@ -434,9 +430,7 @@ def test_live_graph_channels_messages_parameters(graph):
         rtf_stalled = sim_rate(2.5)
         print(f'paced 1x: {rtf_alone:.2f}x real time, {rtf_stalled:.2f}x with a stalled client')
         assert rtf_stalled > 0.3 * rtf_alone and rtf_stalled > 0.05, (rtf_alone, rtf_stalled)
-        by = {}
-        for cid, t, payload in c.messages:
-            by.setdefault(c.channels[cid]['topic'], []).append((t, payload))
+        by = c.by_topic()
         for topic in ('/joint_states', '/fo_reference/joint_reference',
                       '/effort_controller/commands', '/fo_controller/tracking_error', '/tf',
                       '/fo_scene/wrist_path', '/fo_scene/reference_path'):

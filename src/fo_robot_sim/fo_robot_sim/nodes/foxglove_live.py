@@ -375,6 +375,14 @@ class WsClient:
             self.pump(min(left, 0.2))
         return True
 
+    def by_topic(self) -> Dict[str, List[Tuple[int, bytes]]]:
+        """The kept ``messages`` grouped by their channel's topic: {topic: [(log time, payload)]},
+        in arrival order."""
+        out: Dict[str, List[Tuple[int, bytes]]] = {}
+        for cid, t, payload in self.messages:
+            out.setdefault(self.channels[cid]['topic'], []).append((t, payload))
+        return out
+
     def channel_id(self, topic: str) -> Optional[int]:
         for cid, ch in self.channels.items():
             if ch['topic'] == topic:
