@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import multiprocessing as mp
 import os
 import queue as _queue
@@ -413,6 +414,18 @@ def tune_run(settings: dict, ctype: str, run: int, out, progress=None) -> dict:
     return tune_runs(settings, ctype, [run], out, progress)[0]
 
 
+@dataclasses.dataclass
+class _LiveRun:
+    """An unfinished run of :func:`tune_runs`: its optimiser, checkpoint, and time so far."""
+    run: int
+    key: str
+    seed: int
+    opt: object
+    checkpoint: Path
+    wall: float
+    last_write: float = -np.inf
+
+
 def tune_runs(settings: dict, ctype: str, runs, out, progress=None) -> list:
     """Tune the runs ``runs`` of ``ctype`` side by side and return their records (in order).
 
@@ -428,7 +441,7 @@ def tune_runs(settings: dict, ctype: str, runs, out, progress=None) -> list:
     rs = run_settings(settings)
     lo, hi = candidate_bounds(ctype)
     recs = {}
-    live = []                     # [run, key, seed, opt, checkpoint path, wall, last write]
+    live = []                     # the unfinished runs (_LiveRun)
     for run in runs:
         key = ck.run_key(rs, ctype, run)
         rp = ck.run_path(out, ctype, run)
@@ -460,7 +473,7 @@ def tune_runs(settings: dict, ctype: str, runs, out, progress=None) -> list:
             except ValueError as exc:
                 raise ck.CheckpointMismatch(f"{cp}: {exc}") from None
             wall = float(doc.get("wall_s", 0.0))
-        live.append([run, key, seed, opt, cp, wall, -np.inf])
+        live.append(_LiveRun(run, key, seed, opt, cp, wall))
     if live:
         f = _objective(settings, ctype)
     total = settings["iterations"] + 1
@@ -469,27 +482,27 @@ def tune_runs(settings: dict, ctype: str, runs, out, progress=None) -> list:
     P = len(names)
     while live:
         t0 = time.perf_counter()
-        asks = [e[3].ask() for e in live]
-        X = np.concatenate(asks) if len(asks) > 1 else asks[0]
+        asks = [e.opt.ask() for e in live]
+        X = np.concatenate(asks)
         if prune:
             # exact pruning: a candidate that cannot change its optimiser's state stops early
-            thr = [e[3].prune_thresholds() for e in live]
-            F = f(X, np.concatenate(thr) if len(thr) > 1 else thr[0])
+            F = f(X, np.concatenate([e.opt.prune_thresholds() for e in live]))
         else:
             F = f(X)
         F = np.asarray(F, dtype=np.float64)
         i0 = 0
         for e, Xi in zip(live, asks):
-            e[3].tell(F[i0:i0 + len(Xi)])
+            e.opt.tell(F[i0:i0 + len(Xi)])
             i0 += len(Xi)
         now = time.perf_counter()
         share = (now - t0) / len(live)           # each run's part of the shared call
         for e in list(live):
-            run, key, seed, opt, cp, wall, last_write = e
-            e[5] = wall = wall + share
-            if now - last_write >= CHECKPOINT_INTERVAL or opt.done:
-                e[6] = now
-                ck.atomic_write_json(cp, {
+            run, key, seed, opt = e.run, e.key, e.seed, e.opt
+            e.wall += share
+            wall = e.wall
+            if now - e.last_write >= CHECKPOINT_INTERVAL or opt.done:
+                e.last_write = now
+                ck.atomic_write_json(e.checkpoint, {
                     "format": ck.CHECKPOINT_FORMAT, "ctype": ctype, "run": int(run),
                     "seed": seed, "run_key": key, "settings": rs, "iteration": opt.iteration,
                     "evaluations": opt.evaluations, "wall_s": wall,
