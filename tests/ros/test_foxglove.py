@@ -154,8 +154,11 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     port = _free_port()
+    # no wall-time cap here (max_wall_hz 0): this feed runs at ~1.6x real time, and the cap
+    # (tested in test_slow_client_policy) would thin the grid once its 0.2 s window closes
     node = F.FoxgloveLive(context=ctx, parameter_overrides=[Parameter('port', value=port),
-                                                            Parameter('scene', value=False)])
+                                                            Parameter('scene', value=False),
+                                                            Parameter('max_wall_hz', value=0.0)])
     # no reader on the per-step topics, none at all while no client is subscribed
     assert node.source == 'log' and not node.samplers
     pn = rclpy.create_node('fo_foxglove_test_log', context=ctx)
