@@ -142,7 +142,7 @@ def test_sigkill_and_resume_is_exact(reference, tmp_path):
     out = tmp_path / "killed"
     args = [*SMALL, "--out", str(out), "--jobs", "1", "--quiet"]
     proc = subprocess.Popen([sys.executable, "-m", "fo_tuner.cli", *args],
-                            env=dict(os.environ, FO_TUNE_ITERATION_DELAY="0.05"),
+                            env=dict(os.environ, FO_TUNE_ITERATION_DELAY="0.1"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     killed_at = None

@@ -68,6 +68,48 @@ def test_chunk_width_does_not_change_results():
     assert ep.chunk_lanes(30, 2) == ep.chunk_lanes(30, 1) == ep.chunk_lanes(1, 2) == ep.LANES == 8
 
 
+def _engine_outputs(datas, coef, state, thr, lanes=None):
+    return ep._run_engine(datas, coef, state, lanes=lanes, thresholds=thr)[:4]
+
+
+def test_lane_compaction_keeps_every_lanes_bits(monkeypatch):
+    """The 8-lane engine packs the live lanes together after each segment (diverged and pruned
+    ones written out): every unpruned lane keeps the bits of the chunk-by-chunk general path
+    (no compaction), a pruned lane is pruned at the same check with a cost between its
+    threshold and its full cost, and nothing depends on how the chunks are grouped on threads.
+    Two scenarios (one with an actuation delay, whose delay line moves with the lane), a swarm
+    where many lanes diverge early, 700 steps (segments end at 200, 400, 600)."""
+    specs = [ep.EpisodeSpec(duration=0.7, friction=True),
+             ep.EpisodeSpec(duration=0.7, friction=True, delay=2, inertia_scale=0.8)]
+    datas = [ep.episode_data(s) for s in specs]
+    X = _swarm("FOPTID", 45, 11)
+    X[:4] = FOPTID_TUNED
+    coef, state = ep.controller_arrays(specs[0], "FOPTID", X)
+    S, B = len(datas), X.shape[0]
+    full = _engine_outputs(datas, coef, state, None, lanes=5)
+    fin = full[2] > 0
+    assert (~fin).sum() > 10 and fin.sum() > 8          # compaction has work to do
+    thr = np.full(S * B, np.inf)
+    costs = ep.result_from_sums(datas[0], full[0], full[1], full[2]).cost()
+    thr[fin] = np.quantile(costs[fin], 0.5)
+    thr[[0, B]] = np.inf                                # lane 0 never pruned (both scenarios)
+    ref = _engine_outputs(datas, coef, state, thr, lanes=5)
+    got = _engine_outputs(datas, coef, state, thr)
+    pruned = got[3] > 0
+    np.testing.assert_array_equal(pruned, ref[3] > 0)
+    assert pruned.sum() >= 3 and not pruned[0] and not pruned[B]
+    keep = ~pruned
+    for a, b in zip(got[:3], ref[:3]):
+        np.testing.assert_array_equal(a[..., keep], b[..., keep])
+    gc = ep.result_from_sums(datas[0], *got[:3]).cost()
+    assert np.all(gc[pruned] >= thr[pruned]) and np.all(gc[pruned] <= costs[pruned])
+    for groups in (1, 2, 5):
+        monkeypatch.setattr(ep, "_groups", lambda S, B, lanes, g=groups: g)
+        again = _engine_outputs(datas, coef, state, thr)
+        for a, b in zip(again, got):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_recorded_series_reproduce_the_metrics():
     spec = ep.EpisodeSpec(duration=0.5, disturbance=True)
     X = np.array([PID_TUNED, PID_TUNED])

@@ -518,6 +518,17 @@ def control_step(e, de, coef, state, u):
         _general_pass(e, de, coef, state, u, nI, nT, nD)
 
 
+def _guard_cache():
+    """``control_step`` inlines ``fo_robot_sim.fastmath`` (fma, prefer_512, the pipeline);
+    numba's cache checks only this file, so drop it when fastmath.py (or numba) changed."""
+    import fo_robot_sim.fastmath as fastmath
+    from fo_robot_sim.numba_cache import flush_if_inlined_changed
+    flush_if_inlined_changed((control_step,), (fastmath,), 'control_kernels')
+
+
+_guard_cache()
+
+
 # ----------------------------------------------------------------------------- wrapper
 class ControlLaw:
     """A batch of ``B`` three-joint controllers of one type (batch-leading Python API).

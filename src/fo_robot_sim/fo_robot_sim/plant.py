@@ -887,3 +887,16 @@ class Plant:
             dq = np.asarray(dq, float)
             tau = tau + self.P[P_FC:P_FC + 3] * np.sign(dq) + self.P[P_FV:P_FV + 3] * dq
         return tau
+
+
+def _guard_cache():
+    """The kernels above inline ``fastmath`` (sincos, fma, sign); numba's cache checks only this
+    file, so drop it when fastmath.py (or numba) changed (:mod:`fo_robot_sim.numba_cache`)."""
+    from . import fastmath
+    from .numba_cache import flush_if_inlined_changed
+    flush_if_inlined_changed((plant_step, plant_step_ptr, _forward_dynamics_ptr,
+                              forward_dynamics_kernel, dynamics_terms_kernel,
+                              coriolis_jacobian_kernel), (fastmath,), 'plant_kernels')
+
+
+_guard_cache()

@@ -23,15 +23,19 @@ Both paths run the very same njit kernels on lanes-last buffers, so they agree b
 
 * :func:`run_episode`: a Python loop over time calling ``control_step`` and ``plant_step`` once per
   step for the whole batch (any B), metrics accumulated with numpy in the same order;
-* :func:`evaluate`: one njit call (``parallel=True``) for a whole swarm; ``prange`` over chunks of
-  W candidates (by default W = ``LANES = 8`` from :func:`chunk_lanes`; any W >= 1 as a
-  run-time argument); each chunk copies its coefficients, controller state and plant state into
-  contiguous ``(..., W)`` buffers and runs the full time loop on them. W = 8 runs a copy of the
-  chunk loop specialised to that literal width (each lane loop one 512-bit vector, and
-  ``control_step`` takes its unrolled fast path); other widths the general copy. One compiled
-  signature serves every controller type and chunk width (the arrays differ only in size),
-  ``cache=True``; chunks are scheduled dynamically (``numba.parallel_chunksize(1)``).
-  Lanes are independent: a candidate's bits depend neither on B, W, nor its batch-mates.
+* :func:`evaluate`: one njit call (``parallel=True``) for a whole swarm. The candidates are
+  copied into contiguous ``(..., W)`` chunk buffers (W = ``LANES = 8`` from :func:`chunk_lanes`,
+  one 512-bit vector; any W >= 1 as a run-time argument) that run the time loop. W = 8 runs
+  ``prange`` over *groups* of chunks (each on one thread, about two per thread: ``_groups``),
+  each group segment by segment (``PRUNE_EVERY * COMPACT_EVERY`` steps) with lane
+  compaction: after each segment the lanes that diverged or were pruned are written out and
+  the live ones packed into as few chunks as they fill, so no chunk keeps stepping lanes whose
+  result is settled. That chunk loop is specialised to the literal width 8 (each lane loop one
+  512-bit vector, ``control_step`` on its unrolled fast path); other widths run one chunk per
+  task, without compaction. One compiled signature serves every controller type and width
+  (the arrays differ only in size), ``cache=True``; tasks are scheduled dynamically
+  (``numba.parallel_chunksize(1)``). Lanes are independent: a candidate's bits depend neither
+  on B, W, the grouping, its slot nor its batch-mates.
 
 Threads: ``evaluate`` uses numba's thread pool; call ``numba.set_num_threads`` (the tuner CLI does
 it per process so that jobs x threads ~ cores).
@@ -526,7 +530,7 @@ _INF = np.inf
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, dqlims, delays,
             thr, prune_row, prune_every, sums_out, nd_out, alive_out, pruned_out,
-            rec_q, rec_dq, rec_u, record, lanes):
+            rec_q, rec_dq, rec_u, record, lanes, groups):
     """Swarm engine over S scenarios. coef (3, NC, B), state0 (3, NS, B) lanes-last (the B
     candidates, shared by every scenario); q0, dq0 (3,); qref, dqref (N, 3); tgrid (N,);
     per scenario s: dists[s] (N, 3) disturbance, Ps[s] plant parameters, dqlims[s] (3,) speed
@@ -536,44 +540,56 @@ def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, 
     series when ``record`` (else dummies). ``lanes``: chunk width W. thr (S*B,): pruning
     thresholds (inf: never), checked every ``prune_every`` steps on the ``prune_row`` sums.
 
-    ``prange`` over S x ceil(B / W) chunks (each chunk one scenario), each run by
-    :func:`_run_chunk` (a plain njit function: a parfor body holding the inlined kernels took
-    ~15x longer to compile)."""
+    W = 8: ``prange`` over S x ``groups`` groups of chunks (a group is one scenario's share of
+    the chunks), each run by :func:`_run_group8` with lane compaction; other W: over the
+    S x ceil(B / W) chunks, each run by :func:`_run_chunk`. (Both are plain njit functions: a
+    parfor body holding the inlined kernels took ~15x longer to compile.)"""
     B = coef.shape[2]
     S = Ps.shape[0]
     ncs = (B + lanes - 1) // lanes
+    if lanes == _L:                       # groups of 8-lane chunks with lane compaction
+        G = min(max(groups, 1), ncs)
+        for g in numba.prange(S * G):
+            s = g // G
+            i = g - s * G
+            b_lo = min(B, (i * ncs // G) * _L)
+            b_hi = min(B, ((i + 1) * ncs // G) * _L)
+            if b_hi > b_lo:
+                _run_group8(s, b_lo, b_hi, coef, state0, q0, dq0, qref, dqref, dists, tgrid,
+                            Ps, dt, substeps, dqlims, delays, thr, prune_row, prune_every,
+                            sums_out, nd_out, alive_out, pruned_out, rec_q, rec_dq, rec_u,
+                            record)
+        return
     for c in numba.prange(S * ncs):
         s = c // ncs
         b0 = (c - s * ncs) * lanes
-        if lanes == _L:
-            _run_chunk8(s, b0, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
-                        substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
-                        alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
-        else:
-            _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
-                       substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
-                       alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
+        _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+                   substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                   alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
                pruned_out, rec_q, rec_dq, rec_u, record):
-    """A chunk of any width ``lanes`` (see :func:`_chunk_body`)."""
-    _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
-                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
-                pruned_out, rec_q, rec_dq, rec_u, record)
+    """One chunk of any width ``lanes``: candidates b0 .. b0 + lanes - 1 of scenario s, the
+    whole episode without compaction (see :func:`_group_body`)."""
+    _group_body(s, b0, min(coef.shape[2], b0 + lanes), lanes, False, coef, state0, q0, dq0,
+                qref, dqref, dists, tgrid, Ps, dt, substeps, dqlims, delays, thr, prune_row,
+                prune_every, sums_out, nd_out, alive_out, pruned_out, rec_q, rec_dq, rec_u,
+                record)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _run_chunk8(s, b0, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
-                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
-                pruned_out, rec_q, rec_dq, rec_u, record):
-    """A chunk of exactly LANES = 8 lanes: the width is a literal, so every lane loop is one
+def _run_group8(s, b_lo, b_hi, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+                substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                alive_out, pruned_out, rec_q, rec_dq, rec_u, record):
+    """Candidates b_lo .. b_hi - 1 of scenario s in chunks of exactly LANES = 8 lanes, with lane
+    compaction (see :func:`_group_body`): the width is a literal, so every lane loop is one
     512-bit vector and ``control_step`` takes its unrolled fast path."""
-    _chunk_body(s, b0, _L, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
-                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
-                pruned_out, rec_q, rec_dq, rec_u, record)
+    _group_body(s, b_lo, b_hi, _L, True, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps,
+                dt, substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
 
 
 # Groups of a chunk's work buffer wk (NG + D, 3, W): positions, velocities, errors, torques,
@@ -585,65 +601,34 @@ NG = G_LANE + 1
 
 
 @numba.njit(inline="always")
-def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps,
-                dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out, alive_out,
-                pruned_out, rec_q, rec_dq, rec_u, record):
-    """Candidates b0 .. b0+W-1 of the swarm in scenario s over the whole episode (see
-    :func:`_engine`).
+def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt, substeps,
+             lim, D, pr, prune_every, record, rec_q, rec_dq, rec_u):
+    """Steps k0 .. k1-1 of one chunk of W = ``lanes`` lanes: coefficients cf (3, NC, W),
+    controller state st (3, NS, W), work buffer wk (NG + D, 3, W) (groups ``G_*``), pruning
+    thresholds th (W,), ids (W,) the output lane of each slot (-1: padding, not recorded).
+    Returns the lanes still alive (0: the chunk stopped early, every lane diverged or pruned).
 
-    The chunk copies its lanes into contiguous buffers (lanes past B are padded with copies of
-    lane B-1) and runs the whole time loop on them. All per-lane vectors of the chunk live in one
-    work buffer ``wk`` (NG + D, 3, W) (groups ``G_*``) and the kernels get (3, W) views of it: one
-    base pointer with constant row distances, so LLVM proves the lane loops free of overlaps
-    (separate allocations would need run-time checks, too many to vectorise).
+    All per-lane vectors live in ``wk`` and the kernels get (3, W) views of it: one base pointer
+    with constant row distances, so LLVM proves the lane loops free of overlaps (separate
+    allocations would need run-time checks, too many to vectorise).
 
     Delay D > 0: after the lane loop has formed tau = u_k + d_k, one more loop swaps in the
     delay line: tau = u_{k-D} + d_k, u_k stored (D = 0 skips it: the nominal path is unchanged).
-    Pruning: every ``prune_every`` steps a lane whose partial objective (the same sums and
-    operations as :func:`fo_tuner.metrics.finalize`) is >= its threshold is marked pruned; the
-    chunk stops once no lane is alive and unpruned."""
-    B = coef.shape[2]
-    NC = coef.shape[1]
-    NSt = state0.shape[1]
-    N = qref.shape[0]
+    Pruning: at every step k = m * prune_every - 1 a live lane whose partial objective (the
+    same sums and operations as :func:`fo_tuner.metrics.finalize`) is >= its threshold is
+    marked pruned and stops there (its sums and samples freeze, as a diverged lane's do; it is
+    reported alive, its cost being the lower bound reached)."""
     L = lanes
-    D = delays[s]
-    o0 = s * B                            # this scenario's first output lane
-    P = Ps[s]
-    dist = dists[s]
-    cf = zeros_aligned(3, NC, L)          # cache-line aligned: no split 512-bit accesses
-    st = zeros_aligned(3, NSt, L)
-    wk = zeros_aligned(NG + D, 3, L)
-    th = np.empty(L)
-    for l in range(L):
-        wk[G_LANE, 0, l] = 1.0
-        th[l] = thr[o0 + min(b0 + l, B - 1)]
-    for l in range(L):
-        src = min(b0 + l, B - 1)          # pad the last chunk with copies of lane B-1
-        fin = True
-        for j in range(3):
-            for m in range(NC):
-                v = coef[j, m, src]
-                cf[j, m, l] = v
-                fin = fin and abs(v) < _INF
-            for m in range(NSt):
-                v = state0[j, m, src]
-                st[j, m, l] = v
-                fin = fin and abs(v) < _INF
-            wk[G_Q, j, l] = q0[j]
-            wk[G_DQ, j, l] = dq0[j]
-        if not fin:
-            wk[G_LANE, 0, l] = 0.0
     q = wk[G_Q]
     dq = wk[G_DQ]
     e = wk[G_E]
     de = wk[G_DE]
     u = wk[G_U]
     pq, pdq, ptau, pP = data_ptr(q), data_ptr(dq), data_ptr(wk[G_TAU]), data_ptr(P)
-    l0, l1, l2 = dqlims[s, 0], dqlims[s, 1], dqlims[s, 2]
-    pr = G_S0 + prune_row
-    nextcheck = prune_every - 1
-    for k in range(N):
+    l0, l1, l2 = lim[0], lim[1], lim[2]
+    nextcheck = (k0 // prune_every + 1) * prune_every - 1
+    nalive = L
+    for k in range(k0, k1):
         tk = tgrid[k]
         for j in range(3):
             qr = qref[k, j]
@@ -686,18 +671,19 @@ def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, 
         if record:
             for j in range(3):
                 for l in range(L):
-                    b = b0 + l
-                    if b < B:
-                        rec_q[k, j, o0 + b] = wk[G_Q, j, l]
-                        rec_dq[k, j, o0 + b] = wk[G_DQ, j, l]
-                        rec_u[k, j, o0 + b] = wk[G_U, j, l]
+                    o = ids[l]
+                    if o >= 0:
+                        rec_q[k, j, o] = wk[G_Q, j, l]
+                        rec_dq[k, j, o] = wk[G_DQ, j, l]
+                        rec_u[k, j, o] = wk[G_U, j, l]
         plant_step_ptr(pq, pdq, ptau, pP, L, dt, substeps)   # plant_step, checked once
         if k == nextcheck:                # exact pruning: partial cost, as metrics.finalize
             nextcheck += prune_every
             for l in range(L):
                 pc = (wk[pr, 0, l] * dt + wk[pr, 1, l] * dt) + wk[pr, 2, l] * dt
-                if pc >= th[l]:
+                if (pc >= th[l]) & (wk[G_LANE, 0, l] > 0.0):
                     wk[G_LANE, 2, l] = 1.0
+                    wk[G_LANE, 0, l] = 0.0    # frozen from here on
         nalive = 0
         for l in range(L):
             okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
@@ -706,18 +692,157 @@ def _chunk_body(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, 
                    & (abs(wk[G_DQ, 2, l]) <= l2))
             a = wk[G_LANE, 0, l] if okl else 0.0
             wk[G_LANE, 0, l] = a
-            nalive += 1 if (a > 0.0) & (wk[G_LANE, 2, l] == 0.0) else 0
+            nalive += 1 if a > 0.0 else 0
         if nalive == 0:
             break
-    for l in range(L):
-        b = b0 + l
-        if b < B:
-            for j in range(3):
-                for m in range(_NSUMS):
-                    sums_out[m, j, o0 + b] = wk[G_S0 + m, j, l]
-            nd_out[o0 + b] = wk[G_LANE, 1, l]
-            alive_out[o0 + b] = wk[G_LANE, 0, l]
-            pruned_out[o0 + b] = wk[G_LANE, 2, l]
+    return nalive
+
+
+@numba.njit(inline="always")
+def _copy_lane(lanes, cf, st, wk, th, ids, ca, la, cb, lb, NG_D):
+    """Slot (cb, lb) of a group's buffers := slot (ca, la): every row (coefficients, controller
+    state, work groups with the delay line), threshold and output lane."""
+    NC = cf.shape[1]
+    NSt = st.shape[1]
+    for j in range(3):
+        for m in range(NC):
+            cf[3 * cb + j, m, lb] = cf[3 * ca + j, m, la]
+        for m in range(NSt):
+            st[3 * cb + j, m, lb] = st[3 * ca + j, m, la]
+    for g in range(NG_D):
+        for j in range(3):
+            wk[NG_D * cb + g, j, lb] = wk[NG_D * ca + g, j, la]
+    th[cb, lb] = th[ca, la]
+    ids[cb, lb] = ids[ca, la]
+
+
+@numba.njit(inline="always")
+def _store_lane(wk, c, l, o, NG_D, sums_out, nd_out, alive_out, pruned_out):
+    """Output lane o := slot (c, l); a pruned lane is reported alive (it did not diverge)."""
+    r = NG_D * c
+    for j in range(3):
+        for m in range(_NSUMS):
+            sums_out[m, j, o] = wk[r + G_S0 + m, j, l]
+    nd_out[o] = wk[r + G_LANE, 1, l]
+    p = wk[r + G_LANE, 2, l]
+    pruned_out[o] = p
+    alive_out[o] = 1.0 if p != 0.0 else wk[r + G_LANE, 0, l]
+
+
+@numba.njit(inline="always")
+def _compact(lanes, nact, cf, st, wk, th, ids, NG_D, final, sums_out, nd_out, alive_out,
+             pruned_out):
+    """After a segment: write out the lanes that are done (diverged or pruned, or all when
+    ``final``), move the live ones into the first ceil(live / W) chunks and fill those chunks'
+    free slots with copies of a live lane of the same chunk (padding, ids -1). Returns the
+    number of chunks still to run."""
+    L = lanes
+    nlive = 0
+    for c in range(nact):
+        r = NG_D * c
+        for l in range(L):
+            o = ids[c, l]
+            if o < 0:
+                continue
+            if final or wk[r + G_LANE, 0, l] == 0.0:
+                _store_lane(wk, c, l, o, NG_D, sums_out, nd_out, alive_out, pruned_out)
+                ids[c, l] = -1
+            else:
+                nlive += 1
+    if final or nlive == 0:
+        return 0
+    cn = (nlive + L - 1) // L
+    fc = 0                                # next free slot (fc, fl) in chunks < cn
+    fl = 0
+    for c in range(cn, nact):
+        for l in range(L):
+            if ids[c, l] < 0:
+                continue
+            while ids[fc, fl] >= 0:
+                fl += 1
+                if fl == L:
+                    fl = 0
+                    fc += 1
+            _copy_lane(L, cf, st, wk, th, ids, c, l, fc, fl, NG_D)
+            ids[c, l] = -1
+    for c in range(cn):                   # < W free slots in all: each chunk has a live lane
+        src = 0
+        while ids[c, src] < 0:
+            src += 1
+        for l in range(L):
+            if ids[c, l] < 0:
+                _copy_lane(L, cf, st, wk, th, ids, c, src, c, l, NG_D)
+                ids[c, l] = -1
+    return cn
+
+
+@numba.njit(inline="always")
+def _group_body(s, b_lo, b_hi, lanes, compact, coef, state0, q0, dq0, qref, dqref, dists, tgrid,
+                Ps, dt, substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                alive_out, pruned_out, rec_q, rec_dq, rec_u, record):
+    """Candidates b_lo .. b_hi-1 of the swarm in scenario s over the whole episode, as chunks of
+    W = ``lanes`` lanes on one thread (see :func:`_engine`).
+
+    The group copies its candidates into contiguous chunk buffers (the last chunk padded with
+    copies of lane b_hi - 1) and runs the time loop on them (:func:`_segment`). With
+    ``compact`` (and not ``record``), it runs segment by segment, ``prune_every *
+    COMPACT_EVERY`` steps, chunk after chunk; after each segment the lanes that diverged or were
+    pruned are written out and the live ones packed into as few chunks as they fill
+    (:func:`_compact`), so no chunk keeps computing lanes whose result is settled. A lane's
+    operations do not depend on its slot or its chunk-mates (every slot runs the same
+    instructions and a stopped lane is frozen), so its bits are the same in any grouping,
+    width and batch."""
+    B = coef.shape[2]
+    NC = coef.shape[1]
+    NSt = state0.shape[1]
+    N = qref.shape[0]
+    L = lanes
+    D = delays[s]
+    NG_D = NG + D
+    o0 = s * B
+    n = b_hi - b_lo
+    C = (n + L - 1) // L
+    cf = zeros_aligned(3 * C, NC, L)      # chunk c: rows 3c .. 3c+2 (cache-line aligned:
+    st = zeros_aligned(3 * C, NSt, L)     # no split 512-bit accesses)
+    wk = zeros_aligned(NG_D * C, 3, L)    # chunk c: groups NG_D c .. NG_D (c + 1) - 1
+    th = np.empty((C, L))
+    ids = np.empty((C, L), np.int64)
+    for i in range(C * L):
+        c = i // L
+        l = i - c * L
+        src = b_lo + min(i, n - 1)        # pad the last chunk with copies of lane b_hi - 1
+        ids[c, l] = o0 + b_lo + i if i < n else -1
+        th[c, l] = thr[o0 + src]
+        fin = True
+        for j in range(3):
+            for m in range(NC):
+                v = coef[j, m, src]
+                cf[3 * c + j, m, l] = v
+                fin = fin and abs(v) < _INF
+            for m in range(NSt):
+                v = state0[j, m, src]
+                st[3 * c + j, m, l] = v
+                fin = fin and abs(v) < _INF
+            wk[NG_D * c + G_Q, j, l] = q0[j]
+            wk[NG_D * c + G_DQ, j, l] = dq0[j]
+        wk[NG_D * c + G_LANE, 0, l] = 1.0 if fin else 0.0
+    dist = dists[s]
+    P = Ps[s]
+    lim = dqlims[s]
+    pr = G_S0 + prune_row
+    # recording: one segment, so that each lane's series runs on to the step its chunk stops at
+    seg = prune_every * COMPACT_EVERY if compact and not record else N
+    nact = C
+    k = 0
+    while nact > 0:
+        k1 = min(N, (k // seg + 1) * seg)     # through the next compaction step
+        for c in range(nact):
+            _segment(L, k, k1, cf[3 * c:3 * c + 3], st[3 * c:3 * c + 3],
+                     wk[NG_D * c:NG_D * (c + 1)], th[c], ids[c], qref, dqref, dist, tgrid, P,
+                     dt, substeps, lim, D, pr, prune_every, record, rec_q, rec_dq, rec_u)
+        k = k1
+        nact = _compact(L, nact, cf, st, wk, th, ids, NG_D, k >= N, sums_out, nd_out,
+                        alive_out, pruned_out)
 
 
 _ENGINE = None
@@ -732,7 +857,7 @@ def _engine_fn():
         import fo_robot_sim.fastmath as fastmath
         import fo_robot_sim.plant as plant
         from fo_robot_sim.numba_cache import flush_if_inlined_changed
-        flush_if_inlined_changed((_engine, _run_chunk, _run_chunk8), (laws, plant, fastmath),
+        flush_if_inlined_changed((_engine, _run_chunk, _run_group8), (laws, plant, fastmath),
                                  "episode_engine")
         _ENGINE = eng
     return _ENGINE
@@ -750,6 +875,10 @@ def chunk_lanes(B, threads=None) -> int:
 #: pruning check cadence (steps): a lane's partial cost is compared with its threshold every
 #: PRUNE_EVERY steps (50 ms of episode): often enough to stop early, too rare to cost time.
 PRUNE_EVERY = 50
+#: lane compaction cadence (pruning checks): the 8-lane engine packs its live lanes every
+#: COMPACT_EVERY * PRUNE_EVERY steps (200 ms). 1, 4 and 10 measured within noise of each other
+#: (``benchmarks/bench_engine.py --protocol-only``); results do not depend on it.
+COMPACT_EVERY = 4
 
 
 def _stack_scenarios(datas):
@@ -788,6 +917,16 @@ def _prune_thresholds(thresholds, n, objective):
     return thr, row
 
 
+def _groups(S, B, lanes):
+    """Chunk groups per scenario (each runs on one thread, compacting its lanes): one when
+    numba runs one thread (the tuner's processes), else enough groups, about two per thread,
+    for the dynamic schedule to balance the threads. Results do not depend on it."""
+    T = numba.get_num_threads()
+    if T <= 1:
+        return 1
+    return max(1, -(-2 * T // S))
+
+
 def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
                 objective="itae", prune_every=None):
     eng = _engine_fn()
@@ -818,7 +957,8 @@ def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
         with numba.parallel_chunksize(1):
             eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
                 float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
-                sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes))
+                sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes),
+                _groups(S, B, lanes))
     return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
 
 
