@@ -97,9 +97,10 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, rea
     # (/parameter_events is not required here: nothing changes a parameter in this run, and the
     # nodes' start-up events can precede the recorder's subscription; the reproduce test checks
     # that recorded parameter changes reach the bags)
-    for topic in ('/joint_states', '/clock', '/fo_controller/command_stamped',
-                  '/fo_reference/joint_reference', '/fo_sim/status'):
+    from fo_robot_sim.bringup import DISTURBANCE_TOPICS, GRAPH_TOPICS
+    for topic in GRAPH_TOPICS + DISTURBANCE_TOPICS:          # every topic of the graph
         assert counts.get(topic, 0) > 0, (topic, counts)
+    assert abs(counts['/clock'] - counts['/joint_states']) <= 1    # (the first state's repeat)
     s = np.array(sorted(stamps))
     # consecutive 1 ms sim steps; the one documented repeat is the first state, re-sent when the
     # first command takes over 1 s (a controller still loading its kernels on a cold machine)

@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional
 
-__all__ = ['Graph', 'Recorder', 'main', 'find_params_file', 'NODE_MODULES']
+__all__ = ['Graph', 'Recorder', 'main', 'find_params_file', 'NODE_MODULES', 'GRAPH_TOPICS']
 
 NODE_MODULES = {
     'fo_sim': 'fo_robot_sim.nodes.simulator',
@@ -207,6 +207,19 @@ class Graph:
 
 
 # ------------------------------------------------------------------------------------------
+#: What the four nodes publish (the recorders wait for all of them before a run starts).
+GRAPH_TOPICS = ('/clock', '/joint_states', '/fo_sim/status', '/fo_sim/tick',
+                '/fo_reference/joint_reference', '/fo_controller/command_stamped',
+                '/effort_controller/commands', '/fo_controller/tracking_error',
+                '/fo_controller/command_log')
+DISTURBANCE_TOPICS = ('/fo_disturbance/torque',)
+#: One message per simulator step (what :meth:`Recorder.drain` counts).
+PER_STEP_TOPICS = ('/clock', '/joint_states')
+#: Fast DDS's default heartbeat period of a reliable writer (s) plus a margin: a lost message is
+#: resent after the writer's next heartbeat.
+HEARTBEAT_S = 3.2
+
+
 class Recorder:
     """Records topics seen by ``node`` into a :class:`~fo_robot_sim.bag.BagWriter`.
 
@@ -229,6 +242,7 @@ class Recorder:
         self.counts: Dict[str, int] = {}      # messages recorded per topic
         self.last_rx = time.monotonic()
         self.closed = False
+        self.resend_wait_s = 0.0
 
     def discover(self) -> int:
         """Subscribe to new topics; returns how many were added."""
@@ -292,6 +306,56 @@ class Recorder:
 
     def idle_for(self) -> float:
         return time.monotonic() - self.last_rx
+
+    def wait_for(self, ex, topics: Iterable[str], timeout: float = 5.0) -> set:
+        """Spin ``ex`` and subscribe until every name in ``topics`` (those this recorder records)
+        is subscribed and every subscription has a publisher, or ``timeout``; then 0.2 s more,
+        for the publishers to match the new subscriptions too (a volatile writer sends nothing
+        to a reader it has not matched yet). Returns the names still not subscribed."""
+        from .nodes.common import stop_requested
+        want = {t for t in topics if t not in self.exclude
+                and (self.topics is None or t in self.topics)}
+        end = time.monotonic() + timeout
+        while True:
+            self.discover()
+            missing = want - set(self.subs)
+            if not missing and all(s.get_publisher_count() > 0 for s in self.subs.values()):
+                break
+            if time.monotonic() > end or stop_requested():
+                break
+            ex.spin_once(0.05)
+        ex.spin_once(0.2)
+        return missing
+
+    def drain(self, ex, steps: Optional[int] = None, timeout: float = 10.0,
+              quiet_s: float = 0.3) -> bool:
+        """Take what is still queued, until nothing has come for ``quiet_s``. With ``steps``
+        (the simulator's steps of the episode) also until each per-step topic (``/clock``,
+        ``/joint_states``) holds that many messages: a reliable message lost on the way (a
+        lockstep graph outruns the recorder) is sent again only at its writer's next heartbeat,
+        every 3 s in Fast DDS, so an incomplete bag waits for it, and then for one heartbeat
+        period of quiet, in which every other writer resends its lost tail too. Returns whether
+        the per-step topics are complete (True without ``steps``)."""
+        need = {} if not steps else {t: int(steps) for t in PER_STEP_TOPICS if t in self.subs}
+
+        def complete():
+            return all(self.counts.get(t, 0) >= n for t, n in need.items())
+        t0 = time.monotonic()
+        end = t0 + timeout
+        repaired = False
+        ok = False
+        while time.monotonic() < end:
+            ex.spin_once(0.05)
+            if self.idle_for() < quiet_s:
+                continue
+            if not complete():
+                repaired = True               # waiting for a writer's heartbeat
+            elif not repaired or self.idle_for() >= HEARTBEAT_S:
+                ok = True
+                break
+        #: (s) how long the last drain waited for resent messages (0: none were missing)
+        self.resend_wait_s = time.monotonic() - t0 if repaired else 0.0
+        return ok or complete()
 
     def close(self) -> Optional[str]:
         if self.closed:
@@ -549,17 +613,9 @@ def main(argv=None) -> int:
                       file=sys.stderr)
                 rc = 1
             return rc
-        if rec is not None:
-            end = time.monotonic() + 3.0
-            while time.monotonic() < end and not stop_requested():
-                rec.discover()
-                # (the reference too: its samples run ahead of the sim, and the bag's 3D scene
-                # draws the reference path from them)
-                if {'/joint_states', '/clock', '/fo_controller/command_stamped',
-                        '/fo_reference/joint_reference'} <= set(rec.subs):
-                    break
-                ex.spin_once(0.05)
-            ex.spin_until(lambda: all(s.get_publisher_count() > 0 for s in rec.subs.values()), 2.0)
+        if rec is not None:     # every topic of the graph, before its first message
+            rec.wait_for(ex, GRAPH_TOPICS + (DISTURBANCE_TOPICS if 'fo_disturbance' in nodes
+                                             else ()), 5.0)
         resp = call_service(ex, node, SetBool, '/fo_sim/run', SetBool.Request(data=True))
         say(f'running: {resp.message}' + (' (no --duration: until Ctrl-C)' if args.duration is None else ''))
         if args.foxglove is not None:
@@ -601,9 +657,10 @@ def main(argv=None) -> int:
         if rec is not None:     # drain what is queued (the graph is idle or stopping)
             if status.get('state') == 'running' and not graph.failed():
                 _halt_simulator(ex, node)    # (else a lockstep graph races the recorder)
-            end = time.monotonic() + 10.0
-            while time.monotonic() < end and rec.idle_for() < 0.3:
-                ex.spin_once(0.05)
+            rec.drain(ex, int(status.get('step', 0)) or None)
+            if rec.resend_wait_s:
+                say(f'recorder: waited {rec.resend_wait_s:.1f} s for messages lost on the way '
+                    '(resent at their writers\' next heartbeat)')
             states, steps = rec.counts.get('/joint_states', 0), int(status.get('step', 0))
             if states < steps:
                 say(f'bag incomplete: {states} /joint_states messages for {steps} steps (the '

@@ -251,6 +251,7 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
         bag_path = None
         for attempt in range(retries + 1):
             rec = _start_recorder(s, Path(bag_dir) / record, info) if record else None
+            r = None
             try:
                 # with a recorder the settings are sent again, so that the bag's /parameter_events
                 # document them
@@ -278,7 +279,7 @@ def evaluate_in_graph(ctype: str, params, trajectory: str = 'circle', friction: 
             finally:
                 if rec is not None:
                     ex.spin_once(0.05)
-                    bag_path = _stop_recorder(s, rec)
+                    bag_path = _stop_recorder(s, rec, int(r['steps']) if r else None)
             if r['missing'] == 0:
                 break
             if attempt == retries:
@@ -323,30 +324,20 @@ def _empty_metrics():
 
 
 def _start_recorder(s, path: Path, info):
-    from fo_robot_sim.bringup import Recorder
+    from fo_robot_sim.bringup import DISTURBANCE_TOPICS, GRAPH_TOPICS, Recorder
     path = Path(path)
     if path.exists():
         for f in list(path.glob('*.mcap')) + list(path.glob('metadata.yaml')):
             f.unlink()
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = Recorder(s.node, path, custom_data={'fo_ros.' + k: str(v) for k, v in info.items()})
-    want = {'/joint_states', '/clock', '/fo_controller/command_stamped',
-            '/fo_reference/joint_reference', '/fo_tuner/progress', '/parameter_events'}
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
-        rec.discover()
-        if want <= set(rec.subs):
-            break
-        s.ex.spin_once(0.05)
-    s.ex.spin_until(lambda: all(sub.get_publisher_count() > 0 for sub in rec.subs.values()), 3.0)
-    s.ex.spin_once(0.2)
+    rec.wait_for(s.ex, GRAPH_TOPICS + DISTURBANCE_TOPICS + ('/fo_tuner/progress',
+                                                             '/parameter_events'), 5.0)
     return rec
 
 
-def _stop_recorder(s, rec) -> str:
-    end = time.monotonic() + 15.0
-    while time.monotonic() < end and rec.idle_for() < 0.3:
-        s.ex.spin_once(0.05)
+def _stop_recorder(s, rec, steps=None) -> str:
+    rec.drain(s.ex, steps, timeout=15.0)
     return rec.close()
 
 
