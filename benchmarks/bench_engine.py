@@ -8,6 +8,7 @@
     python benchmarks/bench_engine.py --protocol --protocol-only --no-prune   # without pruning
     python benchmarks/bench_engine.py --side-by-side-ab --controllers FOPTID  # tune_runs A/B
     python benchmarks/bench_engine.py --protocol-only --baseline REV   # protocol, REV vs now
+    python benchmarks/bench_engine.py --lane-steps --protocol-only     # steps the lanes need
 
 Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
@@ -188,6 +189,50 @@ def _baseline_ab(rev, rounds, extra=()):
     print(f"results equal: {docs[rev] == docs['this tree']}")
 
 
+def _lane_steps(types):
+    """Each type's 10 default runs tuned in this process (jobs 1, threads 1), with the engine
+    calls counted: the lane-steps a full evaluation would take (batch x steps), the steps the
+    lanes needed (a diverged or pruned lane stops at that step; its samples are its
+    ``steps_completed``), and the CPU time. With lane compaction the chunks run what the lanes
+    need, rounded up to the next compaction step (COMPACT_EVERY x PRUNE_EVERY); without it a
+    chunk ran until its last lane stopped."""
+    import tempfile
+    import numba
+    from fo_tuner import cli
+    from fo_tuner import episode as ep
+    numba.set_num_threads(1)
+    ep.warmup()
+    tally = {}
+    orig = ep._run_engine
+
+    def counted(datas, coef, state, *args, **kw):
+        out = orig(datas, coef, state, *args, **kw)
+        _, nd, alive, pruned, _ = out
+        n = datas[0].n_steps
+        need = np.where((alive > 0) & (pruned == 0), n, nd)
+        t = tally.setdefault(int(coef[0, 9, 0]), [0.0, 0.0])
+        t[0] += nd.size * n
+        t[1] += float(need.sum())
+        return out
+    ep._run_engine = counted
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            settings = cli.settings_from_args(cli.build_parser().parse_args(
+                ["--no-ros", "--quiet", "--out", d]))
+            print(f"\nlane-steps of the default protocol's runs (10 a type, 1 thread), "
+                  f"compaction every {ep.COMPACT_EVERY * ep.PRUNE_EVERY} steps")
+            from fo_controllers.laws import CONTROLLER_TYPES
+            for c in types:
+                c0 = time.process_time()
+                cli.tune_runs(settings, c, list(range(10)), d)
+                cpu = time.process_time() - c0
+                full, need = tally[CONTROLLER_TYPES.index(c)]
+                print(f"{c:>7}  full {full / 1e6:7.1f} M  needed {need / 1e6:7.1f} M "
+                      f"({need / full:.3f})  {cpu:.2f} CPU-s")
+    finally:
+        ep._run_engine = orig
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=240)
@@ -212,7 +257,13 @@ def main(argv=None):
     p.add_argument("--baseline", default=None, metavar="REV",
                    help="the default protocol of git revision REV and of this tree, alternating "
                         "--repeat times (separate processes)")
+    p.add_argument("--lane-steps", dest="lane_steps", action="store_true",
+                   help="lane-steps needed vs a full evaluation in the default protocol's runs")
     a = p.parse_args(argv)
+    if a.lane_steps:
+        _lane_steps([c.strip() for c in a.controllers.split(",") if c.strip()])
+        if a.protocol_only and not (a.protocol or a.robust_protocol or a.baseline):
+            return
     if a.baseline:
         _baseline_ab(a.baseline, a.repeat, [] if a.prune else ["--no-prune"])
         if a.protocol_only and not (a.protocol or a.robust_protocol or a.side_by_side):

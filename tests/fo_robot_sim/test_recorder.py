@@ -42,7 +42,7 @@ def test_a_complete_bag_is_closed_after_a_short_quiet(rec):
 
 
 def test_an_incomplete_bag_waits_for_the_resent_tail_and_one_heartbeat_of_quiet(rec, monkeypatch):
-    monkeypatch.setattr(bringup, 'HEARTBEAT_S', 0.6)
+    monkeypatch.setattr(bringup, '_resend_quiet_s', lambda: 0.6)
     # the tail of /clock comes back 1 s later (a writer's heartbeat), another topic's later still
     ex = _Feed(rec, [(0.05, '/clock', 900), (0.05, '/joint_states', 1000),
                      (1.0, '/clock', 100), (1.3, '/fo_sim/tick', 2)])

@@ -115,6 +115,8 @@ class Graph:
         self.params_file = params_file
         self.log_dir = log_dir
         self.env = dict(os.environ if env is None else env)
+        from .dds import use_profile
+        use_profile(self.env)         # the nodes' writers: 100 ms heartbeats (fo_robot_sim.dds)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.nodes = list(nodes)
         self.composed = bool(composed)
@@ -215,9 +217,14 @@ GRAPH_TOPICS = ('/clock', '/joint_states', '/fo_sim/status', '/fo_sim/tick',
 DISTURBANCE_TOPICS = ('/fo_disturbance/torque',)
 #: One message per simulator step (what :meth:`Recorder.drain` counts).
 PER_STEP_TOPICS = ('/clock', '/joint_states')
-#: Fast DDS's default heartbeat period of a reliable writer (s) plus a margin: a lost message is
-#: resent after the writer's next heartbeat.
-HEARTBEAT_S = 3.2
+
+
+def _resend_quiet_s() -> float:
+    """Quiet (s) that covers one heartbeat of every writer of the graph: a lost message is
+    resent after its writer's next heartbeat (:mod:`fo_robot_sim.dds`: 0.1 s with fo-ros's
+    profile, 3 s Fast DDS's default)."""
+    from .dds import writer_heartbeat_s
+    return writer_heartbeat_s() + 0.2
 
 
 class Recorder:
@@ -332,10 +339,11 @@ class Recorder:
         """Take what is still queued, until nothing has come for ``quiet_s``. With ``steps``
         (the simulator's steps of the episode) also until each per-step topic (``/clock``,
         ``/joint_states``) holds that many messages: a reliable message lost on the way (a
-        lockstep graph outruns the recorder) is sent again only at its writer's next heartbeat,
-        every 3 s in Fast DDS, so an incomplete bag waits for it, and then for one heartbeat
-        period of quiet, in which every other writer resends its lost tail too. Returns whether
-        the per-step topics are complete (True without ``steps``)."""
+        lockstep graph outruns the recorder) is sent again only at its writer's next heartbeat
+        (every 0.1 s with fo-ros's Fast DDS profile, :mod:`fo_robot_sim.dds`, 3 s without), so
+        an incomplete bag waits for it, and then for one heartbeat period of quiet, in which
+        every other writer resends its lost tail too. Returns whether the per-step topics are
+        complete (True without ``steps``)."""
         need = {} if not steps else {t: int(steps) for t in PER_STEP_TOPICS if t in self.subs}
 
         def complete():
@@ -350,7 +358,7 @@ class Recorder:
                 continue
             if not complete():
                 repaired = True               # waiting for a writer's heartbeat
-            elif not repaired or self.idle_for() >= HEARTBEAT_S:
+            elif not repaired or self.idle_for() >= _resend_quiet_s():
                 ok = True
                 break
         #: (s) how long the last drain waited for resent messages (0: none were missing)

@@ -73,6 +73,8 @@ class GraphSession:
         self.domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0) if domain is None else int(domain)
         self._lock_file = _domain_lock(self.domain)
         self.context = rclpy.Context()
+        from fo_robot_sim.dds import use_profile     # 100 ms writer heartbeats (bags' tails)
+        use_profile()
         rclpy.init(context=self.context, domain_id=self.domain,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = TunerNode(context=self.context)

@@ -398,8 +398,12 @@ class FastExecutor:
 
 # ------------------------------------------------------------------------------------------
 def init_rclpy(args=None):
-    """rclpy.init without rclpy's signal handlers (we install our own, see module doc)."""
+    """rclpy.init without rclpy's signal handlers (we install our own, see module doc), with
+    fo-ros's Fast DDS profile (:mod:`fo_robot_sim.dds`: 100 ms writer heartbeats) unless the
+    user chose one."""
     if not rclpy.ok():
+        from fo_robot_sim.dds import use_profile
+        use_profile()
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 

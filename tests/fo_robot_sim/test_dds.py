@@ -1,0 +1,31 @@
+"""fo_robot_sim.dds: fo-ros's Fast DDS profile (100 ms writer heartbeats) and who gets it."""
+import xml.etree.ElementTree as ET
+
+from fo_robot_sim import dds
+
+
+def test_the_profile_is_installed_and_sets_only_the_writer_heartbeat():
+    assert dds.PROFILE.is_file()
+    root = ET.parse(dds.PROFILE).getroot()
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    writers = root.findall('p:data_writer', ns)
+    assert len(writers) == 1 and writers[0].get('is_default_profile') == 'true'
+    assert [c.tag.split('}')[1] for c in writers[0]] == ['times']
+    hb = writers[0].find('p:times/p:heartbeatPeriod', ns)
+    period = int(hb.find('p:sec', ns).text) + int(hb.find('p:nanosec', ns).text) * 1e-9
+    assert abs(period - dds.HEARTBEAT_S) < 1e-12
+    assert len(list(root)) == 1                       # nothing else: participants, readers, transports
+
+
+def test_use_profile_sets_both_variables_and_respects_the_users_choice():
+    env = {}
+    assert dds.use_profile(env)
+    assert env == {v: str(dds.PROFILE) for v in dds.ENV_VARS}
+    assert dds.writer_heartbeat_s(env) == dds.HEARTBEAT_S
+    for v in dds.ENV_VARS:                            # a user's own file wins
+        env = {v: '/etc/my_profiles.xml'}
+        assert not dds.use_profile(env) and env == {v: '/etc/my_profiles.xml'}
+        assert dds.writer_heartbeat_s(env) == dds.FASTDDS_DEFAULT_HEARTBEAT_S
+    env = {'FO_FASTDDS_PROFILE': '0'}
+    assert not dds.use_profile(env) and env == {'FO_FASTDDS_PROFILE': '0'}
+    assert dds.writer_heartbeat_s({}) == dds.FASTDDS_DEFAULT_HEARTBEAT_S
