@@ -193,9 +193,9 @@ def _lane_steps(types):
     """Each type's 10 default runs tuned in this process (jobs 1, threads 1), with the engine
     calls counted: the lane-steps a full evaluation would take (batch x steps), the steps the
     lanes needed (a diverged or pruned lane stops at that step; its samples are its
-    ``steps_completed``), and the CPU time. With lane compaction the chunks run what the lanes
-    need, rounded up to the next compaction step (COMPACT_EVERY x PRUNE_EVERY); without it a
-    chunk ran until its last lane stopped."""
+    ``steps_completed``), what 8-lane chunks run chunk by chunk (each until its last lane stops:
+    the engine before lane compaction), and the CPU time. With compaction the chunks run what
+    the lanes need, rounded up to the next compaction step (COMPACT_EVERY x PRUNE_EVERY)."""
     import tempfile
     import numba
     from fo_tuner import cli
@@ -210,9 +210,13 @@ def _lane_steps(types):
         _, nd, alive, pruned, _ = out
         n = datas[0].n_steps
         need = np.where((alive > 0) & (pruned == 0), n, nd)
-        t = tally.setdefault(int(coef[0, 9, 0]), [0.0, 0.0])
+        t = tally.setdefault(int(coef[0, 9, 0]), [0.0, 0.0, 0.0])
         t[0] += nd.size * n
         t[1] += float(need.sum())
+        B = coef.shape[2]                 # chunk by chunk: each 8-lane chunk runs to its last lane
+        for s0 in range(0, nd.size, B):
+            for c0 in range(0, B, 8):
+                t[2] += 8.0 * float(need[s0 + c0:s0 + min(B, c0 + 8)].max())
         return out
     ep._run_engine = counted
     try:
@@ -226,9 +230,10 @@ def _lane_steps(types):
                 c0 = time.process_time()
                 cli.tune_runs(settings, c, list(range(10)), d)
                 cpu = time.process_time() - c0
-                full, need = tally[CONTROLLER_TYPES.index(c)]
-                print(f"{c:>7}  full {full / 1e6:7.1f} M  needed {need / 1e6:7.1f} M "
-                      f"({need / full:.3f})  {cpu:.2f} CPU-s")
+                full, need, chunked = tally[CONTROLLER_TYPES.index(c)]
+                print(f"{c:>7}  full {full / 1e6:7.1f} M  chunk by chunk {chunked / 1e6:7.1f} M "
+                      f"({chunked / full:.3f})  needed {need / 1e6:7.1f} M ({need / full:.3f})  "
+                      f"{cpu:.2f} CPU-s")
     finally:
         ep._run_engine = orig
 
