@@ -214,3 +214,32 @@ def test_objective_and_defaults():
     assert not data.dist.any()
     d2 = ep.episode_data(ep.EpisodeSpec(disturbance=True))
     assert not d2.dist[d2.t < 2].any() and (d2.dist[d2.t >= 2] > 0).all()
+
+
+def test_the_plant_fit_is_kept_on_disk_bit_for_bit(tmp_path, monkeypatch):
+    """_plant keeps each fit in the fo-ros cache (one file per key and source version): read
+    back, it is the bits of a fresh fit; a damaged file is fitted again; FO_PLANT_CACHE=0 keeps
+    nothing."""
+    monkeypatch.setenv("FO_NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    key = ep.EpisodeSpec(friction=True, payload=0.5).plant_key()
+    f = ep._plant_file(key)
+    assert f is not None and f.parent == tmp_path / "plant" and not f.exists()
+    assert ep._plant_file(ep.EpisodeSpec().plant_key()) != f
+    ep._plant.cache_clear()
+    P, speed = ep._plant(key)
+    assert f.is_file()
+    fresh_P, fresh_speed = ep._fit_plant(key)
+    np.testing.assert_array_equal(P, fresh_P)
+    np.testing.assert_array_equal(speed, fresh_speed)
+    ep._plant.cache_clear()
+    P2, _ = ep._plant(key)                                # from the file
+    np.testing.assert_array_equal(P2, fresh_P)
+    f.write_bytes(b"not a plant")
+    ep._plant.cache_clear()
+    P3, _ = ep._plant(key)                                # damaged: fitted again, rewritten
+    np.testing.assert_array_equal(P3, fresh_P)
+    with np.load(f) as z:
+        np.testing.assert_array_equal(z["P"], fresh_P)
+    monkeypatch.setenv("FO_PLANT_CACHE", "0")
+    assert ep._plant_file(key) is None
+    ep._plant.cache_clear()

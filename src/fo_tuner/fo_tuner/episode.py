@@ -44,8 +44,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import inspect
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numba
@@ -280,12 +283,57 @@ def _load_trajectory(name, dt, duration):
 
 @functools.lru_cache(maxsize=64)
 def _plant(key):
-    """(P, speed limits) of the RX-60 plant of ``EpisodeSpec.plant_key()`` (the fit takes a
-    while: once per process and distinct plant)."""
-    from fo_robot_sim.model import Arm
-    from fo_robot_sim.plant import plant_params
+    """(P, speed limits) of the RX-60 plant of ``EpisodeSpec.plant_key()``: the closed-form
+    fit (~0.25 s) once per machine and source version, kept on disk (:func:`_plant_file`),
+    then once per process from there."""
     if isinstance(key, (bool, np.bool_)):           # old call form _plant(friction)
         key = (bool(key), (1.0,) * 3, (1.0,) * 3, 0.0, 1.0, None)
+    f = _plant_file(key)
+    if f is not None:
+        try:
+            with np.load(f) as z:
+                P, speed = z["P"].copy(), z["speed"].copy()
+            check_params(P)
+            return P, speed
+        except Exception:                           # absent, partial or foreign: fit again
+            pass
+    P, speed = _fit_plant(key)
+    if f is not None:
+        try:
+            f.parent.mkdir(parents=True, exist_ok=True)
+            tmp = f.with_name(f"{f.stem}.{os.getpid()}.tmp.npz")
+            np.savez(tmp, P=P, speed=speed)
+            os.replace(tmp, f)
+        except OSError:
+            pass
+    return P, speed
+
+
+def _plant_file(key):
+    """Where the fit of plant ``key`` is kept: ``<fo-ros cache>/plant/<hash>.npz``, the hash over
+    the key, numpy's version and every source and data file of ``fo_robot_sim`` (the model,
+    the fit, the arm YAMLs), so that any change of those fits again. None when
+    ``FO_PLANT_CACHE=0``. The fit is seeded, so a kept P is the bits a fresh fit gives."""
+    if os.environ.get("FO_PLANT_CACHE", "1").strip() == "0":
+        return None
+    try:
+        import platform
+        import fo_robot_sim
+        from fo_robot_sim.numba_cache import cache_root
+        h = hashlib.sha256(repr(key).encode())
+        h.update(f"{np.__version__} {platform.machine()}".encode())
+        pkg = Path(fo_robot_sim.__file__).resolve().parent
+        for src in sorted(pkg.glob("*.py")) + sorted((pkg / "data").glob("*.yaml")):
+            h.update(src.name.encode())
+            h.update(src.read_bytes())
+        return cache_root().parent / "plant" / f"{h.hexdigest()[:32]}.npz"
+    except Exception:
+        return None
+
+
+def _fit_plant(key):
+    from fo_robot_sim.model import Arm
+    from fo_robot_sim.plant import plant_params
     friction, ms, js, payload, fs, arma = key
     arm = Arm.rx60()
     if key[1:] != ((1.0,) * 3, (1.0,) * 3, 0.0, 1.0, None):
