@@ -333,8 +333,10 @@ def _start_recorder(s, path: Path, info):
             f.unlink()
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = Recorder(s.node, path, custom_data={'fo_ros.' + k: str(v) for k, v in info.items()})
-    rec.wait_for(s.ex, GRAPH_TOPICS + DISTURBANCE_TOPICS + ('/fo_tuner/progress',
-                                                             '/parameter_events'), 5.0)
+    # (a graph started elsewhere may run without the disturbance node)
+    dist = s.graph is not None or s.node.count_publishers(DISTURBANCE_TOPICS[0]) > 0
+    rec.wait_for(s.ex, GRAPH_TOPICS + (DISTURBANCE_TOPICS if dist else ())
+                 + ('/fo_tuner/progress', '/parameter_events'), 5.0)
     return rec
 
 
