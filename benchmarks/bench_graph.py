@@ -269,7 +269,7 @@ def main(argv=None):
     ap.add_argument('--layout', choices=('separate', 'composed', 'both'), default=None,
                     help='the graph as one process per node, composed in one process '
                          '(fo_robot_sim.container), or both side by side, alternating per round '
-                         '(default both; separate with --foxglove)')
+                         '(default both; with --foxglove composed, the layout fo-bringup starts)')
     ap.add_argument('--rev', default=None, metavar='REV',
                     help='A/B of a code change: also run each layout with the node processes of '
                          'git revision REV (src/ exported; the tuner side is this tree), alternating')
@@ -286,7 +286,7 @@ def main(argv=None):
                          'parameter in that arm (read@max_wall_hz:=0.0: no wall-time cap)')
     args = ap.parse_args(argv)
     if args.layout is None:
-        args.layout = 'separate' if args.foxglove else 'both'
+        args.layout = 'composed' if args.foxglove else 'both'
     if args.foxglove and (args.layout == 'both' or args.rev or args.chain_ab):
         ap.error('--foxglove measures one layout (the live view joins the first graph)')
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
