@@ -8,6 +8,7 @@ controller's parameters, switches ``controller_type`` (seen at /fo_controller th
 get_parameters service) and sees the refusal of a bad value; a stalled client (subscribed to
 everything, never reading) does not slow the simulator.
 """
+import json
 import os
 import signal
 import socket
@@ -140,10 +141,12 @@ def test_topics_sampling_and_scene_in_process(ros_domain):
     assert checked >= 10
 
 
-def test_log_source_rebuilds_the_per_step_topics(ros_domain):
+@pytest.mark.parametrize('delay', [0, 3])
+def test_log_source_rebuilds_the_per_step_topics(ros_domain, delay):
     """source = log (the default): /joint_states, the torque and the error on the sim-time grid
     from /fo_controller/command_log (rows k, e, de, u) and the reference, with no reader on the
-    lockstep loop's per-step topics."""
+    lockstep loop's per-step topics. The joint-state effort is the torque applied in the step
+    before: with an actuation delay D (the simulator's status), the command of D steps earlier."""
     import rclpy
     from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message
@@ -164,6 +167,10 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
     pn = rclpy.create_node('fo_foxglove_test_log', context=ctx)
     pub_ref = pn.create_publisher(JointState, '/fo_reference/joint_reference', QOS_STREAM)
     pub_log = pn.create_publisher(Float64MultiArray, '/fo_controller/command_log', QOS_STREAM)
+    from std_msgs.msg import String
+    from fo_robot_sim.nodes.common import QOS_LATCHED
+    pub_status = pn.create_publisher(String, '/fo_sim/status', QOS_LATCHED)
+    pub_status.publish(String(data=json.dumps({'state': 'reset', 'actuation_delay': delay})))
     ex = FastExecutor([node, pn], context=ctx)
     rng = np.random.default_rng(3)
     N = 400
@@ -188,6 +195,9 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
         assert set(node.samplers) == {'/fo_reference/joint_reference'}
         ex.spin_until(lambda: pub_ref.get_subscription_count() > 0
                       and pub_log.get_subscription_count() > 0, 5.0)
+        if delay:
+            ex.spin_until(lambda: node._delay == delay, 5.0)
+            assert node._delay == delay
         for b0 in range(0, N, 100):             # the reference ahead, then the controller's log
             for k in range(b0, b0 + 100):
                 ref.q[:], ref.dq[:] = qr[k], dqr[k]
@@ -215,7 +225,8 @@ def test_log_source_rebuilds_the_per_step_topics(ros_domain):
         assert list(m.name) == ['joint_1', 'joint_2', 'joint_3']
         np.testing.assert_allclose(m.position, q[k], rtol=0, atol=1e-12)
         np.testing.assert_allclose(m.velocity, dq[k], rtol=0, atol=1e-12)
-        assert np.array_equal(m.effort, u[k - 1] if k else np.zeros(3))   # no disturbance here
+        applied = u[k - 1 - delay] if k - 1 - delay >= 0 else np.zeros(3)   # no disturbance
+        assert np.array_equal(m.effort, applied if k else np.zeros(3))
     for (t, p), k in zip(by['/effort_controller/commands'], grid):
         assert np.array_equal(deserialize_message(p, Float64MultiArray).data, u[k])
     for (t, p), k in zip(by['/fo_controller/tracking_error'], grid):

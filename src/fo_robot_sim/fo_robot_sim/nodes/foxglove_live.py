@@ -44,7 +44,9 @@ exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench
   at start, then followed on ``/parameter_events``; disabled, it is zero and not streamed);
 * ``/joint_states`` is rebuilt on the grid: ``q = q_ref - e``, ``dq = dq_ref - de`` (the
   controller's own definitions; equal to the simulator's values to rounding, ~1e-16 rad), effort
-  = ``u + d`` of the step before (the torque the simulator applied, without an actuation delay).
+  = the torque the simulator applied in the step before: ``u`` of D steps earlier ``+ d``, with
+  D the actuation delay in ``/fo_sim/status`` (``actuation_delay``; 0 before the first command
+  arrives, as in the simulator's delay line).
 
 ``source = topics`` reads the per-step topics themselves instead, through keep-last-1 samplers
 emptied ``rate_hz`` times per *wall* second (for a graph without our controller).
@@ -515,7 +517,8 @@ def _node_class():
                 self._cmd, self._err = Float64ArrayCodec(3), Float64ArrayCodec(3)
                 self._ref: Dict[int, tuple] = {}        # grid k -> (q_ref, dq_ref)
                 self._dist: Dict[int, object] = {}      # k (one before a grid point) -> d
-                self._prev_u = np.zeros(3)
+                self._u_hist = np.zeros((0, 3))         # u of the steps before this batch
+                self._delay = 0                         # actuation delay (samples), /fo_sim/status
                 self._last_k = -1
                 self.create_subscription(get_message('std_msgs/msg/Float64MultiArray'),
                                          '/fo_controller/command_log', self._on_command_log,
@@ -788,7 +791,8 @@ def _node_class():
 
         def _on_command_log(self, data):
             """``source = log``: rows [k, e, de, u] of 100 steps; the grid rows become
-            /joint_states (q = q_ref - e, dq = dq_ref - de, effort = u + d of the step before),
+            /joint_states (q = q_ref - e, dq = dq_ref - de, effort = the applied torque of the
+            step before: u of D steps earlier + d, D the actuation delay),
             /effort_controller/commands (u) and /fo_controller/tracking_error (e)."""
             try:
                 _, flat = decode_float64_multiarray(data)
@@ -797,19 +801,22 @@ def _node_class():
                 return
             if not rows.shape[0]:
                 return
+            ks = rows[:, 0].astype(np.int64)
+            if ks[0] < self._last_k:                            # a reset: a new episode
+                self._u_hist = np.zeros((0, 3))
+            # u of step m at U[m - m0]: the earlier batches' last D + 1 rows, then this one's
+            U = np.concatenate([self._u_hist, rows[:, 7:10]])
+            m0 = int(ks[0]) - self._u_hist.shape[0]
+            self._u_hist = U[-(self._delay + 1):].copy()
             if not self._streaming():                   # no client: only the state kept
-                self._prev_u = rows[-1, 7:10].copy()
-                self._last_k = int(rows[-1, 0])
+                self._last_k = int(ks[-1])
                 return
             scene = self.scene is not None and self._scene_wanted()
             for topic, (sub, _) in self.samplers.items():   # the references up to now
                 self._take_ahead(topic, sub, scene)
             g = max(1, self.grid_ns // self.dt_ns)
-            ks = rows[:, 0].astype(np.int64)
-            if ks[0] < self._last_k:                            # a reset: a new episode
-                self._prev_u = np.zeros(3)
-                if self.scene is not None:
-                    self.scene = self._new_scene()
+            if ks[0] < self._last_k and self.scene is not None:    # a reset: a new episode
+                self.scene = self._new_scene()
             on_grid = np.flatnonzero(ks % g == 0)
             mine = ks[on_grid] % (g * self.stride) == 0
             streamed = on_grid[mine]
@@ -821,7 +828,10 @@ def _node_class():
             for i in streamed:
                 k = int(ks[i])
                 e, de, u = rows[i, 1:4], rows[i, 4:7], rows[i, 7:10]
-                u_prev = rows[i - 1, 7:10] if i > 0 else self._prev_u
+                # the torque of step k - 1 (what moved the arm to this state): the command of
+                # step k - 1 - D (D = the actuation delay; zero before the first one arrives)
+                m = k - 1 - self._delay
+                u_prev = U[m - m0] if m >= m0 and m >= 0 else np.zeros(3)
                 t = k * self.dt_ns
                 self._cmd.data[:] = u
                 self._log('/effort_controller/commands', self._cmd.encode(), t)
@@ -843,7 +853,6 @@ def _node_class():
                 self.server.broadcast_time(t)
                 if scene:
                     self._feed_scene('/joint_states', b, t)
-            self._prev_u = rows[-1, 7:10].copy()
             self._last_k = int(ks[-1])
             k = self._last_k
             for dct in (self._ref, self._dist):
@@ -852,9 +861,24 @@ def _node_class():
                         del dct[kk]
 
         def _event_cb(self, topic, latched):
+            status = topic == '/fo_sim/status' and self.source == 'log'
+
             def cb(data):
+                if status:
+                    self._on_sim_status(data)
                 self._log(topic, data, self.last_stamp, latched=latched)
             return cb
+
+        def _on_sim_status(self, data):
+            """The actuation delay in effect (``actuation_delay`` of the simulator's status JSON,
+            a std_msgs/String): the rebuilt joint-state effort is the command of D steps before."""
+            try:
+                n = struct.unpack_from('<I' if data[1] == 1 else '>I', data, 4)[0]
+                d = json.loads(bytes(data[8:8 + n]).rstrip(b'\x00')).get('actuation_delay')
+            except Exception:
+                return
+            if isinstance(d, int) and not isinstance(d, bool) and 0 <= d <= 100000:
+                self._delay = d
 
         # -- parameters -------------------------------------------------------------------
         def _param_setup(self):
