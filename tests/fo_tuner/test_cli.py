@@ -128,6 +128,24 @@ def test_jobs_2_equals_jobs_1(reference, tmp_path):
         assert (out / f).read_text() == (reference / f).read_text(), f
 
 
+def test_margins_from_the_workers_equal_the_parents(tmp_path):
+    """With worker processes each type's margins are computed in the pool as its runs finish;
+    they equal those the parent computes with jobs 1 (and the outputs print the same table)."""
+    args = [a for a in SMALL if a != "--no-margins"]
+    docs, outs = {}, {}
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}"
+        p = _cli([*args, "--out", str(out), "--jobs", str(jobs), "--quiet"], capture_output=True,
+                 text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        docs[jobs] = _load(out)
+        outs[jobs] = p.stdout.split("\nwrote ")[0]
+    m = docs[1]["margins"]
+    assert set(m) == {"PID", "FOPTID"} and all("error" not in v for v in m.values()), m
+    assert docs[2]["margins"] == m
+    assert outs[2] == outs[1]
+
+
 def _iteration(checkpoint):
     """The iteration a checkpoint holds (written atomically); 99 when unreadable. A run tuned
     side by side with others can hold its last checkpoint while another run's record is being

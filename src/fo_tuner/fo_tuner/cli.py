@@ -689,8 +689,33 @@ def _drain(q, progress):
         progress.update(*msg)
 
 
-def tune(settings: dict, progress: Progress | None = None) -> list:
-    """Run (or resume) every run of ``settings``; returns their records in (type, run) order."""
+def _margins_job(settings, ctype, recs):
+    """(ctype, x, spec) of the margins of a type's best, chosen as ``results.collect`` chooses it,
+    on the episode ``reproduce.margins_of`` uses."""
+    from . import results as res
+    from .reproduce import _best_x, _spec
+    partial = res.collect(settings, recs, 0.0)
+    return ctype, [float(v) for v in _best_x(partial["controllers"][ctype])], _spec(partial, "tuning")
+
+
+def _worker_margins(ctype, x, spec):
+    """A type's stability margins in a worker (what ``reproduce.margins_of`` computes; the
+    margins run on one BLAS thread, so any process gives the same numbers)."""
+    from . import margins as M
+    from .reproduce import _jsonable
+    try:
+        return _jsonable(M.margins(ctype, np.asarray(x, dtype=np.float64), spec))
+    except Exception as exc:   # reported as margins_of reports it
+        return {"error": "%s: %s" % (type(exc).__name__, exc)}
+
+
+def tune(settings: dict, progress: Progress | None = None, margins_out: dict | None = None) -> list:
+    """Run (or resume) every run of ``settings``; returns their records in (type, run) order.
+
+    ``margins_out`` (a dict, with worker processes): each type's stability margins are computed
+    in the pool as soon as the type's runs are done (queued behind the tuning still to do, so
+    the workers take them side by side at the end) and put there by type; ``main`` passes them
+    to ``reproduce.margins_of``, which computes whatever is missing."""
     out = Path(settings["out"])
     tasks = [(c, r) for c in settings["controllers"] for r in range(settings["runs"])]
     progress = progress or Progress(len(tasks), enabled=False)
@@ -738,6 +763,13 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
                                     initargs=(threads, q)) as pool:
             futs = {pool.submit(_worker_runs, settings, c, runs, str(out)): c for c, runs in work}
             not_done = set(futs)
+            mfuts = {}
+
+            def submit_margins():
+                for c in settings["controllers"]:
+                    recs = [records.get((c, r)) for r in range(settings["runs"])]
+                    if c not in mfuts.values() and all(recs):
+                        mfuts[pool.submit(_worker_margins, *_margins_job(settings, c, recs))] = c
             try:
                 while not_done:
                     done, not_done = cf.wait(not_done, timeout=0.2,
@@ -747,8 +779,15 @@ def tune(settings: dict, progress: Progress | None = None) -> list:
                         for rec in fu.result():
                             records[(futs[fu], rec["run"])] = rec
                             progress.finish(rec)
+                    if margins_out is not None:
+                        submit_margins()
+                for fu, c in mfuts.items():
+                    try:
+                        margins_out[c] = fu.result()
+                    except Exception:           # computed again by margins_of
+                        pass
             except BaseException:
-                for fu in not_done:
+                for fu in list(not_done) + list(mfuts):
                     fu.cancel()
                 raise
         _drain(q, progress)
@@ -907,8 +946,9 @@ def main(argv=None) -> int:
         sys.stderr.flush()
     t0 = time.perf_counter()
     _cold_start(args.quiet)
+    pool_margins = {} if args.margins else None
     try:
-        records = tune(settings, progress)
+        records = tune(settings, progress, margins_out=pool_margins)
     except ck.CheckpointMismatch as exc:
         sys.stderr.write(f"fo-tune: {exc}\n")
         return 2
@@ -918,8 +958,10 @@ def main(argv=None) -> int:
         results["robust"] = robust_summary(settings, results)
         if not args.quiet:
             sys.stderr.write(format_robust(results["robust"]))
-    if args.margins:
+    if args.margins:          # (those the workers computed already are kept)
         from .reproduce import margins_of
+        results["margins"] = {c: pool_margins[c] for c in results["controllers"]
+                              if c in pool_margins}
         results["margins"] = margins_of(results, None, quiet=True).get("nominal", {})
     if args.replay and not args.no_ros:
         results["replay"] = replay_best(settings, results, args.bags, quiet=args.quiet)
