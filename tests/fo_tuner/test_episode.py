@@ -104,7 +104,7 @@ def test_lane_compaction_keeps_every_lanes_bits(monkeypatch):
     gc = ep.result_from_sums(datas[0], *got[:3]).cost()
     assert np.all(gc[pruned] >= thr[pruned]) and np.all(gc[pruned] <= costs[pruned])
     for groups in (1, 2, 5):
-        monkeypatch.setattr(ep, "_groups", lambda S, B, lanes, g=groups: g)
+        monkeypatch.setattr(ep, "_groups", lambda S, g=groups: g)
         again = _engine_outputs(datas, coef, state, thr)
         for a, b in zip(again, got):
             np.testing.assert_array_equal(a, b)

@@ -698,17 +698,6 @@ def _margins_job(settings, ctype, recs):
     return ctype, [float(v) for v in _best_x(partial["controllers"][ctype])], _spec(partial, "tuning")
 
 
-def _worker_margins(ctype, x, spec):
-    """A type's stability margins in a worker (what ``reproduce.margins_of`` computes; the
-    margins run on one BLAS thread, so any process gives the same numbers)."""
-    from . import margins as M
-    from .reproduce import _jsonable
-    try:
-        return _jsonable(M.margins(ctype, np.asarray(x, dtype=np.float64), spec))
-    except Exception as exc:   # reported as margins_of reports it
-        return {"error": "%s: %s" % (type(exc).__name__, exc)}
-
-
 def tune(settings: dict, progress: Progress | None = None, margins_out: dict | None = None) -> list:
     """Run (or resume) every run of ``settings``; returns their records in (type, run) order.
 
@@ -769,7 +758,8 @@ def tune(settings: dict, progress: Progress | None = None, margins_out: dict | N
                 for c in settings["controllers"]:
                     recs = [records.get((c, r)) for r in range(settings["runs"])]
                     if c not in mfuts.values() and all(recs):
-                        mfuts[pool.submit(_worker_margins, *_margins_job(settings, c, recs))] = c
+                        from .reproduce import type_margins
+                        mfuts[pool.submit(type_margins, *_margins_job(settings, c, recs))] = c
             try:
                 while not_done:
                     done, not_done = cf.wait(not_done, timeout=0.2,

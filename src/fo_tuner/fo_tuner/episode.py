@@ -654,7 +654,7 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
     """Steps k0 .. k1-1 of one chunk of W = ``lanes`` lanes: coefficients cf (3, NC, W),
     controller state st (3, NS, W), work buffer wk (NG + D, 3, W) (groups ``G_*``), pruning
     thresholds th (W,), ids (W,) the output lane of each slot (-1: padding, not recorded).
-    Returns the lanes still alive (0: the chunk stopped early, every lane diverged or pruned).
+    The chunk stops early once every lane diverged or was pruned.
 
     All per-lane vectors live in ``wk`` and the kernels get (3, W) views of it: one base pointer
     with constant row distances, so LLVM proves the lane loops free of overlaps (separate
@@ -675,7 +675,6 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
     pq, pdq, ptau, pP = data_ptr(q), data_ptr(dq), data_ptr(wk[G_TAU]), data_ptr(P)
     l0, l1, l2 = lim[0], lim[1], lim[2]
     nextcheck = (k0 // prune_every + 1) * prune_every - 1
-    nalive = L
     for k in range(k0, k1):
         tk = tgrid[k]
         for j in range(3):
@@ -743,11 +742,10 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
             nalive += 1 if a > 0.0 else 0
         if nalive == 0:
             break
-    return nalive
 
 
 @numba.njit(inline="always")
-def _copy_lane(lanes, cf, st, wk, th, ids, ca, la, cb, lb, NG_D):
+def _copy_lane(cf, st, wk, th, ids, ca, la, cb, lb, NG_D):
     """Slot (cb, lb) of a group's buffers := slot (ca, la): every row (coefficients, controller
     state, work groups with the delay line), threshold and output lane."""
     NC = cf.shape[1]
@@ -811,7 +809,7 @@ def _compact(lanes, nact, cf, st, wk, th, ids, NG_D, final, sums_out, nd_out, al
                 if fl == L:
                     fl = 0
                     fc += 1
-            _copy_lane(L, cf, st, wk, th, ids, c, l, fc, fl, NG_D)
+            _copy_lane(cf, st, wk, th, ids, c, l, fc, fl, NG_D)
             ids[c, l] = -1
     for c in range(cn):                   # < W free slots in all: each chunk has a live lane
         src = 0
@@ -819,7 +817,7 @@ def _compact(lanes, nact, cf, st, wk, th, ids, NG_D, final, sums_out, nd_out, al
             src += 1
         for l in range(L):
             if ids[c, l] < 0:
-                _copy_lane(L, cf, st, wk, th, ids, c, src, c, l, NG_D)
+                _copy_lane(cf, st, wk, th, ids, c, src, c, l, NG_D)
                 ids[c, l] = -1
     return cn
 
@@ -924,8 +922,8 @@ def chunk_lanes(B, threads=None) -> int:
 #: PRUNE_EVERY steps (50 ms of episode): often enough to stop early, too rare to cost time.
 PRUNE_EVERY = 50
 #: lane compaction cadence (pruning checks): the 8-lane engine packs its live lanes every
-#: COMPACT_EVERY * PRUNE_EVERY steps (200 ms). 1, 4 and 10 measured within noise of each other
-#: (``benchmarks/bench_engine.py --protocol-only``); results do not depend on it.
+#: COMPACT_EVERY * PRUNE_EVERY steps (200 ms). 1, 4 and 10 gave the protocol's engine time per
+#: type within noise of each other (one process, 10 runs a type); results do not depend on it.
 COMPACT_EVERY = 4
 
 
@@ -965,7 +963,7 @@ def _prune_thresholds(thresholds, n, objective):
     return thr, row
 
 
-def _groups(S, B, lanes):
+def _groups(S):
     """Chunk groups per scenario (each runs on one thread, compacting its lanes): one when
     numba runs one thread (the tuner's processes), else enough groups, about two per thread,
     for the dynamic schedule to balance the threads. Results do not depend on it."""
@@ -1006,7 +1004,7 @@ def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
             eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
                 float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
                 sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes),
-                _groups(S, B, lanes))
+                _groups(S))
     return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
 
 

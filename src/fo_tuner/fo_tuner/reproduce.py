@@ -265,7 +265,7 @@ def margins_of(nominal, robust, quiet=False):
     """Stability margins (fo_tuner.margins.margins) of each protocol's best gains, on the
     tuning episode; {} with a note when the module is not there."""
     try:
-        from . import margins as M
+        from . import margins  # noqa: F401  (the module's dependencies are there)
     except ImportError as exc:
         _log('margins skipped: %s' % exc, quiet)
         return {'error': str(exc)}
@@ -281,12 +281,20 @@ def margins_of(nominal, robust, quiet=False):
                 out[proto][ctype] = done
                 continue
             t = time.perf_counter()
-            try:
-                out[proto][ctype] = _jsonable(M.margins(ctype, _best_x(c), spec))
-            except Exception as exc:   # a margin that cannot be computed is reported, not fatal
-                out[proto][ctype] = {'error': '%s: %s' % (type(exc).__name__, exc)}
+            out[proto][ctype] = type_margins(ctype, _best_x(c), spec)
             _log('margins %-7s %-6s %.1f s' % (proto, ctype, time.perf_counter() - t), quiet)
     return out
+
+
+def type_margins(ctype, x, spec) -> dict:
+    """The margins of gains ``x`` of ``ctype`` on episode ``spec``, as JSON; a margin that cannot
+    be computed is reported (``{'error': ...}``), not fatal. (They run on one BLAS thread, so
+    any process gives the same numbers: fo-tune's workers compute them too.)"""
+    from . import margins as M
+    try:
+        return _jsonable(M.margins(ctype, np.asarray(x, dtype=np.float64), spec))
+    except Exception as exc:
+        return {'error': '%s: %s' % (type(exc).__name__, exc)}
 
 
 def montecarlo_of(nominal, robust, n, seed, quiet=False):
