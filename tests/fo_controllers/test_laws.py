@@ -280,3 +280,26 @@ def test_bad_shapes_and_steps():
         ControlLaw('PID', np.ones(9), dt=0.0)
     with pytest.raises(ValueError):
         ControlLaw('FOPID', np.ones(15), N=0)
+
+
+def test_fast_path_on_strided_rows_falls_back_bit_for_bit():
+    """The fast path addresses rows of 8 contiguous lanes; 8-lane views of wider arrays (row
+    strides of 16 lanes) must take the general path and give the same bits."""
+    T = 120
+    for ct in CONTROLLER_TYPES:
+        params = random_params(ct, 8)
+        e, de = signals(T, 8)
+        coef = pack_coef(ct, params)
+        st8, u8 = new_state(coef), np.zeros((3, 8))
+        wide_c = np.zeros(coef.shape[:2] + (16,))
+        wide_c[..., :8] = coef
+        wide_s = np.zeros(st8.shape[:2] + (16,))
+        wide_u = np.zeros((3, 16))
+        for k in range(T):
+            control_step(np.ascontiguousarray(e[k].T), np.ascontiguousarray(de[k].T), coef, st8, u8)
+            E, DE = np.zeros((3, 16)), np.zeros((3, 16))
+            E[:, :8], DE[:, :8] = e[k].T, de[k].T
+            control_step(E[:, :8], DE[:, :8], wide_c[..., :8], wide_s[..., :8], wide_u[:, :8])
+            np.testing.assert_array_equal(wide_u[:, :8], u8)
+        np.testing.assert_array_equal(wide_s[..., :8], st8)
+        assert not wide_s[..., 8:].any() and not wide_u[:, 8:].any()

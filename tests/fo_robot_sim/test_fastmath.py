@@ -5,7 +5,7 @@ import numba
 import numpy as np
 import pytest
 
-from fo_robot_sim.fastmath import CACHE_LINE, fma, sincos, sign, sin, cos, zeros_aligned
+from fo_robot_sim.fastmath import CACHE_LINE, data_ptr, fma, sincos, sign, sin, cos, zeros_aligned
 
 
 @numba.njit(error_model='numpy')
@@ -142,3 +142,50 @@ def test_zeros_aligned_is_a_zeroed_cache_line_aligned_c_array_that_is_freed():
     after = rtsys.get_allocation_stats()
     # every block allocated in the call was freed again (the returned ones with their names)
     assert (after.alloc - before.alloc) == (after.free - before.free)
+
+
+# ----------------------------------------------------------------------------- 8-lane vectors
+from fo_robot_sim import fastmath as _fm  # noqa: E402
+
+
+@numba.njit(error_model='numpy')
+def _v8_ops(a, b, out, m_out, lim):
+    pa, pb, po = data_ptr(a), data_ptr(b), data_ptr(out)
+    x = _fm.v8_load(pa, 0)
+    y = _fm.v8_load(pb, 0)
+    _fm.v8_store(po, 0, _fm.v8_add(x, y))
+    _fm.v8_store(po, 8, _fm.v8_sub(x, y))
+    _fm.v8_store(po, 16, _fm.v8_mul(x, y))
+    _fm.v8_store(po, 24, _fm.v8_abs(x))
+    _fm.v8_store(po, 32, _fm.v8_sub(_fm.v8_splat(lim), y))
+    masks = (_fm.v8_lt(x, y), _fm.v8_le(x, y), _fm.v8_gt(x, y),
+             _fm.m8_and(_fm.v8_lt(_fm.v8_abs(x), _fm.v8_splat(np.inf)), _fm.v8_le(y, _fm.v8_splat(lim))))
+    for i in range(4):
+        _fm.v8_store(po, 40 + 8 * i, _fm.v8_where(masks[i], x, y))
+        m_out[i] = _fm.m8_count(masks[i])
+
+
+def test_v8_ops_equal_the_scalar_operations_lane_by_lane():
+    """Each vector operation gives, lane by lane, the bits of the scalar operation it stands for
+    (the engine's lane loops rely on it), special values included."""
+    rng = np.random.default_rng(3)
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -1.5, 1e308])
+    lim = 0.25
+    for trial in range(50):
+        a = rng.standard_normal(8) * 10.0 ** rng.integers(-5, 5, 8)
+        b = rng.standard_normal(8)
+        if trial < 8:
+            a[trial] = special[trial]
+            b[(trial + 3) % 8] = special[(trial + 5) % 8]
+        out = np.zeros(72)
+        m = np.zeros(4, np.int64)
+        _v8_ops(a, b, out, m, lim)
+        with np.errstate(all='ignore'):
+            expect = [a + b, a - b, a * b, np.abs(a), lim - b]
+            masks = [a < b, a <= b, a > b, (np.abs(a) < np.inf) & (b <= lim)]
+        for i, ex in enumerate(expect):
+            np.testing.assert_array_equal(out[8 * i:8 * i + 8].view(np.int64), ex.view(np.int64))
+        for i, mk in enumerate(masks):
+            np.testing.assert_array_equal(out[40 + 8 * i:48 + 8 * i].view(np.int64),
+                                          np.where(mk, a, b).view(np.int64))
+            assert m[i] == mk.sum()

@@ -110,6 +110,10 @@ import math
 import numba
 import numpy as np
 
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
+
 from fo_robot_sim.fastmath import NOALIAS_PIPELINE as _NOALIAS_PIPELINE
 from fo_robot_sim.fastmath import fma as _fma
 from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
@@ -374,54 +378,125 @@ def _inputs(e, de, coef, state, j, b, dt):
     return xI, a1, xD                            # tilt input I1: s^(-1/n) = s^-1 s^(1-1/n)
 
 
-@numba.njit(inline='always')
-def _terms_fast(x, y, coef, state, j, cr, sr, b):
-    """FAST_SECTIONS first-order terms of one channel on one lane, ``y`` starting at r0 x.
-    Literal trip count: LLVM unrolls it, so the lane loop around it is innermost."""
+def _fast_ir(builder, arrays, hasI, hasT, hasD):
+    """IR of :func:`_fast_pass`: ``arrays`` the numba array structs (e, de, coef, state, u).
+
+    Every value is an ``<8 x double>`` (the 8 lanes); row r of joint j of a (3, R, 8) array is
+    the vector at element (j R + r) 8 (the caller checked the strides).  Per lane, the
+    operations and their order are those of :func:`_general_pass` (the same IEEE operations,
+    ``llvm.fma`` where it calls ``fma``), so the bits are the same."""
+    f64 = ir.DoubleType()
+    v8 = ir.VectorType(f64, FAST_LANES)
+    i64 = ir.IntType(64)
+    fn = builder.function
+    for attr in ('"min-legal-vector-width"="512"', '"prefer-vector-width"="512"'):
+        try:
+            set.add(fn.attributes, attr)
+        except Exception:   # pragma: no cover - future llvmlite
+            pass
+    fma_v = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v8, [v8] * 3),
+                                           'llvm.fma.v8f64')
+    pe, pde, pc, ps, pu = (a.data for a in arrays)
+    NC = builder.extract_value(arrays[2].shape, 1)
+    NS = builder.extract_value(arrays[3].shape, 1)
+    one = ir.Constant(i64, 1)
+
+    def row(base, rows, j, r):
+        i = builder.mul(builder.add(builder.mul(ir.Constant(i64, j), rows), ir.Constant(i64, r)),
+                        ir.Constant(i64, FAST_LANES))
+        return builder.bitcast(builder.gep(base, [i]), v8.as_pointer())
+
+    def load(base, rows, j, r):
+        return builder.load(row(base, rows, j, r), align=8)
+
+    def store(v, base, rows, j, r):
+        builder.store(v, row(base, rows, j, r), align=8)
+
+    def C(j, r):
+        return load(pc, NC, j, r)
+
+    def S(j, r):
+        return load(ps, NS, j, r)
+
+    mul, add, sub = builder.fmul, builder.fadd, builder.fsub
+    dt0 = builder.load(builder.gep(pc, [ir.Constant(i64, H_DT * FAST_LANES)]))  # coef[0, H_DT, 0]
+    dt = builder.insert_element(ir.Constant(v8, ir.Undefined), dt0, ir.Constant(ir.IntType(32), 0))
+    dt = builder.shuffle_vector(dt, ir.Constant(v8, ir.Undefined),
+                                ir.Constant(ir.VectorType(ir.IntType(32), FAST_LANES), [0] * FAST_LANES))
+    chans, cr, sr = [], C_SEC, S_SEC                 # (channel, first coef row, first state row)
+    for ch, has in enumerate((hasI, hasT, hasD)):
+        if has:
+            chans.append((ch, cr, sr))
+            cr += 2 * FAST_SECTIONS
+            sr += FAST_SECTIONS
+    E, X, Y = [], [], []
+    for j in range(3):                               # _inputs, then y = r0 x per channel
+        x = load(pe, one, j, 0)
+        a1 = add(S(j, S_I1), mul(x, dt))             # I1 = s^-1 e (rectangular)
+        a2 = add(S(j, S_I2), mul(a1, dt))            # I2 = s^-2 e
+        store(a1, ps, NS, j, S_I1)
+        store(a2, ps, NS, j, S_I2)
+        xI = add(add(mul(C(j, C_IE), x), mul(C(j, C_I1), a1)), mul(C(j, C_I2), a2))
+        v = load(pde, one, j, 0)
+        acc = builder.fdiv(sub(v, S(j, S_DP)), dt)  # backward difference of de (mu = 2)
+        store(v, ps, NS, j, S_DP)
+        xD = add(add(mul(C(j, C_DE), x), mul(C(j, C_DV), v)), mul(C(j, C_DA), acc))
+        E.append(x)
+        X.append((xI, a1, xD))                       # tilt input I1
+        Y.append([mul(C(j, C_RI), xI), mul(C(j, C_RT), a1), mul(C(j, C_RD), xD)])
+    # the sections: v = c v + x; y += r v, section k of all (joint, channel) chains together
     for k in range(FAST_SECTIONS):
-        kk = numba.uint64(k)
-        v = _fma(coef[j, cr + kk + kk, b], state[j, sr + kk, b], x)       # v = c v + x
-        state[j, sr + kk, b] = v
-        y = _fma(coef[j, cr + kk + kk + _U1, b], v, y)                   # y += r v
-    return y
+        for j in range(3):
+            for ch, c0, s0 in chans:
+                v = builder.call(fma_v, [C(j, c0 + 2 * k), S(j, s0 + k), X[j][ch]])
+                store(v, ps, NS, j, s0 + k)
+                Y[j][ch] = builder.call(fma_v, [C(j, c0 + 2 * k + 1), v, Y[j][ch]])
+    for j in range(3):
+        yI, yT, yD = Y[j]
+        # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
+        acc = add(mul(C(j, C_KP), E[j]), mul(C(j, C_GI), yI))
+        acc = add(acc, mul(C(j, C_GT), yT))
+        store(acc, ps, NS, j, S_XI)
+        store(X[j][1], ps, NS, j, S_XT)
+        store(X[j][2], ps, NS, j, S_XD)
+        store(add(acc, mul(C(j, C_GD), yD)), pu, one, j, 0)
 
 
 @numba.njit(inline='always')
-def _fast_pass(e, de, coef, state, u, hasI, hasT, hasD):
-    """:func:`control_step` in one lane loop, for B = FAST_LANES and channels of 0 or
-    FAST_SECTIONS sections; ``hasI/hasT/hasD`` are literals at every call site.
+def _rows8(a, rows):
+    """``a`` is made of rows of FAST_LANES contiguous float64, ``rows`` rows per leading index
+    (the memory layout :func:`_fast_pass` addresses)."""
+    return (a.strides[a.ndim - 1] == 8 and a.strides[a.ndim - 2] == 8 * FAST_LANES
+            and a.strides[0] == 8 * FAST_LANES * rows)
 
-    The operations of the general path in the same order (bit for bit the same outputs and
-    states), but each lane's channel signals stay in registers instead of passing through
-    ``u`` and the scratch rows.  The literal lane count makes every row distance a compile-time
-    constant, so LLVM vectorises the loop without run-time overlap checks (with B a run-time
-    value it gives up: too many checks)."""
-    dt = coef[0, H_DT, 0]
-    cI = numba.uint64(C_SEC)
-    sI = numba.uint64(S_SEC)
-    cT = cI + numba.uint64(2 * FAST_SECTIONS) if hasI else cI
-    sT = sI + numba.uint64(FAST_SECTIONS) if hasI else sI
-    cD = cT + numba.uint64(2 * FAST_SECTIONS) if hasT else cT
-    sD = sT + numba.uint64(FAST_SECTIONS) if hasT else sT
-    for j in range(3):
-        for b in range(FAST_LANES):
-            xI, xT, xD = _inputs(e, de, coef, state, j, b, dt)
-            yI = coef[j, C_RI, b] * xI
-            yT = coef[j, C_RT, b] * xT
-            yD = coef[j, C_RD, b] * xD
-            if hasI:
-                yI = _terms_fast(xI, yI, coef, state, j, cI, sI, b)
-            if hasT:
-                yT = _terms_fast(xT, yT, coef, state, j, cT, sT, b)
-            if hasD:
-                yD = _terms_fast(xD, yD, coef, state, j, cD, sD, b)
-            # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
-            acc = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * yI
-            acc = acc + coef[j, C_GT, b] * yT
-            state[j, S_XI, b] = acc
-            state[j, S_XT, b] = xT
-            state[j, S_XD, b] = xD
-            u[j, b] = acc + coef[j, C_GD, b] * yD
+
+@intrinsic(prefer_literal=True)
+def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
+    """:func:`control_step` for B = FAST_LANES = 8 lanes in rows of 8 contiguous float64
+    (checked by the caller) and channels of 0 or FAST_SECTIONS sections; ``hasI/hasT/hasD``
+    literal booleans (which channels have sections).
+
+    Straight-line code on 512-bit vectors (``<8 x double>``, one per row of 8 lanes), generated
+    here as LLVM IR (:func:`_fast_ir`): no loop, no branch, every signal in a register.  The
+    section updates are emitted section by section across all joints and channels, so the
+    nine sum chains ``y += r v`` (up to 3 joints x 3 channels, each a chain of dependent FMAs)
+    are in flight together; numba's lane loops kept one joint's chains at a time
+    (``benchmarks/bench_control.py --with-plant``).  The same operations in the same order per
+    lane as the general path: bit for bit the same outputs and states (tested)."""
+    flags = (hasI, hasT, hasD)
+    if not all(isinstance(t, types.BooleanLiteral) for t in flags):
+        return None
+    if not all(isinstance(t, types.Array) and t.dtype == types.float64
+               for t in (e, de, coef, state, u)):
+        return None
+    hI, hT, hD = (bool(t.literal_value) for t in flags)
+    sig = types.none(e, de, coef, state, u, hasI, hasT, hasD)
+
+    def codegen(context, builder, sig, args):
+        arrays = [context.make_array(t)(context, builder, a) for t, a in zip(sig.args[:5], args[:5])]
+        _fast_ir(builder, arrays, hI, hT, hD)
+        return context.get_dummy_value()
+    return sig, codegen
 
 
 @numba.njit(inline='always')
@@ -485,9 +560,9 @@ def control_step(e, de, coef, state, u):
     section counts and the channel index), no allocation, no array views.  Section counts,
     offsets and dt come from the coef header.  Two paths, bit for bit the same:
 
-    * fast (:func:`_fast_pass`): B = FAST_LANES = 8 (the tuner's chunks) and every channel of 0
-      or FAST_SECTIONS = 11 sections (the default N = 5): one vectorised lane loop per joint
-      with all signals in registers;
+    * fast (:func:`_fast_pass`): B = FAST_LANES = 8 (the tuner's chunks) in contiguous rows and
+      every channel of 0 or FAST_SECTIONS = 11 sections (the default N = 5): straight-line
+      512-bit code with all signals in registers;
     * general (:func:`_general_pass`): any B and N; each section loop advances the same section
       of all three joints (three independent chains per iteration).
 
@@ -504,7 +579,9 @@ def control_step(e, de, coef, state, u):
     fast = (B == FAST_LANES and de.shape[1] == FAST_LANES and coef.shape[2] == FAST_LANES
             and state.shape[2] == FAST_LANES and u.shape[1] == FAST_LANES
             and int(coef[0, H_CSEC, 0]) == C_SEC and int(coef[0, H_SSEC, 0]) == S_SEC
-            and (nI == 0 or nI == F) and (nT == 0 or nT == F) and nD == nI)
+            and (nI == 0 or nI == F) and (nT == 0 or nT == F) and nD == nI
+            and _rows8(e, 1) and _rows8(de, 1) and _rows8(u, 1)
+            and _rows8(coef, coef.shape[1]) and _rows8(state, state.shape[1]))
     if fast:
         if nI == F and nT == F:
             _fast_pass(e, de, coef, state, u, True, True, True)       # FOPTID

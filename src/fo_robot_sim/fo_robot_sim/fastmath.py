@@ -225,3 +225,163 @@ class _NoAliasCompiler(_numba_compiler.Compiler):
 #: ``pipeline_class`` of the per-step kernels (numba's default where these flags are missing).
 NOALIAS_PIPELINE = (_NoAliasCompiler if all(hasattr(_numba_compiler.Flags, f) for f in ('nrt', 'noalias'))
                     else _numba_compiler.Compiler)
+
+
+# ----------------------------------------------------------------------------- 8-lane vectors
+# A value type for one 512-bit vector of 8 float64 lanes (``f64x8``, LLVM ``<8 x double>``) and
+# its lane mask (``m8``, ``<8 x i1>``), with the few operations the engine's per-step lane
+# loops need.  numba's loop vectoriser leaves such short loops over pointer or strided rows
+# scalar (and LLVM turns their selects into branches); written with these, a lane loop is a
+# handful of vector instructions.  Each operation is the IEEE operation numba would emit for
+# one lane (``fsub``, ``fmul``, ``llvm.fabs``, ``fcmp olt``/``ole``/``ogt``, ``select``), so the
+# lanes get the bits of the scalar loop they replace.
+from numba.core.datamodel import models as _models
+from numba.extending import register_model as _register_model
+from llvmlite import ir as _ir
+
+VLANES = 8
+
+
+class _F64x8(types.Type):
+    def __init__(self):
+        super().__init__(name='f64x8')
+
+
+class _M8(types.Type):
+    def __init__(self):
+        super().__init__(name='m8')
+
+
+f64x8 = _F64x8()
+m8 = _M8()
+_V8_IR = _ir.VectorType(_ir.DoubleType(), VLANES)
+_M8_IR = _ir.VectorType(_ir.IntType(1), VLANES)
+
+
+@_register_model(_F64x8)
+class _F64x8Model(_models.PrimitiveModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, _V8_IR)
+
+
+@_register_model(_M8)
+class _M8Model(_models.PrimitiveModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, _M8_IR)
+
+
+def _v8_ptr(builder, p, i):
+    return builder.bitcast(builder.gep(p, [i]), _V8_IR.as_pointer())
+
+
+@intrinsic
+def v8_load(typingctx, p, i):
+    """The 8 float64 at ``p[i] .. p[i + 7]`` (``p`` a float64 pointer, any alignment)."""
+    if not (isinstance(p, types.CPointer) and p.dtype == types.float64
+            and isinstance(i, types.Integer)):
+        return None
+
+    def codegen(context, builder, sig, args):
+        i64 = context.cast(builder, args[1], sig.args[1], types.intp)
+        return builder.load(_v8_ptr(builder, args[0], i64), align=8)
+    return f64x8(p, i), codegen
+
+
+@intrinsic
+def v8_store(typingctx, p, i, v):
+    """``p[i] .. p[i + 7] = v``."""
+    if not (isinstance(p, types.CPointer) and p.dtype == types.float64
+            and isinstance(i, types.Integer) and v == f64x8):
+        return None
+
+    def codegen(context, builder, sig, args):
+        i64 = context.cast(builder, args[1], sig.args[1], types.intp)
+        builder.store(args[2], _v8_ptr(builder, args[0], i64), align=8)
+        return context.get_dummy_value()
+    return types.none(p, i, v), codegen
+
+
+@intrinsic
+def v8_splat(typingctx, x):
+    """``x`` in every lane."""
+    if not isinstance(x, (types.Float, types.Integer)):
+        return None
+
+    def codegen(context, builder, sig, args):
+        x64 = context.cast(builder, args[0], sig.args[0], types.float64)
+        v = builder.insert_element(_ir.Constant(_V8_IR, _ir.Undefined), x64,
+                                   _ir.Constant(_ir.IntType(32), 0))
+        return builder.shuffle_vector(v, _ir.Constant(_V8_IR, _ir.Undefined),
+                                      _ir.Constant(_ir.VectorType(_ir.IntType(32), VLANES),
+                                                   [0] * VLANES))
+    return f64x8(x), codegen
+
+
+def _v8_binary(name, emit, out=f64x8):
+    def typer(typingctx, a, b):
+        if not (a == f64x8 and b == f64x8):
+            return None
+
+        def codegen(context, builder, sig, args):
+            return emit(builder, args[0], args[1])
+        return out(a, b), codegen
+    typer.__name__ = name
+    typer.__doc__ = f'Lane-wise ``{name}``.'
+    return intrinsic(typer)
+
+
+v8_add = _v8_binary('v8_add', lambda b, x, y: b.fadd(x, y))
+v8_sub = _v8_binary('v8_sub', lambda b, x, y: b.fsub(x, y))
+v8_mul = _v8_binary('v8_mul', lambda b, x, y: b.fmul(x, y))
+v8_lt = _v8_binary('v8_lt', lambda b, x, y: b.fcmp_ordered('<', x, y), m8)
+v8_le = _v8_binary('v8_le', lambda b, x, y: b.fcmp_ordered('<=', x, y), m8)
+v8_gt = _v8_binary('v8_gt', lambda b, x, y: b.fcmp_ordered('>', x, y), m8)
+
+
+@intrinsic
+def v8_abs(typingctx, a):
+    """Lane-wise ``abs`` (``llvm.fabs``)."""
+    if a != f64x8:
+        return None
+
+    def codegen(context, builder, sig, args):
+        fn = cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_V8_IR, [_V8_IR]),
+                                            'llvm.fabs.v8f64')
+        return builder.call(fn, [args[0]])
+    return f64x8(a), codegen
+
+
+@intrinsic
+def m8_and(typingctx, a, b):
+    """Lane-wise ``a & b`` of two masks."""
+    if not (a == m8 and b == m8):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.and_(args[0], args[1])
+    return m8(a, b), codegen
+
+
+@intrinsic
+def v8_where(typingctx, m, a, b):
+    """Lane-wise ``a if m else b``."""
+    if not (m == m8 and a == f64x8 and b == f64x8):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.select(args[0], args[1], args[2])
+    return f64x8(m, a, b), codegen
+
+
+@intrinsic
+def m8_count(typingctx, m):
+    """The number of true lanes of ``m`` (int64)."""
+    if m != m8:
+        return None
+
+    def codegen(context, builder, sig, args):
+        i8 = _ir.IntType(8)
+        bits = builder.bitcast(args[0], i8)
+        fn = cgutils.get_or_insert_function(builder.module, _ir.FunctionType(i8, [i8]), 'llvm.ctpop.i8')
+        return builder.zext(builder.call(fn, [bits]), _ir.IntType(64))
+    return types.int64(m), codegen

@@ -54,7 +54,9 @@ from typing import Optional
 import numba
 import numpy as np
 from fo_controllers.laws import control_step
-from fo_robot_sim.fastmath import data_ptr, zeros_aligned
+from fo_robot_sim.fastmath import (VLANES, data_ptr, m8_and, m8_count, v8_abs, v8_add, v8_gt,
+                                   v8_le, v8_load, v8_lt, v8_mul, v8_splat, v8_store, v8_sub,
+                                   v8_where, zeros_aligned)
 from fo_robot_sim.plant import check_params, plant_step, plant_step_ptr
 
 from . import metrics as _m
@@ -649,6 +651,69 @@ NG = G_LANE + 1
 
 
 @numba.njit(inline="always")
+def _errors8(w, k, qref, dqref):
+    """The error loop of :func:`_segment` for 8 lanes, as vectors: e = q_ref - q, de = dq_ref - dq
+    (``w`` the chunk's work buffer, row (g, j) at (3 g + j) 8)."""
+    for j in range(3):
+        v8_store(w, 8 * (3 * G_E + j), v8_sub(v8_splat(qref[k, j]), v8_load(w, 8 * (3 * G_Q + j))))
+        v8_store(w, 8 * (3 * G_DE + j),
+                 v8_sub(v8_splat(dqref[k, j]), v8_load(w, 8 * (3 * G_DQ + j))))
+
+
+@numba.njit(inline="always")
+def _sums8(w, tk, d0, d1, d2):
+    """The metric-sum and torque loop of :func:`_segment` for 8 lanes, as vectors (the same
+    operations lane by lane)."""
+    zero = v8_splat(0.0)
+    inf = v8_splat(_INF)
+    oU = 8 * 3 * G_U
+    oA = 8 * 3 * G_LANE
+    u0 = v8_load(w, oU)
+    u1 = v8_load(w, oU + 8)
+    u2 = v8_load(w, oU + 16)
+    okl = m8_and(m8_and(v8_lt(v8_abs(u0), inf), v8_lt(v8_abs(u1), inf)), v8_lt(v8_abs(u2), inf))
+    a = v8_where(okl, v8_load(w, oA), zero)
+    v8_store(w, oA, a)
+    v8_store(w, oA + 8, v8_add(v8_load(w, oA + 8), a))
+    ok = v8_gt(a, zero)
+    t = v8_splat(tk)
+    for j in range(3):
+        ev = v8_load(w, 8 * (3 * G_E + j))
+        ae = v8_abs(ev)
+        e2 = v8_mul(ev, ev)
+        uu = v8_load(w, 8 * (3 * G_U + j))
+        o = 8 * (3 * G_S0 + j)
+        v8_store(w, o, v8_add(v8_load(w, o), v8_where(ok, v8_mul(t, ae), zero)))
+        v8_store(w, o + 24, v8_add(v8_load(w, o + 24), v8_where(ok, ae, zero)))
+        v8_store(w, o + 48, v8_add(v8_load(w, o + 48), v8_where(ok, e2, zero)))
+        v8_store(w, o + 72, v8_add(v8_load(w, o + 72), v8_where(ok, v8_mul(t, e2), zero)))
+        v8_store(w, o + 96, v8_add(v8_load(w, o + 96), v8_where(ok, v8_mul(uu, uu), zero)))
+    oT = 8 * 3 * G_TAU
+    v8_store(w, oT, v8_add(u0, v8_splat(d0)))
+    v8_store(w, oT + 8, v8_add(u1, v8_splat(d1)))
+    v8_store(w, oT + 16, v8_add(u2, v8_splat(d2)))
+
+
+@numba.njit(inline="always")
+def _alive8(w, l0, l1, l2):
+    """The divergence check of :func:`_segment` for 8 lanes, as vectors; returns the live count."""
+    inf = v8_splat(_INF)
+    oQ = 8 * 3 * G_Q
+    oDQ = 8 * 3 * G_DQ
+    oA = 8 * 3 * G_LANE
+    okl = m8_and(m8_and(m8_and(m8_and(m8_and(
+        v8_lt(v8_abs(v8_load(w, oQ)), inf), v8_lt(v8_abs(v8_load(w, oQ + 8)), inf)),
+        v8_lt(v8_abs(v8_load(w, oQ + 16)), inf)),
+        v8_le(v8_abs(v8_load(w, oDQ)), v8_splat(l0))),
+        v8_le(v8_abs(v8_load(w, oDQ + 8)), v8_splat(l1))),
+        v8_le(v8_abs(v8_load(w, oDQ + 16)), v8_splat(l2)))
+    zero = v8_splat(0.0)
+    a = v8_where(okl, v8_load(w, oA), zero)
+    v8_store(w, oA, a)
+    return m8_count(v8_gt(a, zero))
+
+
+@numba.njit(inline="always")
 def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt, substeps,
              lim, D, pr, prune_every, record, rec_q, rec_dq, rec_u):
     """Steps k0 .. k1-1 of one chunk of W = ``lanes`` lanes: coefficients cf (3, NC, W),
@@ -675,17 +740,22 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
     pq, pdq, ptau, pP = data_ptr(q), data_ptr(dq), data_ptr(wk[G_TAU]), data_ptr(P)
     l0, l1, l2 = lim[0], lim[1], lim[2]
     nextcheck = (k0 // prune_every + 1) * prune_every - 1
+    vec = L == VLANES                     # 8 lanes: the lane loops as 512-bit vectors
+    w = data_ptr(wk)
     for k in range(k0, k1):
         tk = tgrid[k]
-        for j in range(3):
-            qr = qref[k, j]
-            dqr = dqref[k, j]
-            for l in range(L):
-                wk[G_E, j, l] = qr - wk[G_Q, j, l]
-                wk[G_DE, j, l] = dqr - wk[G_DQ, j, l]
+        if vec:
+            _errors8(w, k, qref, dqref)
+        else:
+            for j in range(3):
+                qr = qref[k, j]
+                dqr = dqref[k, j]
+                for l in range(L):
+                    wk[G_E, j, l] = qr - wk[G_Q, j, l]
+                    wk[G_DE, j, l] = dqr - wk[G_DQ, j, l]
         control_step(e, de, cf, st, u)
         d0, d1, d2 = dist[k, 0], dist[k, 1], dist[k, 2]
-        for l in range(L):
+        for l in range(0 if vec else L):
             u0 = wk[G_U, 0, l]
             u1 = wk[G_U, 1, l]
             u2 = wk[G_U, 2, l]
@@ -707,6 +777,8 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
             wk[G_TAU, 0, l] = u0 + d0
             wk[G_TAU, 1, l] = u1 + d1
             wk[G_TAU, 2, l] = u2 + d2
+        if vec:
+            _sums8(w, tk, d0, d1, d2)
         if D > 0:                         # tau_k = u_{k-D} + d_k; the line keeps u_k
             slot = NG + k % D
             for j in range(3):
@@ -731,8 +803,8 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
                 if (pc >= th[l]) & (wk[G_LANE, 0, l] > 0.0):
                     wk[G_LANE, 2, l] = 1.0
                     wk[G_LANE, 0, l] = 0.0    # frozen from here on
-        nalive = 0
-        for l in range(L):
+        nalive = _alive8(w, l0, l1, l2) if vec else 0
+        for l in range(0 if vec else L):
             okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
                    & (abs(wk[G_Q, 2, l]) < _INF)
                    & (abs(wk[G_DQ, 0, l]) <= l0) & (abs(wk[G_DQ, 1, l]) <= l1)
