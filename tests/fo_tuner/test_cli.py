@@ -170,7 +170,11 @@ def test_sigkill_and_resume_is_exact(reference, tmp_path):
             runs = {p.name for p in (out / "runs").glob("*.json")} if (out / "runs").exists() else set()
             cps = [p for p in (out / "checkpoints").glob("*.json")] \
                 if (out / "checkpoints").exists() else []
-            partial = [p for p in cps if p.name not in runs and _iteration(p) < 3]
+            # a type's runs are tuned side by side and end in the same pass: a checkpoint of a
+            # type with a finished run may be written over with its last iteration any moment
+            done = {n.split("_run")[0] for n in runs}
+            partial = [p for p in cps if p.name not in runs and p.name.split("_run")[0] not in done
+                       and _iteration(p) < 3]
             if runs and partial:
                 killed_at = (sorted(runs), sorted(p.name for p in partial))
                 os.killpg(proc.pid, signal.SIGKILL)      # kill -9 mid-run

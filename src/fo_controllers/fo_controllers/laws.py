@@ -110,8 +110,8 @@ import math
 import numba
 import numpy as np
 
-from llvmlite import ir
 from numba.core import cgutils, types
+from numba.core.cgutils import ir  # llvmlite's IR builder, as numba imports it
 from numba.extending import intrinsic
 
 from fo_robot_sim.fastmath import NOALIAS_PIPELINE as _NOALIAS_PIPELINE

@@ -237,7 +237,8 @@ NOALIAS_PIPELINE = (_NoAliasCompiler if all(hasattr(_numba_compiler.Flags, f) fo
 # lanes get the bits of the scalar loop they replace.
 from numba.core.datamodel import models as _models
 from numba.extending import register_model as _register_model
-from llvmlite import ir as _ir
+# llvmlite's IR builder as numba itself imports it (numba pins the llvmlite it runs on)
+from numba.core.cgutils import ir as _ir
 
 VLANES = 8
 
