@@ -723,7 +723,10 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
 
     All per-lane vectors live in ``wk`` and the kernels get (3, W) views of it: one base pointer
     with constant row distances, so LLVM proves the lane loops free of overlaps (separate
-    allocations would need run-time checks, too many to vectorise).
+    allocations would need run-time checks, too many to vectorise). With W = 8 the error, sum
+    and divergence loops are written as 512-bit vector operations instead (:func:`_errors8`,
+    :func:`_sums8`, :func:`_alive8` on ``fastmath.f64x8``; numba left them scalar and
+    branchy): the same operations lane by lane, so the same bits.
 
     Delay D > 0: after the lane loop has formed tau = u_k + d_k, one more loop swaps in the
     delay line: tau = u_{k-D} + d_k, u_k stored (D = 0 skips it: the nominal path is unchanged).
