@@ -301,6 +301,38 @@ def test_lane_count_does_not_change_bits(arm, friction, substeps):
     assert np.array_equal(a1, p.forward_dynamics(q, dq, tau))
 
 
+@pytest.mark.parametrize('generic, friction', [(False, False), (False, True), (True, True)])
+def test_plant_step8_equals_the_worker_bit_for_bit(arm, generic, friction):
+    """The engine's 8-lane, one-substep worker (inputs read in place) against plant_step_ptr's
+    own 8-lane path, over 400 chained steps with a diverging lane and a resting one."""
+    import numba
+    from fo_robot_sim.fastmath import data_ptr
+
+    @numba.njit
+    def run(fn8, q, dq, tau, P, n):
+        for _ in range(n):
+            if fn8:
+                pl.plant_step8(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 1e-3)
+            else:
+                pl.plant_step_ptr(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 8,
+                                  1e-3, 1)
+
+    P = plant_params(arm, friction=friction, generic=generic)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-2.0, 2.0, (3, 8))
+    dq = rng.uniform(-3.0, 3.0, (3, 8))
+    tau = rng.uniform(-40.0, 40.0, (3, 8))
+    dq[:, 0] = 0.0                                   # at rest (friction's sign(0))
+    tau[1, 3] = np.nan                               # a broken lane
+    a = [x.copy() for x in (q, dq)]
+    b = [x.copy() for x in (q, dq)]
+    run(True, a[0], a[1], tau, P, 400)
+    run(False, b[0], b[1], tau, P, 400)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
+    assert not np.isfinite(a[0][:, 3]).all() and np.isfinite(a[0][:, 0]).all()
+
+
 def test_kernel_lanes_last_in_place(arm, P):
     q, dq, tau = (np.ascontiguousarray(x.T) for x in _states(11, 7))
     q0, dq0 = q.copy(), dq.copy()

@@ -125,9 +125,10 @@ import numba
 
 
 from .fastmath import data_ptr as _data_ptr, fma, prefer_512 as _prefer_512, sincos, sign
-from .fastmath import stack_f64 as _stack_f64
+from .fastmath import stack_f64 as _stack_f64, v8_load as _v8_load, v8_store as _v8_store
 
-__all__ = ['plant_params', 'check_params', 'plant_step', 'plant_step_ptr', 'forward_dynamics_kernel',
+__all__ = ['plant_params', 'check_params', 'plant_step', 'plant_step_ptr', 'plant_step8',
+           'forward_dynamics_kernel',
            'dynamics_terms_kernel', 'coriolis_jacobian_kernel', 'closed_form_terms', 'Plant',
            'P_LEN', 'P_MAGIC', 'P_VERSION', 'KIND_GENERIC', 'KIND_ELBOW', 'LANES']
 
@@ -721,6 +722,42 @@ def plant_step_ptr(q, dq, tau, P, B, dt, substeps):
                 dq[o + l] = S[3 + i, l]
 
 
+@numba.njit(cache=True, error_model='numpy')
+def plant_step8(q, dq, tau, P, h):
+    """:func:`plant_step_ptr` for exactly LANES = 8 lanes and one substep ``h`` (the engine's
+    case: with one substep h = dt / 1 = dt exactly), the same operations.  The lane loop reads
+    q, dq and tau where they are (it writes only the stack rows R, so LLVM needs no overlap
+    checks), instead of copying them to the stack first: one store-to-load hand-off fewer on
+    the path from the control step's torque to the new state, and no division dt / substeps at
+    the head of that path (``python benchmarks/bench_engine.py --threads 1``, alternating:
+    PID +2-3 %, FOPTID +1 %)."""
+    _prefer_512()
+    pR = _stack_f64(_R_SIZE)
+    R = numba.carray(pR, (6, LANES))
+    if P[H_KIND] == KIND_ELBOW:
+        _substep8(P, q, dq, tau, R, h, KIND_ELBOW)
+    else:
+        _substep8(P, q, dq, tau, R, h, KIND_GENERIC)
+    for i in range(3):
+        _v8_store(q, LANES * i, _v8_load(pR, LANES * i))
+        _v8_store(dq, LANES * i, _v8_load(pR, LANES * (3 + i)))
+
+
+@numba.njit(inline='always', error_model='numpy')
+def _substep8(P, q, dq, tau, R, h, kind):
+    """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call sites)."""
+    for l in range(LANES):
+        x1, x2, x3, v1, v2, v3 = _step_lane(
+            P, q[l], q[LANES + l], q[2 * LANES + l], dq[l], dq[LANES + l], dq[2 * LANES + l],
+            tau[l], tau[LANES + l], tau[2 * LANES + l], h, kind)
+        R[0, l] = x1
+        R[1, l] = x2
+        R[2, l] = x3
+        R[3, l] = v1
+        R[4, l] = v2
+        R[5, l] = v3
+
+
 @numba.njit(inline='always', error_model='numpy')
 def _substep(P, S, R, h, elbow):
     """One substep of the LANES lanes in S (q, dq, tau rows) into R (q, dq rows)."""
@@ -894,7 +931,7 @@ def _guard_cache():
     file, so drop it when fastmath.py (or numba) changed (:mod:`fo_robot_sim.numba_cache`)."""
     from . import fastmath
     from .numba_cache import flush_if_inlined_changed
-    flush_if_inlined_changed((plant_step, plant_step_ptr, _forward_dynamics_ptr,
+    flush_if_inlined_changed((plant_step, plant_step_ptr, plant_step8, _forward_dynamics_ptr,
                               forward_dynamics_kernel, dynamics_terms_kernel,
                               coriolis_jacobian_kernel), (fastmath,), 'plant_kernels')
 

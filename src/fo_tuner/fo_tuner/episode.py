@@ -57,7 +57,7 @@ from fo_controllers.laws import control_step
 from fo_robot_sim.fastmath import (VLANES, data_ptr, m8_and, m8_count, v8_abs, v8_add, v8_gt,
                                    v8_le, v8_load, v8_lt, v8_mul, v8_splat, v8_store, v8_sub,
                                    v8_where, zeros_aligned)
-from fo_robot_sim.plant import check_params, plant_step, plant_step_ptr
+from fo_robot_sim.plant import check_params, plant_step, plant_step8, plant_step_ptr
 
 from . import metrics as _m
 
@@ -798,7 +798,10 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
                         rec_q[k, j, o] = wk[G_Q, j, l]
                         rec_dq[k, j, o] = wk[G_DQ, j, l]
                         rec_u[k, j, o] = wk[G_U, j, l]
-        plant_step_ptr(pq, pdq, ptau, pP, L, dt, substeps)   # plant_step, checked once
+        if vec and substeps == 1:
+            plant_step8(pq, pdq, ptau, pP, dt)                   # the same for 8 lanes
+        else:
+            plant_step_ptr(pq, pdq, ptau, pP, L, dt, substeps)   # plant_step, checked once
         if k == nextcheck:                # exact pruning: partial cost, as metrics.finalize
             nextcheck += prune_every
             for l in range(L):
