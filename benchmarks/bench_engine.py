@@ -153,7 +153,8 @@ def _side_by_side_ab(types, repeat):
 
 def _baseline_ab(rev, rounds, extra=()):
     """The default protocol (``fo-tune --no-ros --no-margins``, jobs 2) of git revision ``rev``
-    (its src/ exported to a temporary folder, first on PYTHONPATH) and of this tree, alternating
+    (its src/ exported to a temporary folder, first on PYTHONPATH, its own numba cache) and of
+    this tree, alternating
     ``rounds`` times in separate processes: wall and CPU seconds (children's rusage), and
     whether the runs' bests and costs are equal."""
     import json
@@ -168,6 +169,11 @@ def _baseline_ab(rev, rounds, extra=()):
                 env = dict(os.environ)
                 if arm == rev:
                     env["PYTHONPATH"] = old
+                    # its own numba cache: the kernels' caches are dropped whenever the sources
+                    # they inline differ from what compiled them, so one shared cache would
+                    # recompile both arms every round (the first round compiles; best of is kept)
+                    env["FO_NUMBA_CACHE_DIR"] = os.path.join(
+                        os.path.expanduser("~/.cache/fo-ros"), f"numba-bench-{rev}")
                 with tempfile.TemporaryDirectory() as d:
                     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                     t0 = time.perf_counter()

@@ -189,3 +189,41 @@ def test_v8_ops_equal_the_scalar_operations_lane_by_lane():
             np.testing.assert_array_equal(out[40 + 8 * i:48 + 8 * i].view(np.int64),
                                           np.where(mk, a, b).view(np.int64))
             assert m[i] == mk.sum()
+
+
+@numba.njit(error_model='numpy')
+def _sincos_floor_quadrant(x, s_out, c_out):
+    """The quadrant as fastmath.sincos applied it before (floors, exact 0/1-weight selects),
+    on the same reduced sin r, cos r: the reference for the int64-bit quadrant."""
+    for i in range(x.shape[0]):
+        s, c, k = _fm._sincos_reduced(x[i])
+        h = np.floor(0.5 * k)
+        odd = k - 2.0 * h
+        neg_s = h - 2.0 * np.floor(0.5 * h)
+        h1 = np.floor(0.5 * (k + 1.0))
+        neg_c = h1 - 2.0 * np.floor(0.5 * h1)
+        ev = 1.0 - odd
+        s_out[i] = (1.0 - 2.0 * neg_s) * (odd * c + ev * s)
+        c_out[i] = (1.0 - 2.0 * neg_c) * (odd * s + ev * c)
+
+
+def test_sincos_quadrant_from_integer_bits_keeps_the_floor_quadrants_bits():
+    """sincos takes k mod 4 from int64(k) and selects; the floor-based arithmetic selects it
+    replaced give the same bits for every finite |x| < 2**53 pi / 2 (signed zeros, quadrant
+    boundaries and negative k included; beyond, k + 1 rounded in the floor version) and NaN
+    where they gave NaN."""
+    rng = np.random.default_rng(11)
+    x = np.concatenate([rng.uniform(-10.0, 10.0, 1_000_000), rng.uniform(-1e6, 1e6, 300_000),
+                        rng.uniform(-1e15, 1e15, 10_000), np.arange(-4000, 4001) * (np.pi / 4),
+                        np.nextafter(np.arange(-200, 201) * (np.pi / 4), np.inf),
+                        [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, 1.4e16, -1.4e16,
+                         np.inf, -np.inf, np.nan]])
+    s, c = np.empty_like(x), np.empty_like(x)
+    _sincos_lanes(x, s, c)
+    s0, c0 = np.empty_like(x), np.empty_like(x)
+    _sincos_floor_quadrant(x, s0, c0)
+    fin = np.isfinite(x)
+    for a, b in ((s, s0), (c, c0)):
+        np.testing.assert_array_equal(a[fin].view(np.int64), b[fin].view(np.int64))
+        assert np.isnan(a[~fin]).all() and np.isnan(b[~fin]).all()
+    assert np.signbit(s[x == 0.0]).sum() == 0      # sin(+-0) = +0, as before

@@ -16,8 +16,8 @@ register or alone (B = 1 and B = 8 agree bit for bit).
     33 + 33 + 53 bits (fdlibm's ``pio2_1``, ``pio2_2``, ``pio2_2t``): ``k pio2_1`` and ``k pio2_2``
     are exact for ``|k| < 2**20``, i.e. ``|x| < 1.6e6``.  Then fdlibm's minimax kernels on
     ``|r| <= pi/4`` (sin: degree 13, cos: degree 14, both below 2**-58 relative), and the
-    quadrant ``k mod 4`` applied with exact selects ``o*c + (1-o)*s`` (``o`` in {0, 1}) and signs
-    ``+-1``.  Measured against numpy (tests/fo_robot_sim/test_fastmath.py): max abs error
+    quadrant ``k mod 4`` (from the bits of ``int64(k)``) applied with selects and signs ``+-1``
+    (the same bits as the exact arithmetic selects ``o*c + (1-o)*s`` it replaced).  Measured against numpy (tests/fo_robot_sim/test_fastmath.py): max abs error
     about 2.2e-16 over |x| < 1e3, about 4e-16 up to |x| < 1e5 (absolute error grows like
     |x| * 2**-80 from the reduction; relative error near the zeros of sin/cos is about 1e-16 /
     |sin x|, as for any absolute-accurate reduction at this precision).  NaN/inf give NaN.
@@ -36,6 +36,8 @@ __all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG'
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
+# |k| below which sincos takes the quadrant from int64(k)
+_K_INT = 1.0e18
 
 _INVPIO2 = 6.36619772367581382433e-01    # 2/pi
 _PIO2_1 = 1.57079632673412561417e+00     # first 33 bits of pi/2
@@ -76,8 +78,8 @@ def fma(typingctx, a, b, c):
 
 
 @numba.njit(inline='always', error_model='numpy')
-def sincos(x):
-    """(sin x, cos x), branch-free and vectorisable; see the module docstring for accuracy."""
+def _sincos_reduced(x):
+    """(sin r, cos r, k) with x = r + k pi/2, |r| <= pi/4 (k integral-valued)."""
     k = np.floor(x * _INVPIO2 + 0.5)
     # k pio2_1 and k pio2_2 are exact products (33-bit constants, |k| < 2**20): the first two
     # fma are plain exact subtractions, the third rounds once
@@ -90,17 +92,26 @@ def sincos(x):
     w = 1.0 - hz
     # fdlibm's compensated 1 - z/2: w + ((1 - w) - hz) recovers the rounding of 1 - hz
     c = w + fma(z * z, pc, (1.0 - w) - hz)
-    # quadrant k mod 4 (k integral-valued float; floor works for negative k as well)
-    h = np.floor(0.5 * k)
-    odd = k - 2.0 * h                          # bit 0 of k: 0 or 1
-    neg_s = h - 2.0 * np.floor(0.5 * h)        # bit 1 of k
-    h1 = np.floor(0.5 * (k + 1.0))
-    neg_c = h1 - 2.0 * np.floor(0.5 * h1)      # bit 1 of k + 1
-    ev = 1.0 - odd
-    # exact selects: one product is x*1, the other x*0 (finite inputs), their sum is exact
-    sn = (1.0 - 2.0 * neg_s) * (odd * c + ev * s)
-    cs = (1.0 - 2.0 * neg_c) * (odd * s + ev * c)
-    return sn, cs
+    return s, c, k
+
+
+@numba.njit(inline='always', error_model='numpy')
+def sincos(x):
+    """(sin x, cos x), branch-free and vectorisable; see the module docstring for accuracy."""
+    s, c, k = _sincos_reduced(x)
+    # quadrant k mod 4 from the integer k (two's complement: its low bits are k mod 4 for
+    # negative k too; k is set to 0 where it is not finite or too large for an int64, where
+    # the result is NaN or far outside the accuracy range anyway); then sin x = +-(s or c),
+    # cos x = +-(c or s).  c >= cos(pi/4) is never zero and s is zero only with r, so
+    # "select, then + 0.0" is exactly the arithmetic select odd c + (1 - odd) s with floors
+    # this replaced (whose x*0 term turned a -0.0 into +0.0), and the signs are products
+    # with +-1 as there: the same bits for every finite |x| < 2**53 pi / 2 (tested; beyond,
+    # the floors' k + 1 rounded), with fewer vector operations (no floor, no 0/1 weights)
+    ki = np.int64(k if abs(k) < _K_INT else 0.0)
+    odd = (ki & 1) != 0
+    m_s = -1.0 if (ki & 2) != 0 else 1.0
+    m_c = -1.0 if ((ki + 1) & 2) != 0 else 1.0
+    return m_s * ((c if odd else s) + 0.0), m_c * ((s if odd else c) + 0.0)
 
 
 @numba.njit(inline='always', error_model='numpy')
