@@ -747,15 +747,9 @@ def plant_step8(q, dq, tau, P, h):
 def _substep8(P, q, dq, tau, R, h, kind):
     """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call sites)."""
     for l in range(LANES):
-        x1, x2, x3, v1, v2, v3 = _step_lane(
+        R[0, l], R[1, l], R[2, l], R[3, l], R[4, l], R[5, l] = _step_lane(
             P, q[l], q[LANES + l], q[2 * LANES + l], dq[l], dq[LANES + l], dq[2 * LANES + l],
             tau[l], tau[LANES + l], tau[2 * LANES + l], h, kind)
-        R[0, l] = x1
-        R[1, l] = x2
-        R[2, l] = x3
-        R[3, l] = v1
-        R[4, l] = v2
-        R[5, l] = v3
 
 
 @numba.njit(inline='always', error_model='numpy')
@@ -772,15 +766,9 @@ def _substep_kind(P, S, R, h, kind):
     """:func:`_substep` for one geometry kind, a constant at both call sites (so the lane loop
     has no branch on it)."""
     for l in range(LANES):
-        x1, x2, x3, v1, v2, v3 = _step_lane(
+        R[0, l], R[1, l], R[2, l], R[3, l], R[4, l], R[5, l] = _step_lane(
             P, S[0, l], S[1, l], S[2, l], S[3, l], S[4, l], S[5, l],
             S[6, l], S[7, l], S[8, l], h, kind)
-        R[0, l] = x1
-        R[1, l] = x2
-        R[2, l] = x3
-        R[3, l] = v1
-        R[4, l] = v2
-        R[5, l] = v3
 
 
 @numba.njit(cache=True, error_model='numpy')
