@@ -758,30 +758,31 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
                     wk[G_DE, j, l] = dqr - wk[G_DQ, j, l]
         control_step(e, de, cf, st, u)
         d0, d1, d2 = dist[k, 0], dist[k, 1], dist[k, 2]
-        for l in range(0 if vec else L):
-            u0 = wk[G_U, 0, l]
-            u1 = wk[G_U, 1, l]
-            u2 = wk[G_U, 2, l]
-            okl = (abs(u0) < _INF) & (abs(u1) < _INF) & (abs(u2) < _INF)
-            a = wk[G_LANE, 0, l] if okl else 0.0
-            wk[G_LANE, 0, l] = a
-            wk[G_LANE, 1, l] += a
-            ok = a > 0.0
-            for j in range(3):
-                ev = wk[G_E, j, l]
-                ae = abs(ev)
-                e2 = ev * ev
-                uu = wk[G_U, j, l]
-                wk[G_S0, j, l] += (tk * ae) if ok else 0.0
-                wk[G_S0 + 1, j, l] += ae if ok else 0.0
-                wk[G_S0 + 2, j, l] += e2 if ok else 0.0
-                wk[G_S0 + 3, j, l] += (tk * e2) if ok else 0.0
-                wk[G_S0 + 4, j, l] += (uu * uu) if ok else 0.0
-            wk[G_TAU, 0, l] = u0 + d0
-            wk[G_TAU, 1, l] = u1 + d1
-            wk[G_TAU, 2, l] = u2 + d2
         if vec:
             _sums8(w, tk, d0, d1, d2)
+        else:
+            for l in range(L):
+                u0 = wk[G_U, 0, l]
+                u1 = wk[G_U, 1, l]
+                u2 = wk[G_U, 2, l]
+                okl = (abs(u0) < _INF) & (abs(u1) < _INF) & (abs(u2) < _INF)
+                a = wk[G_LANE, 0, l] if okl else 0.0
+                wk[G_LANE, 0, l] = a
+                wk[G_LANE, 1, l] += a
+                ok = a > 0.0
+                for j in range(3):
+                    ev = wk[G_E, j, l]
+                    ae = abs(ev)
+                    e2 = ev * ev
+                    uu = wk[G_U, j, l]
+                    wk[G_S0, j, l] += (tk * ae) if ok else 0.0
+                    wk[G_S0 + 1, j, l] += ae if ok else 0.0
+                    wk[G_S0 + 2, j, l] += e2 if ok else 0.0
+                    wk[G_S0 + 3, j, l] += (tk * e2) if ok else 0.0
+                    wk[G_S0 + 4, j, l] += (uu * uu) if ok else 0.0
+                wk[G_TAU, 0, l] = u0 + d0
+                wk[G_TAU, 1, l] = u1 + d1
+                wk[G_TAU, 2, l] = u2 + d2
         if D > 0:                         # tau_k = u_{k-D} + d_k; the line keeps u_k
             slot = NG + k % D
             for j in range(3):
@@ -809,15 +810,18 @@ def _segment(lanes, k0, k1, cf, st, wk, th, ids, qref, dqref, dist, tgrid, P, dt
                 if (pc >= th[l]) & (wk[G_LANE, 0, l] > 0.0):
                     wk[G_LANE, 2, l] = 1.0
                     wk[G_LANE, 0, l] = 0.0    # frozen from here on
-        nalive = _alive8(w, l0, l1, l2) if vec else 0
-        for l in range(0 if vec else L):
-            okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
-                   & (abs(wk[G_Q, 2, l]) < _INF)
-                   & (abs(wk[G_DQ, 0, l]) <= l0) & (abs(wk[G_DQ, 1, l]) <= l1)
-                   & (abs(wk[G_DQ, 2, l]) <= l2))
-            a = wk[G_LANE, 0, l] if okl else 0.0
-            wk[G_LANE, 0, l] = a
-            nalive += 1 if a > 0.0 else 0
+        if vec:
+            nalive = _alive8(w, l0, l1, l2)
+        else:
+            nalive = 0
+            for l in range(L):
+                okl = ((abs(wk[G_Q, 0, l]) < _INF) & (abs(wk[G_Q, 1, l]) < _INF)
+                       & (abs(wk[G_Q, 2, l]) < _INF)
+                       & (abs(wk[G_DQ, 0, l]) <= l0) & (abs(wk[G_DQ, 1, l]) <= l1)
+                       & (abs(wk[G_DQ, 2, l]) <= l2))
+                a = wk[G_LANE, 0, l] if okl else 0.0
+                wk[G_LANE, 0, l] = a
+                nalive += 1 if a > 0.0 else 0
         if nalive == 0:
             break
 
