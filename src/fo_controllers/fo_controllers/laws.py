@@ -110,12 +110,14 @@ import math
 import numba
 import numpy as np
 
-from numba.core import cgutils, types
+from numba.core import types
 from numba.core.cgutils import ir  # llvmlite's IR builder, as numba imports it
 from numba.extending import intrinsic
 
 from fo_robot_sim.fastmath import NOALIAS_PIPELINE as _NOALIAS_PIPELINE
 from fo_robot_sim.fastmath import fma as _fma
+from fo_robot_sim.fastmath import ir_v8_fma as _ir_v8_fma, ir_v8_ptr as _ir_v8_ptr
+from fo_robot_sim.fastmath import ir_v8_splat as _ir_v8_splat
 from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
 
 from .oustaloup import check_band, parallel_sections
@@ -385,8 +387,6 @@ def _fast_ir(builder, arrays, hasI, hasT, hasD):
     the vector at element (j R + r) 8 (the caller checked the strides).  Per lane, the
     operations and their order are those of :func:`_general_pass` (the same IEEE operations,
     ``llvm.fma`` where it calls ``fma``), so the bits are the same."""
-    f64 = ir.DoubleType()
-    v8 = ir.VectorType(f64, FAST_LANES)
     i64 = ir.IntType(64)
     fn = builder.function
     for attr in ('"min-legal-vector-width"="512"', '"prefer-vector-width"="512"'):
@@ -394,8 +394,6 @@ def _fast_ir(builder, arrays, hasI, hasT, hasD):
             set.add(fn.attributes, attr)
         except Exception:   # pragma: no cover - future llvmlite
             pass
-    fma_v = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v8, [v8] * 3),
-                                           'llvm.fma.v8f64')
     pe, pde, pc, ps, pu = (a.data for a in arrays)
     NC = builder.extract_value(arrays[2].shape, 1)
     NS = builder.extract_value(arrays[3].shape, 1)
@@ -404,7 +402,7 @@ def _fast_ir(builder, arrays, hasI, hasT, hasD):
     def row(base, rows, j, r):
         i = builder.mul(builder.add(builder.mul(ir.Constant(i64, j), rows), ir.Constant(i64, r)),
                         ir.Constant(i64, FAST_LANES))
-        return builder.bitcast(builder.gep(base, [i]), v8.as_pointer())
+        return _ir_v8_ptr(builder, base, i)
 
     def load(base, rows, j, r):
         return builder.load(row(base, rows, j, r), align=8)
@@ -420,9 +418,7 @@ def _fast_ir(builder, arrays, hasI, hasT, hasD):
 
     mul, add, sub = builder.fmul, builder.fadd, builder.fsub
     dt0 = builder.load(builder.gep(pc, [ir.Constant(i64, H_DT * FAST_LANES)]))  # coef[0, H_DT, 0]
-    dt = builder.insert_element(ir.Constant(v8, ir.Undefined), dt0, ir.Constant(ir.IntType(32), 0))
-    dt = builder.shuffle_vector(dt, ir.Constant(v8, ir.Undefined),
-                                ir.Constant(ir.VectorType(ir.IntType(32), FAST_LANES), [0] * FAST_LANES))
+    dt = _ir_v8_splat(builder, dt0)
     chans, cr, sr = [], C_SEC, S_SEC                 # (channel, first coef row, first state row)
     for ch, has in enumerate((hasI, hasT, hasD)):
         if has:
@@ -448,9 +444,9 @@ def _fast_ir(builder, arrays, hasI, hasT, hasD):
     for k in range(FAST_SECTIONS):
         for j in range(3):
             for ch, c0, s0 in chans:
-                v = builder.call(fma_v, [C(j, c0 + 2 * k), S(j, s0 + k), X[j][ch]])
+                v = _ir_v8_fma(builder, C(j, c0 + 2 * k), S(j, s0 + k), X[j][ch])
                 store(v, ps, NS, j, s0 + k)
-                Y[j][ch] = builder.call(fma_v, [C(j, c0 + 2 * k + 1), v, Y[j][ch]])
+                Y[j][ch] = _ir_v8_fma(builder, C(j, c0 + 2 * k + 1), v, Y[j][ch])
     for j in range(3):
         yI, yT, yD = Y[j]
         # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
@@ -493,7 +489,8 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
     sig = types.none(e, de, coef, state, u, hasI, hasT, hasD)
 
     def codegen(context, builder, sig, args):
-        arrays = [context.make_array(t)(context, builder, a) for t, a in zip(sig.args[:5], args[:5])]
+        arrays = [context.make_array(t)(context, builder, a)
+                  for t, a in zip(sig.args[:5], args[:5])]
         _fast_ir(builder, arrays, hI, hT, hD)
         return context.get_dummy_value()
     return sig, codegen

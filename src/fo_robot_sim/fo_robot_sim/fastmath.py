@@ -17,7 +17,8 @@ register or alone (B = 1 and B = 8 agree bit for bit).
     are exact for ``|k| < 2**20``, i.e. ``|x| < 1.6e6``.  Then fdlibm's minimax kernels on
     ``|r| <= pi/4`` (sin: degree 13, cos: degree 14, both below 2**-58 relative), and the
     quadrant ``k mod 4`` (from the bits of ``int64(k)``) applied with selects and signs ``+-1``
-    (the same bits as the exact arithmetic selects ``o*c + (1-o)*s`` it replaced).  Measured against numpy (tests/fo_robot_sim/test_fastmath.py): max abs error
+    (the same bits as the exact arithmetic selects ``o*c + (1-o)*s`` it replaced).  Measured
+    against numpy (tests/fo_robot_sim/test_fastmath.py): max abs error
     about 2.2e-16 over |x| < 1e3, about 4e-16 up to |x| < 1e5 (absolute error grows like
     |x| * 2**-80 from the reduction; relative error near the zeros of sin/cos is about 1e-16 /
     |sin x|, as for any absolute-accurate reduction at this precision).  NaN/inf give NaN.
@@ -282,8 +283,25 @@ class _M8Model(_models.PrimitiveModel):
         super().__init__(dmm, fe_type, _M8_IR)
 
 
-def _v8_ptr(builder, p, i):
+def ir_v8_ptr(builder, p, i):
+    """IR: ``p + i`` (``p`` a double pointer, ``i`` an int64) as a ``<8 x double>`` pointer."""
     return builder.bitcast(builder.gep(p, [i]), _V8_IR.as_pointer())
+
+
+def ir_v8_splat(builder, x):
+    """IR: the double ``x`` in all 8 lanes."""
+    v = builder.insert_element(_ir.Constant(_V8_IR, _ir.Undefined), x,
+                               _ir.Constant(_ir.IntType(32), 0))
+    return builder.shuffle_vector(v, _ir.Constant(_V8_IR, _ir.Undefined),
+                                  _ir.Constant(_ir.VectorType(_ir.IntType(32), VLANES),
+                                               [0] * VLANES))
+
+
+def ir_v8_fma(builder, a, b, c):
+    """IR: lane-wise ``a * b + c`` rounded once (``llvm.fma.v8f64``)."""
+    fn = cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_V8_IR, [_V8_IR] * 3),
+                                        'llvm.fma.v8f64')
+    return builder.call(fn, [a, b, c])
 
 
 @intrinsic
@@ -295,7 +313,7 @@ def v8_load(typingctx, p, i):
 
     def codegen(context, builder, sig, args):
         i64 = context.cast(builder, args[1], sig.args[1], types.intp)
-        return builder.load(_v8_ptr(builder, args[0], i64), align=8)
+        return builder.load(ir_v8_ptr(builder, args[0], i64), align=8)
     return f64x8(p, i), codegen
 
 
@@ -308,7 +326,7 @@ def v8_store(typingctx, p, i, v):
 
     def codegen(context, builder, sig, args):
         i64 = context.cast(builder, args[1], sig.args[1], types.intp)
-        builder.store(args[2], _v8_ptr(builder, args[0], i64), align=8)
+        builder.store(args[2], ir_v8_ptr(builder, args[0], i64), align=8)
         return context.get_dummy_value()
     return types.none(p, i, v), codegen
 
@@ -320,12 +338,7 @@ def v8_splat(typingctx, x):
         return None
 
     def codegen(context, builder, sig, args):
-        x64 = context.cast(builder, args[0], sig.args[0], types.float64)
-        v = builder.insert_element(_ir.Constant(_V8_IR, _ir.Undefined), x64,
-                                   _ir.Constant(_ir.IntType(32), 0))
-        return builder.shuffle_vector(v, _ir.Constant(_V8_IR, _ir.Undefined),
-                                      _ir.Constant(_ir.VectorType(_ir.IntType(32), VLANES),
-                                                   [0] * VLANES))
+        return ir_v8_splat(builder, context.cast(builder, args[0], sig.args[0], types.float64))
     return f64x8(x), codegen
 
 
@@ -394,6 +407,7 @@ def m8_count(typingctx, m):
     def codegen(context, builder, sig, args):
         i8 = _ir.IntType(8)
         bits = builder.bitcast(args[0], i8)
-        fn = cgutils.get_or_insert_function(builder.module, _ir.FunctionType(i8, [i8]), 'llvm.ctpop.i8')
+        fn = cgutils.get_or_insert_function(builder.module, _ir.FunctionType(i8, [i8]),
+                                            'llvm.ctpop.i8')
         return builder.zext(builder.call(fn, [bits]), _ir.IntType(64))
     return types.int64(m), codegen

@@ -745,7 +745,8 @@ def plant_step8(q, dq, tau, P, h):
 
 @numba.njit(inline='always', error_model='numpy')
 def _substep8(P, q, dq, tau, R, h, kind):
-    """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call sites)."""
+    """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call
+    sites)."""
     for l in range(LANES):
         R[0, l], R[1, l], R[2, l], R[3, l], R[4, l], R[5, l] = _step_lane(
             P, q[l], q[LANES + l], q[2 * LANES + l], dq[l], dq[LANES + l], dq[2 * LANES + l],
