@@ -227,3 +227,48 @@ def test_sincos_quadrant_from_integer_bits_keeps_the_floor_quadrants_bits():
         np.testing.assert_array_equal(a[fin].view(np.int64), b[fin].view(np.int64))
         assert np.isnan(a[~fin]).all() and np.isnan(b[~fin]).all()
     assert np.signbit(s[x == 0.0]).sum() == 0      # sin(+-0) = +0, as before
+
+
+# ----------------------------------------------------------------------------- work counter
+@numba.njit(parallel=True)
+def _take_all(n, workers, per_worker):
+    """Every worker takes items from one shared counter until none is left (as the engine's
+    dynamic schedule does); returns who took each item and how many each took."""
+    ctr = np.zeros(8, np.int64)
+    owner = np.full(n, -1, np.int64)
+    for w in numba.prange(workers):
+        i = _fm.fetch_add(ctr, 0, 1)
+        while i < n:
+            owner[i] = w
+            per_worker[w] += 1
+            x = 0.0
+            for k in range(20000):          # some work, so that the workers overlap
+                x += np.sin(k * 1e-3 + i)
+            if x == 1e300:
+                owner[i] = -2
+            i = _fm.fetch_add(ctr, 0, 1)
+    return owner, _fm.fetch_add(ctr, 0, 0)       # (read atomically: numba does not see the
+                                                 # intrinsic's writes)
+
+
+def test_fetch_add_hands_out_each_item_exactly_once_across_threads():
+    n, workers = 400, max(2, numba.get_num_threads())
+    per = np.zeros(workers, np.int64)
+    owner, final = _take_all(n, workers, per)
+    assert np.all(owner >= 0)                      # every item taken ...
+    assert per.sum() == n                          # ... by exactly one worker
+    assert np.array_equal(np.bincount(owner, minlength=workers), per)
+    assert final == n + workers                    # each worker's last take found none left
+    if numba.get_num_threads() >= 2:
+        assert np.count_nonzero(per) >= 2          # the items were shared out
+
+
+@numba.njit
+def _fetch_add_scalar(a, i, v):
+    return _fm.fetch_add(a, i, v)
+
+
+def test_fetch_add_returns_the_old_value():
+    a = np.array([5, 7, 9], np.int64)
+    assert _fetch_add_scalar(a, 1, 3) == 7 and a.tolist() == [5, 10, 9]
+    assert _fetch_add_scalar(a, 2, -4) == 9 and a.tolist() == [5, 10, 5]

@@ -33,7 +33,8 @@ from numba.core import compiler as _numba_compiler
 from numba.extending import intrinsic
 
 __all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG',
-           'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64', 'zeros_aligned', 'CACHE_LINE']
+           'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64', 'zeros_aligned', 'CACHE_LINE',
+           'fetch_add']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -157,6 +158,24 @@ def stack_f64(typingctx, n):
     def codegen(context, builder, sig, args):
         return cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
     return types.CPointer(types.float64)(n), codegen
+
+
+@intrinsic
+def fetch_add(typingctx, arr, i, v):
+    """Atomically add ``v`` to ``arr[i]`` (an int64 array, ``i`` unchecked) and return the old
+    value (LLVM ``atomicrmw add``, sequentially consistent): a work counter that the threads of
+    a ``prange`` share, so each takes the next item when it is free (dynamic scheduling)."""
+    if not (isinstance(arr, types.Array) and arr.dtype == types.int64
+            and isinstance(i, types.Integer) and isinstance(v, types.Integer)):
+        return None
+    sig = types.int64(arr, i, v)
+
+    def codegen(context, builder, sig, args):
+        a = context.make_array(sig.args[0])(context, builder, args[0])
+        idx = context.cast(builder, args[1], sig.args[1], types.intp)
+        val = context.cast(builder, args[2], sig.args[2], types.int64)
+        return builder.atomic_rmw('add', builder.gep(a.data, [idx]), val, 'seq_cst')
+    return sig, codegen
 
 
 #: bytes of a cache line, and of one 512-bit vector of 8 float64 lanes.

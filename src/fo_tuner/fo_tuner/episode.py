@@ -33,9 +33,13 @@ Both paths run the very same njit kernels on lanes-last buffers, so they agree b
   result is settled. That chunk loop is specialised to the literal width 8 (each lane loop one
   512-bit vector, ``control_step`` on its unrolled fast path); other widths run one chunk per
   task, without compaction. One compiled signature serves every controller type and width
-  (the arrays differ only in size), ``cache=True``; tasks are scheduled dynamically
-  (``numba.parallel_chunksize(1)``). Lanes are independent: a candidate's bits depend neither
-  on B, W, the grouping, its slot nor its batch-mates.
+  (the arrays differ only in size), ``cache=True``. Tasks (groups, or chunks) are scheduled
+  dynamically: ``prange`` runs one worker per thread, and each worker takes the next task from
+  a shared atomic counter (``fastmath.fetch_add``) when it is free, the larger groups first.
+  (numba's own schedule hands each thread one contiguous block of the iterations, with every
+  threading layer and also under ``numba.parallel_chunksize(1)``: measured, see the README.)
+  Lanes are independent: a candidate's bits depend neither on B, W, the grouping, the
+  schedule, its slot nor its batch-mates.
 
 Threads: ``evaluate`` uses numba's thread pool; call ``numba.set_num_threads`` (the tuner CLI does
 it per process so that jobs x threads ~ cores).
@@ -54,9 +58,9 @@ from typing import Optional
 import numba
 import numpy as np
 from fo_controllers.laws import control_step
-from fo_robot_sim.fastmath import (VLANES, data_ptr, m8_and, m8_count, v8_abs, v8_add, v8_gt,
-                                   v8_le, v8_load, v8_lt, v8_mul, v8_splat, v8_store, v8_sub,
-                                   v8_where, zeros_aligned)
+from fo_robot_sim.fastmath import (VLANES, data_ptr, fetch_add, m8_and, m8_count, v8_abs,
+                                   v8_add, v8_gt, v8_le, v8_load, v8_lt, v8_mul, v8_splat,
+                                   v8_store, v8_sub, v8_where, zeros_aligned)
 from fo_robot_sim.plant import check_params, plant_step, plant_step8, plant_step_ptr
 
 from . import metrics as _m
@@ -580,7 +584,7 @@ _INF = np.inf
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, dqlims, delays,
             thr, prune_row, prune_every, sums_out, nd_out, alive_out, pruned_out,
-            rec_q, rec_dq, rec_u, record, lanes, groups):
+            rec_q, rec_dq, rec_u, record, lanes, groups, workers):
     """Swarm engine over S scenarios. coef (3, NC, B), state0 (3, NS, B) lanes-last (the B
     candidates, shared by every scenario); q0, dq0 (3,); qref, dqref (N, 3); tgrid (N,);
     per scenario s: dists[s] (N, 3) disturbance, Ps[s] plant parameters, dqlims[s] (3,) speed
@@ -590,32 +594,46 @@ def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, 
     series when ``record`` (else dummies). ``lanes``: chunk width W. thr (S*B,): pruning
     thresholds (inf: never), checked every ``prune_every`` steps on the ``prune_row`` sums.
 
-    W = 8: ``prange`` over S x ``groups`` groups of chunks (a group is one scenario's share of
-    the chunks), each run by :func:`_run_group8` with lane compaction; other W: over the
-    S x ceil(B / W) chunks, each run by :func:`_run_chunk`. (Both are plain njit functions: a
-    parfor body holding the inlined kernels took ~15x longer to compile.)"""
+    W = 8: S x ``groups`` groups of chunks (a group is one scenario's share of the chunks, the
+    larger groups first), each run by :func:`_run_group8` with lane compaction; other W: the
+    S x ceil(B / W) chunks, each run by :func:`_run_chunk`. ``prange`` runs ``workers`` workers
+    (the thread count), each taking the next group or chunk from a shared counter when it is
+    free. (Both runners are plain njit functions: a parfor body holding the inlined kernels
+    took ~15x longer to compile.)"""
     B = coef.shape[2]
     S = Ps.shape[0]
     ncs = (B + lanes - 1) // lanes
     if lanes == _L:                       # groups of 8-lane chunks with lane compaction
         G = min(max(groups, 1), ncs)
-        for g in numba.prange(S * G):
-            s = g // G
-            i = g - s * G
-            b_lo = min(B, (i * ncs // G) * _L)
-            b_hi = min(B, ((i + 1) * ncs // G) * _L)
-            if b_hi > b_lo:
-                _run_group8(s, b_lo, b_hi, coef, state0, q0, dq0, qref, dqref, dists, tgrid,
-                            Ps, dt, substeps, dqlims, delays, thr, prune_row, prune_every,
-                            sums_out, nd_out, alive_out, pruned_out, rec_q, rec_dq, rec_u,
-                            record)
+        qg = ncs // G                     # group i of a scenario: qg + 1 chunks for i < rg,
+        rg = ncs - qg * G                 # else qg (the larger first)
+        ng = S * G
+        nxt = np.zeros(8, np.int64)       # the next group to take (its own cache line)
+        for _t in numba.prange(max(1, min(workers, ng))):
+            g = fetch_add(nxt, 0, 1)
+            while g < ng:
+                s = g // G
+                i = g - s * G
+                b_lo = min(B, (i * qg + min(i, rg)) * _L)
+                b_hi = min(B, ((i + 1) * qg + min(i + 1, rg)) * _L)
+                if b_hi > b_lo:
+                    _run_group8(s, b_lo, b_hi, coef, state0, q0, dq0, qref, dqref, dists,
+                                tgrid, Ps, dt, substeps, dqlims, delays, thr, prune_row,
+                                prune_every, sums_out, nd_out, alive_out, pruned_out, rec_q,
+                                rec_dq, rec_u, record)
+                g = fetch_add(nxt, 0, 1)
         return
-    for c in numba.prange(S * ncs):
-        s = c // ncs
-        b0 = (c - s * ncs) * lanes
-        _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
-                   substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
-                   alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
+    nc = S * ncs
+    nxt = np.zeros(8, np.int64)
+    for _t in numba.prange(max(1, min(workers, nc))):
+        c = fetch_add(nxt, 0, 1)
+        while c < nc:
+            s = c // ncs
+            b0 = (c - s * ncs) * lanes
+            _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+                       substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
+                       alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
+            c = fetch_add(nxt, 0, 1)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -1047,8 +1065,9 @@ def _prune_thresholds(thresholds, n, objective):
 
 def _groups(S):
     """Chunk groups per scenario (each runs on one thread, compacting its lanes): one when
-    numba runs one thread (the tuner's processes), else enough groups, about two per thread,
-    for the dynamic schedule to balance the threads. Results do not depend on it."""
+    numba runs one thread (the tuner's processes), else about two per thread, for the dynamic
+    schedule to balance the threads (3, 4 and 6 a thread made a 2-thread tuning slower: fewer
+    lanes to compact together; README). Results do not depend on it."""
     T = numba.get_num_threads()
     if T <= 1:
         return 1
@@ -1081,12 +1100,11 @@ def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
     shape = (N, 3, S * B) if record else (1, 1, 1)
     rq, rdq, ru = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     if B > 0:
-        # dynamic scheduling, one chunk at a time: chunks whose lanes all diverge end early
-        with numba.parallel_chunksize(1):
-            eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
-                float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
-                sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes),
-                _groups(S))
+        # one worker per thread, each taking the next task when free (see _engine)
+        eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
+            float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
+            sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes),
+            _groups(S), numba.get_num_threads())
     return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
 
 
