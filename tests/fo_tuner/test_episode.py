@@ -243,3 +243,11 @@ def test_the_plant_fit_is_kept_on_disk_bit_for_bit(tmp_path, monkeypatch):
     monkeypatch.setenv("FO_PLANT_CACHE", "0")
     assert ep._plant_file(key) is None
     ep._plant.cache_clear()
+
+
+def test_the_engine_is_cached_on_disk():
+    """The engine must stay cacheable: a kernel that reaches a dynamic global (a ctypes
+    pointer, e.g. ``numba.get_num_threads()`` called inside njit) is compiled again in every
+    process, ~25 s each, with only a NumbaWarning to say so."""
+    ep.warmup()
+    assert ep.engine_cached()
