@@ -247,8 +247,9 @@ def _take_all(n, workers, per_worker):
             if x == 1e300:
                 owner[i] = -2
             i = _fm.fetch_add(ctr, 0, 1)
-    return owner, _fm.fetch_add(ctr, 0, 0)       # (read atomically: numba does not see the
-                                                 # intrinsic's writes)
+    # read atomically: a plain ctr[0] after the prange returned 0 (the array's value at its
+    # allocation), so the parfor code does not order it after the workers' atomics
+    return owner, _fm.fetch_add(ctr, 0, 0)
 
 
 def test_fetch_add_hands_out_each_item_exactly_once_across_threads():
