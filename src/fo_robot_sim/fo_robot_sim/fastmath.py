@@ -34,7 +34,7 @@ from numba.extending import intrinsic
 
 __all__ = ['fma', 'sincos', 'sin', 'cos', 'sign', 'prefer_512', 'SINCOS_MAX_ARG',
            'NOALIAS_PIPELINE', 'data_ptr', 'stack_f64', 'zeros_aligned', 'CACHE_LINE',
-           'fetch_add']
+           'fetch_add', 'select']
 
 # |x| below which the three-part reduction is exact-product (k < 2**20)
 SINCOS_MAX_ARG = 1.6e6
@@ -79,6 +79,24 @@ def fma(typingctx, a, b, c):
     return sig, codegen
 
 
+@intrinsic
+def select(typingctx, cond, a, b):
+    """``a if cond else b`` for float64 values as one LLVM ``select`` (no branch). numba lowers a
+    conditional expression as control flow, and LLVM has to turn every such diamond back into
+    a select before it can vectorise: in the plant's 8-lane loop (four a sincos) that took
+    the engine's compile from ~80 to ~270 s.  The value is the same."""
+    if not isinstance(cond, types.Boolean):
+        return None
+    for t in (a, b):
+        if not isinstance(t, (types.Float, types.Integer)):
+            return None
+    sig = types.float64(cond, types.float64, types.float64)
+
+    def codegen(context, builder, sig, args):
+        return builder.select(args[0], args[1], args[2])
+    return sig, codegen
+
+
 @numba.njit(inline='always', error_model='numpy')
 def _sincos_reduced(x):
     """(sin r, cos r, k) with x = r + k pi/2, |r| <= pi/4 (k integral-valued)."""
@@ -109,11 +127,12 @@ def sincos(x):
     # this replaced (whose x*0 term turned a -0.0 into +0.0), and the signs are products
     # with +-1 as there: the same bits for every finite |x| < 2**53 pi / 2 (tested; beyond,
     # the floors' k + 1 rounded), with fewer vector operations (no floor, no 0/1 weights)
-    ki = np.int64(k if abs(k) < _K_INT else 0.0)
+    # (selects, not conditional expressions: see select)
+    ki = np.int64(select(abs(k) < _K_INT, k, 0.0))
     odd = (ki & 1) != 0
-    m_s = -1.0 if (ki & 2) != 0 else 1.0
-    m_c = -1.0 if ((ki + 1) & 2) != 0 else 1.0
-    return m_s * ((c if odd else s) + 0.0), m_c * ((s if odd else c) + 0.0)
+    m_s = select((ki & 2) != 0, -1.0, 1.0)
+    m_c = select(((ki + 1) & 2) != 0, -1.0, 1.0)
+    return m_s * (select(odd, c, s) + 0.0), m_c * (select(odd, s, c) + 0.0)
 
 
 @numba.njit(inline='always', error_model='numpy')
