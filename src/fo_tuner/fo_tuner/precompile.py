@@ -5,7 +5,7 @@ touches each compiled entry point the tools and the nodes call: the swarm engine
 episode loop, the plant step, the control step of the four laws, the controller's switch
 replay. With :mod:`fo_robot_sim.numba_cache` the results land in the one shared cache of this
 machine, so the first ``fo-tune``, the graph's node processes and a colcon or pip install of the
-same sources all load them instead of compiling (a cold engine compile is ~40-60 CPU-s).
+same sources all load them instead of compiling (a cold engine compile is ~70-90 CPU-s).
 
 Prints one line when something had to be compiled (first run only), nothing when all loaded.
 """
