@@ -273,3 +273,25 @@ def test_fetch_add_returns_the_old_value():
     a = np.array([5, 7, 9], np.int64)
     assert _fetch_add_scalar(a, 1, 3) == 7 and a.tolist() == [5, 10, 9]
     assert _fetch_add_scalar(a, 2, -4) == 9 and a.tolist() == [5, 10, 5]
+
+
+# ----------------------------------------------------------------------------- straight-line lane code
+@pytest.mark.parametrize('name', ['sincos', '_sincos_reduced', 'sign'])
+def test_lane_math_has_no_branches_in_numbas_ir(name):
+    """The per-lane math the plant's 8-lane loop inlines is one basic block in numba's IR: a
+    conditional expression there is lowered as branches, which LLVM must turn back into
+    selects before it vectorises (five in sincos made the engine's cold compile 82 -> 271 s;
+    the optimised IR looks the same either way). Use ``fastmath.select``."""
+    from numba.core.compiler import run_frontend
+    assert len(run_frontend(getattr(_fm, name).py_func).blocks) == 1
+
+
+def test_select_is_the_conditional_expression():
+    @numba.njit(error_model='numpy')
+    def both(c, a, b):
+        return _fm.select(c, a, b), (a if c else b)
+    for c in (True, False):
+        for a, b in ((1.5, -2.0), (-0.0, 0.0), (np.nan, np.inf), (3, 4.0)):
+            got, ref = both(c, a, b)
+            assert np.array_equal(np.float64(got), np.float64(ref), equal_nan=True)
+            assert np.signbit(got) == np.signbit(ref)

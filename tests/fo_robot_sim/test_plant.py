@@ -532,3 +532,12 @@ def test_plant_wrapper_shapes_and_validation(arm):
     assert np.array_equal(Plant(P).P, P)
     with pytest.raises(ValueError):
         Plant(np.zeros(5))
+
+
+@pytest.mark.parametrize('name', ['_basis', '_geometry_generic', '_geometry_elbow', '_coriolis',
+                                  '_friction', '_solve_sym', '_solve_gen', '_accel', '_step_lane'])
+def test_lane_kernels_have_no_branches_in_numbas_ir(name):
+    """One basic block each in numba's IR (see test_fastmath's twin): branches inside the
+    8-lane loop cost the engine's compile minutes."""
+    from numba.core.compiler import run_frontend
+    assert len(run_frontend(getattr(pl, name).py_func).blocks) == 1
