@@ -292,14 +292,18 @@ def test_slow_client_policy(ros_domain):
         th = threading.Thread(target=pump, daemon=True)
         th.start()
         b0, t_end = 0, time.monotonic() + 3.0
+        stride_max = node.stride
         while time.monotonic() < t_end:              # as fast as it goes: many times real time
             _feed(ex, pub_ref, pub_log, b0, codec)
             ex.spin_once(0.002)
+            stride_max = max(stride_max, node.stride)
             b0 += 100
         last_ns = (b0 - 100) * 1_000_000
         ex.spin_until(lambda: False, 0.3)
-        # the reading client is not held up by the stalled one: it has the newest samples
-        stride_ns = node.stride * node.grid_ns
+        # the reading client is not held up by the stalled one: it has the newest samples, the
+        # last one streamed within a stride of the end (the stride follows the sim rate, so it
+        # may have been larger then than now: seen 68 during the run and 60 at its end)
+        stride_ns = max(stride_max, node.stride) * node.grid_ns
         fresh = lambda: bool(reader.messages) and \
             max(t for _, t, _ in reader.messages) >= last_ns - stride_ns - 100_000_000  # noqa: E731
         end = time.monotonic() + 5.0
