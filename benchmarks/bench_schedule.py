@@ -9,6 +9,12 @@ the iterations, whatever the threading layer: thread 0 runs the long task and tw
 while the other threads idle after theirs. With the engine's schedule (one worker a thread,
 each taking the next task from ``fastmath.fetch_add`` when free) the long task's thread runs
 only that one. Prints the thread of each task and the wall time of each schedule.
+
+    python benchmarks/bench_schedule.py --engine [--controller FOPTID] [--batch 240]
+
+runs the engine's 8-lane groups of ``bench_engine.py``'s swarm under the same counter
+schedule, timing each group with the cycle counter, for 2 to 10 groups: how far apart the
+workers' busy times are (``busy ratio``, 1 = equal) and the wall time of the call.
 """
 import argparse
 import os
@@ -50,13 +56,87 @@ def counter_schedule(w, who, acc, workers):
             i = fetch_add(nxt, 0, 1)
 
 
+def _engine_groups(ctype, batch, repeat):
+    """Busy cycles of each worker when the engine's groups run under the counter schedule."""
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    sys.path.insert(0, os.path.dirname(__file__))
+    from bench_engine import _swarm
+    import fo_tuner.episode as E
+
+    @intrinsic
+    def cycles(typingctx):
+        def codegen(context, builder, sig, args):
+            fnty = cgutils.ir.FunctionType(cgutils.ir.IntType(64), [])
+            return builder.call(cgutils.get_or_insert_function(
+                builder.module, fnty, "llvm.readcyclecounter"), [])
+        return types.int64(), codegen
+
+    spec = E.EpisodeSpec()
+    data = E.episode_data(spec)
+    coef, state = E.controller_arrays(spec, ctype, _swarm(ctype, batch))
+    coef, state = np.ascontiguousarray(coef), np.ascontiguousarray(state)
+    Ps, dists, dqlims, delays = E._stack_scenarios([data])
+    B = coef.shape[2]
+
+    @numba.njit(parallel=True)
+    def run(bounds, cyc, who, workers, coef, state, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
+            dqlims, delays):
+        n = bounds.shape[0]
+        thr = np.full(B, np.inf)
+        sums = np.zeros((E._m.NSUMS, 3, B))
+        nd, al, pr = np.zeros(B), np.zeros(B), np.zeros(B)
+        rq = np.zeros((1, 1, 1))
+        nxt = np.zeros(8, np.int64)
+        for w in numba.prange(workers):
+            g = fetch_add(nxt, 0, 1)
+            while g < n:
+                t0 = cycles()
+                E._run_group8(0, bounds[g, 0], bounds[g, 1], coef, state, q0, dq0, qref, dqref,
+                              dists, tgrid, Ps, dt, 1, dqlims, delays, thr, 0, E.PRUNE_EVERY,
+                              sums, nd, al, pr, rq, rq, rq, False)
+                cyc[g] = cycles() - t0
+                who[g] = w
+                g = fetch_add(nxt, 0, 1)
+
+    d = data
+    args = (coef, state, d.q0, d.dq0, d.qref, d.dqref, dists, d.t, Ps, float(d.spec.dt),
+            dqlims, delays)
+    T = numba.get_num_threads()
+    ncs = -(-B // 8)
+    print(f"engine groups, {ctype}, batch {B} ({ncs} chunks), {T} workers, best of {repeat}:")
+    for G in (2, 4, 6, 8, 10):
+        q, r = divmod(ncs, G)
+        b = np.array([[min(B, (i * q + min(i, r)) * 8), min(B, ((i + 1) * q + min(i + 1, r)) * 8)]
+                      for i in range(G)], np.int64)
+        cyc, who = np.zeros(G, np.int64), np.zeros(G, np.int64)
+        best, busy = np.inf, None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            run(b, cyc, who, T, *args)
+            wall = time.perf_counter() - t0
+            if wall < best:
+                best, busy = wall, [int(cyc[who == k].sum()) for k in range(T)]
+        print(f"  {G:2d} groups: wall {best * 1e3:7.2f} ms, busy ratio "
+              f"{min(busy) / max(busy):.4f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--unit", type=int, default=2_000_000, help="sin() calls of a short task")
+    ap.add_argument("--engine", action="store_true", help="the engine's groups (see above)")
+    ap.add_argument("--controller", default="FOPTID")
+    ap.add_argument("--batch", type=int, default=240)
+    ap.add_argument("--repeat", type=int, default=7)
     a = ap.parse_args(argv)
     if a.threads:
         numba.set_num_threads(a.threads)
+    if a.engine:
+        _engine_groups(a.controller, a.batch, a.repeat)
+        return
     T = numba.get_num_threads()
     w = np.array([10, 1, 1, 1, 1, 1], np.int64) * a.unit
     who = np.zeros(w.size, np.int64)
