@@ -108,9 +108,7 @@ def _engine_groups(ctype, batch, repeat):
     ncs = -(-B // 8)
     print(f"engine groups, {ctype}, batch {B} ({ncs} chunks), {T} workers, best of {repeat}:")
     for G in (2, 4, 6, 8, 10):
-        q, r = divmod(ncs, G)
-        b = np.array([[min(B, (i * q + min(i, r)) * 8), min(B, ((i + 1) * q + min(i + 1, r)) * 8)]
-                      for i in range(G)], np.int64)
+        b = np.array([E._group_span.py_func(i, ncs, G, B) for i in range(G)], np.int64)
         cyc, who = np.zeros(G, np.int64), np.zeros(G, np.int64)
         best, busy = np.inf, None
         for _ in range(repeat):

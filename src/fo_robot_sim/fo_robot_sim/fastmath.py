@@ -83,7 +83,7 @@ def fma(typingctx, a, b, c):
 def select(typingctx, cond, a, b):
     """``a if cond else b`` for float64 values as one LLVM ``select`` (no branch). numba lowers a
     conditional expression as control flow, and LLVM has to turn every such diamond back into
-    a select before it can vectorise: in the plant's 8-lane loop (four a sincos) that took
+    a select before it can vectorise: in the plant's 8-lane loop (five a sincos) that took
     the engine's compile from ~80 to ~270 s.  The value is the same."""
     if not isinstance(cond, types.Boolean):
         return None

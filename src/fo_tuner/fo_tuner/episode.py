@@ -603,37 +603,37 @@ def _engine(coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt, substeps, 
     B = coef.shape[2]
     S = Ps.shape[0]
     ncs = (B + lanes - 1) // lanes
-    if lanes == _L:                       # groups of 8-lane chunks with lane compaction
-        G = min(max(groups, 1), ncs)
-        qg = ncs // G                     # group i of a scenario: qg + 1 chunks for i < rg,
-        rg = ncs - qg * G                 # else qg (the larger first)
-        ng = S * G
-        nxt = np.zeros(8, np.int64)       # the next group to take (its own cache line)
-        for _t in numba.prange(max(1, min(workers, ng))):
-            g = fetch_add(nxt, 0, 1)
-            while g < ng:
-                s = g // G
-                i = g - s * G
-                b_lo = min(B, (i * qg + min(i, rg)) * _L)
-                b_hi = min(B, ((i + 1) * qg + min(i + 1, rg)) * _L)
+    G = min(max(groups, 1), ncs)
+    per_s = G if lanes == _L else ncs     # tasks a scenario: groups (W = 8) or chunks
+    n = S * per_s
+    nxt = np.zeros(8, np.int64)           # the next task to take (padded to 64 bytes)
+    for _t in numba.prange(max(1, min(workers, n))):
+        t = fetch_add(nxt, 0, 1)
+        while t < n:
+            s = t // per_s
+            i = t - s * per_s
+            if lanes == _L:               # groups of 8-lane chunks with lane compaction
+                b_lo, b_hi = _group_span(i, ncs, G, B)
                 if b_hi > b_lo:
                     _run_group8(s, b_lo, b_hi, coef, state0, q0, dq0, qref, dqref, dists,
                                 tgrid, Ps, dt, substeps, dqlims, delays, thr, prune_row,
                                 prune_every, sums_out, nd_out, alive_out, pruned_out, rec_q,
                                 rec_dq, rec_u, record)
-                g = fetch_add(nxt, 0, 1)
-        return
-    nc = S * ncs
-    nxt = np.zeros(8, np.int64)
-    for _t in numba.prange(max(1, min(workers, nc))):
-        c = fetch_add(nxt, 0, 1)
-        while c < nc:
-            s = c // ncs
-            b0 = (c - s * ncs) * lanes
-            _run_chunk(s, b0, lanes, coef, state0, q0, dq0, qref, dqref, dists, tgrid, Ps, dt,
-                       substeps, dqlims, delays, thr, prune_row, prune_every, sums_out, nd_out,
-                       alive_out, pruned_out, rec_q, rec_dq, rec_u, record)
-            c = fetch_add(nxt, 0, 1)
+            else:
+                _run_chunk(s, i * lanes, lanes, coef, state0, q0, dq0, qref, dqref, dists,
+                           tgrid, Ps, dt, substeps, dqlims, delays, thr, prune_row,
+                           prune_every, sums_out, nd_out, alive_out, pruned_out, rec_q, rec_dq,
+                           rec_u, record)
+            t = fetch_add(nxt, 0, 1)
+
+
+@numba.njit(inline="always")
+def _group_span(i, ncs, G, B):
+    """Lanes [b_lo, b_hi) of group i of G over a scenario's ncs 8-lane chunks (B lanes): the
+    first ncs mod G groups one chunk larger (the larger first, for the dynamic schedule)."""
+    q = ncs // G
+    r = ncs - q * G
+    return min(B, (i * q + min(i, r)) * _L), min(B, ((i + 1) * q + min(i + 1, r)) * _L)
 
 
 @numba.njit(cache=True, error_model="numpy")
