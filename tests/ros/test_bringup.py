@@ -41,6 +41,31 @@ def _alive(pid):
     return stat.rsplit(')', 1)[1].split()[0] != 'Z'
 
 
+def _wait_for_sim_time(domain, seconds, proc, timeout=90.0):
+    """Block until the graph's /clock has passed ``seconds`` of sim time (a saturated machine
+    steps slowly: a fixed wall-clock wait gave 6 steps there), ``proc`` exited or ``timeout``."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('sim_time_probe', context=ctx)
+    latest = [0.0]
+    node.create_subscription(Clock, '/clock',
+                             lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
+                             qos_profile_sensor_data)     # best effort: never back-pressures the graph
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    end = time.monotonic() + timeout
+    try:
+        while latest[0] < seconds and time.monotonic() < end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.1)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert latest[0] >= seconds, f'sim time {latest[0]} s after {timeout} s'
+
+
 def test_launch_file_is_valid_python(tmp_path):
     ast.parse(LAUNCH.read_text(), filename=str(LAUNCH))
     py_compile.compile(str(LAUNCH), doraise=True, cfile=str(tmp_path / 'launch.pyc'))
@@ -65,7 +90,8 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, rea
         logs = sorted(f.stem for f in (tmp_path / 'logs').glob('*.log'))
         assert logs == (['fo_container'] if processes == 1 else
                         ['fo_controller', 'fo_disturbance', 'fo_reference', 'fo_sim']), logs
-        time.sleep(3.0)                                   # let it run and record a while
+        time.sleep(3.0)                                   # let it run and record a while,
+        _wait_for_sim_time(ros_domain, 0.5, p)           # and past 500 steps on a slow machine
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=60)
         lines.append(out)
