@@ -303,3 +303,22 @@ def test_fast_path_on_strided_rows_falls_back_bit_for_bit():
             np.testing.assert_array_equal(wide_u[:, :8], u8)
         np.testing.assert_array_equal(wide_s[..., :8], st8)
         assert not wide_s[..., 8:].any() and not wide_u[:, 8:].any()
+
+
+def test_the_other_fast_form_gives_the_same_bits(tmp_path):
+    """The fast path's two forms (the vector IR where the target has AVX-512, the lane loops
+    elsewhere: ``laws.FAST_IR``): the tests above run the one this machine compiles; here the
+    other, forced with ``FO_FAST_IR`` in a fresh process with its own numba cache."""
+    import os
+    import subprocess
+    import sys
+    from fo_controllers import laws
+    other = '0' if laws.FAST_IR else '1'
+    env = dict(os.environ, FO_FAST_IR=other, FO_NUMBA_CACHE_DIR=str(tmp_path / 'numba'))
+    check = subprocess.run([sys.executable, '-c', 'import fo_controllers.laws as l; print(l.FAST_IR)'],
+                           env=env, capture_output=True, text=True, check=True)
+    assert check.stdout.strip() == str(other == '1')
+    r = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', __file__,
+                        '-k', 'fast_path_equals_general or strided_rows_falls_back'],
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and '\n3 passed' in '\n' + r.stdout, r.stdout + r.stderr

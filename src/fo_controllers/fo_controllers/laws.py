@@ -106,6 +106,7 @@ Kernel notes
 from __future__ import annotations
 
 import math
+import os
 
 import numba
 import numpy as np
@@ -496,6 +497,72 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
     return sig, codegen
 
 
+def _has_avx512():
+    """Whether numba compiles for a target with AVX-512 (its CPU features, as its cache keys)."""
+    from numba.core import config
+    feats = config.CPU_FEATURES
+    if feats is None:
+        import llvmlite.binding as ll
+        feats = ll.get_host_cpu_features().flatten()
+    return '+avx512f' in feats
+
+
+#: The fast path's form, fixed when the kernel compiles (numba's cache is keyed by the CPU's
+#: features, so a cache made on one kind of machine is not loaded on the other): the
+#: straight-line vector IR (:func:`_fast_pass`) where the target has AVX-512, the lane loops
+#: (:func:`_fast_loop`) elsewhere.  ``FO_FAST_IR=0`` / ``1`` forces one (tests and benchmarks; with
+#: a ``FO_NUMBA_CACHE_DIR`` of its own, since the cache does not key on it).  Measured
+#: on an AVX2 machine (AMD Zen 3; ``benchmarks/bench_control.py --with-plant``): a FOPTID
+#: closed-loop step 64-70 ns with the IR, ~45 ns with the loops; on the AVX-512 host the IR was
+#: ~2 % faster (README, *Speed*).  The bits are the same (tested).
+FAST_IR = (os.environ['FO_FAST_IR'] == '1') if os.environ.get('FO_FAST_IR') else _has_avx512()
+
+
+@numba.njit(inline='always')
+def _terms_loop(x, y, coef, state, j, cr, sr, b):
+    """FAST_SECTIONS first-order terms of one channel on one lane, ``y`` starting at r0 x.
+    Literal trip count: LLVM unrolls it, so the lane loop around it is innermost."""
+    for k in range(FAST_SECTIONS):
+        kk = numba.uint64(k)
+        v = _fma(coef[j, cr + kk + kk, b], state[j, sr + kk, b], x)       # v = c v + x
+        state[j, sr + kk, b] = v
+        y = _fma(coef[j, cr + kk + kk + _U1, b], v, y)                   # y += r v
+    return y
+
+
+@numba.njit(inline='always')
+def _fast_loop(e, de, coef, state, u, hasI, hasT, hasD):
+    """:func:`_fast_pass` as one lane loop per joint (LLVM vectorises it at the target's width;
+    ``hasI/hasT/hasD`` are constants at every call site): the operations of the general path
+    in the same order, each lane's channel signals in registers."""
+    dt = coef[0, H_DT, 0]
+    cI = numba.uint64(C_SEC)
+    sI = numba.uint64(S_SEC)
+    cT = cI + numba.uint64(2 * FAST_SECTIONS) if hasI else cI
+    sT = sI + numba.uint64(FAST_SECTIONS) if hasI else sI
+    cD = cT + numba.uint64(2 * FAST_SECTIONS) if hasT else cT
+    sD = sT + numba.uint64(FAST_SECTIONS) if hasT else sT
+    for j in range(3):
+        for b in range(FAST_LANES):
+            xI, xT, xD = _inputs(e, de, coef, state, j, b, dt)
+            yI = coef[j, C_RI, b] * xI
+            yT = coef[j, C_RT, b] * xT
+            yD = coef[j, C_RD, b] * xD
+            if hasI:
+                yI = _terms_loop(xI, yI, coef, state, j, cI, sI, b)
+            if hasT:
+                yT = _terms_loop(xT, yT, coef, state, j, cT, sT, b)
+            if hasD:
+                yD = _terms_loop(xD, yD, coef, state, j, cD, sD, b)
+            # Eq. 19, summed in this order: ((Kp e + Ki s^-lam e) + Kt s^(-1/n) e) + Kd s^mu e
+            acc = coef[j, C_KP, b] * e[j, b] + coef[j, C_GI, b] * yI
+            acc = acc + coef[j, C_GT, b] * yT
+            state[j, S_XI, b] = acc
+            state[j, S_XT, b] = xT
+            state[j, S_XD, b] = xD
+            u[j, b] = acc + coef[j, C_GD, b] * yD
+
+
 @numba.njit(inline='always')
 def _general_pass(e, de, coef, state, u, nI, nT, nD):
     """:func:`control_step` for any B and section counts: lane loops over a run-time B, the
@@ -557,9 +624,10 @@ def control_step(e, de, coef, state, u):
     section counts and the channel index), no allocation, no array views.  Section counts,
     offsets and dt come from the coef header.  Two paths, bit for bit the same:
 
-    * fast (:func:`_fast_pass`): B = FAST_LANES = 8 (the tuner's chunks) in contiguous rows and
-      every channel of 0 or FAST_SECTIONS = 11 sections (the default N = 5): straight-line
-      512-bit code with all signals in registers;
+    * fast: B = FAST_LANES = 8 (the tuner's chunks) in contiguous rows and every channel of 0
+      or FAST_SECTIONS = 11 sections (the default N = 5), all signals in registers: straight-line
+      512-bit code (:func:`_fast_pass`) where the target has AVX-512, one vectorised lane loop
+      per joint (:func:`_fast_loop`) elsewhere (``FAST_IR``);
     * general (:func:`_general_pass`): any B and N; each section loop advances the same section
       of all three joints (three independent chains per iteration).
 
@@ -579,7 +647,7 @@ def control_step(e, de, coef, state, u):
             and (nI == 0 or nI == F) and (nT == 0 or nT == F) and nD == nI
             and _rows8(e, 1) and _rows8(de, 1) and _rows8(u, 1)
             and _rows8(coef, coef.shape[1]) and _rows8(state, state.shape[1]))
-    if fast:
+    if fast and FAST_IR:
         if nI == F and nT == F:
             _fast_pass(e, de, coef, state, u, True, True, True)       # FOPTID
         elif nI == F:
@@ -588,6 +656,15 @@ def control_step(e, de, coef, state, u):
             _fast_pass(e, de, coef, state, u, False, True, False)     # PTID
         else:
             _fast_pass(e, de, coef, state, u, False, False, False)    # PID
+    elif fast:
+        if nI == F and nT == F:
+            _fast_loop(e, de, coef, state, u, True, True, True)       # FOPTID
+        elif nI == F:
+            _fast_loop(e, de, coef, state, u, True, False, True)      # FOPID
+        elif nT == F:
+            _fast_loop(e, de, coef, state, u, False, True, False)     # PTID
+        else:
+            _fast_loop(e, de, coef, state, u, False, False, False)    # PID
     else:
         _general_pass(e, de, coef, state, u, nI, nT, nD)
 

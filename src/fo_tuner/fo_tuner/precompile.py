@@ -61,8 +61,8 @@ def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
     announced = False
 
     def announce():
-        stream.write('fo-ros: compiling the numba kernels (first run on this machine only, about '
-                     '1 CPU-minute; later runs load them from the shared cache) ...\n')
+        stream.write('fo-ros: compiling the numba kernels (first run on this machine only, 1-3 '
+                     'CPU-minutes; later runs load them from the shared cache) ...\n')
         stream.flush()
         return True
 
