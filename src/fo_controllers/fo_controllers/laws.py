@@ -500,11 +500,9 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
 def _has_avx512():
     """Whether numba compiles for a target with AVX-512 (its CPU features, as its cache keys)."""
     from numba.core import config
-    feats = config.CPU_FEATURES
-    if feats is None:
-        import llvmlite.binding as ll
-        feats = ll.get_host_cpu_features().flatten()
-    return '+avx512f' in feats
+    from numba.core.codegen import get_host_cpu_features
+    feats = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+    return '+avx512f' in feats.split(',')
 
 
 #: The fast path's form, fixed when the kernel compiles (numba's cache is keyed by the CPU's
