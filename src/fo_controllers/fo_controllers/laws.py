@@ -562,6 +562,15 @@ def _fast_loop(e, de, coef, state, u, hasI, hasT, hasD):
 
 
 @numba.njit(inline='always')
+def _fast(e, de, coef, state, u, hasI, hasT, hasD):
+    """The fast path in this target's form (``FAST_IR``, a compile-time constant)."""
+    if FAST_IR:
+        _fast_pass(e, de, coef, state, u, hasI, hasT, hasD)
+    else:
+        _fast_loop(e, de, coef, state, u, hasI, hasT, hasD)
+
+
+@numba.njit(inline='always')
 def _general_pass(e, de, coef, state, u, nI, nT, nD):
     """:func:`control_step` for any B and section counts: lane loops over a run-time B, the
     channel inputs in the scratch rows, the channel sums in ``u``."""
@@ -645,24 +654,15 @@ def control_step(e, de, coef, state, u):
             and (nI == 0 or nI == F) and (nT == 0 or nT == F) and nD == nI
             and _rows8(e, 1) and _rows8(de, 1) and _rows8(u, 1)
             and _rows8(coef, coef.shape[1]) and _rows8(state, state.shape[1]))
-    if fast and FAST_IR:
+    if fast:
         if nI == F and nT == F:
-            _fast_pass(e, de, coef, state, u, True, True, True)       # FOPTID
+            _fast(e, de, coef, state, u, True, True, True)       # FOPTID
         elif nI == F:
-            _fast_pass(e, de, coef, state, u, True, False, True)      # FOPID
+            _fast(e, de, coef, state, u, True, False, True)      # FOPID
         elif nT == F:
-            _fast_pass(e, de, coef, state, u, False, True, False)     # PTID
+            _fast(e, de, coef, state, u, False, True, False)     # PTID
         else:
-            _fast_pass(e, de, coef, state, u, False, False, False)    # PID
-    elif fast:
-        if nI == F and nT == F:
-            _fast_loop(e, de, coef, state, u, True, True, True)       # FOPTID
-        elif nI == F:
-            _fast_loop(e, de, coef, state, u, True, False, True)      # FOPID
-        elif nT == F:
-            _fast_loop(e, de, coef, state, u, False, True, False)     # PTID
-        else:
-            _fast_loop(e, de, coef, state, u, False, False, False)    # PID
+            _fast(e, de, coef, state, u, False, False, False)    # PID
     else:
         _general_pass(e, de, coef, state, u, nI, nT, nD)
 
