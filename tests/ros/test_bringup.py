@@ -2,6 +2,7 @@
 process each); SIGINT stops them all cleanly and leaves a finalised bag (sim-time log times);
 the launch file is valid Python."""
 import ast
+import contextlib
 import json
 import os
 import py_compile
@@ -41,28 +42,35 @@ def _alive(pid):
     return stat.rsplit(')', 1)[1].split()[0] != 'Z'
 
 
-def _wait_for_sim_time(domain, seconds, proc, timeout=90.0):
-    """Block until the graph's /clock has passed ``seconds`` of sim time (a saturated machine
-    steps slowly: a fixed wall-clock wait gave 6 steps there), ``proc`` exited or ``timeout``."""
+@contextlib.contextmanager
+def _probe_node(domain, name):
+    """(node, executor) of a node of our own on ``domain``, in a context of its own."""
     import rclpy
-    from rclpy.qos import qos_profile_sensor_data
-    from rosgraph_msgs.msg import Clock
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('sim_time_probe', context=ctx)
-    latest = [0.0]
-    node.create_subscription(Clock, '/clock',
-                             lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
-                             qos_profile_sensor_data)     # best effort: never back-pressures the graph
+    node = rclpy.create_node(name, context=ctx)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    end = time.monotonic() + timeout
     try:
-        while latest[0] < seconds and time.monotonic() < end and proc.poll() is None:
-            ex.spin_once(timeout_sec=0.1)
+        yield node, ex
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def _wait_for_sim_time(domain, seconds, proc, timeout=90.0):
+    """Block until the graph's /clock has passed ``seconds`` of sim time (a saturated machine
+    steps slowly: a fixed wall-clock wait gave 6 steps there), ``proc`` exited or ``timeout``."""
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    latest = [0.0]
+    with _probe_node(domain, 'sim_time_probe') as (node, ex):
+        node.create_subscription(Clock, '/clock',
+                                 lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
+                                 qos_profile_sensor_data)  # best effort: never back-pressures the graph
+        end = time.monotonic() + timeout
+        while latest[0] < seconds and time.monotonic() < end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.1)
     assert latest[0] >= seconds, f'sim time {latest[0]} s after {timeout} s'
 
 
@@ -174,7 +182,6 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
     ``ros2 param set`` does): no divergence, the error back near the new law's own envelope
     0.3 s after each switch and still tracking after 12 s; the end report counts deadlines.
     Both layouts: the nodes composed in one process (the default) and one process each."""
-    import rclpy
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray, String
@@ -188,54 +195,48 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
     cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--no-disturbance-node',
            '--controller', 'PID', '--log-dir', str(tmp_path / 'logs'), layout]
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    node = rclpy.create_node('switcher', context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ks, es, states = [], [], []
+    with _probe_node(ros_domain, 'switcher') as (node, ex):
+        ks, es, states = [], [], []
 
-    def on_log(m):                            # rows [k, e(3), de(3), u(3)], 100 steps a message
-        rows = np.asarray(m.data, dtype=np.float64).reshape(-1, 10)
-        ks.extend(int(v) for v in rows[:, 0])
-        es.extend(rows[:, 1:4])
-    node.create_subscription(Float64MultiArray, '/fo_controller/command_log', on_log, 1000)
-    from fo_robot_sim.nodes.common import QOS_LATCHED
-    node.create_subscription(String, '/fo_sim/status', lambda m: states.append(json.loads(m.data)['state']),
-                             QOS_LATCHED)
-    cli = node.create_client(SetParameters, '/fo_controller/set_parameters')
-    lines = []
-    switches = [(3000, 'FOPTID'), (6000, 'PTID'), (9000, 'FOPID'), (11000, 'PID')]
-    done_at = []
-    try:
-        lines += read_until(p, 'running:')
-        assert cli.wait_for_service(timeout_sec=30.0)
-        end = time.monotonic() + 60
-        todo = list(switches)
-        while time.monotonic() < end and (not ks or ks[-1] < 13500):
-            ex.spin_once(timeout_sec=0.05)
-            if todo and ks and ks[-1] >= todo[0][0]:
-                _, ct = todo.pop(0)
-                fut = cli.call_async(SetParameters.Request(
-                    parameters=[Parameter('controller_type', value=ct).to_parameter_msg()]))
-                ex.spin_until_future_complete(fut, timeout_sec=10.0)
-                assert fut.result().results[0].successful, fut.result().results[0].reason
-                done_at.append((ks[-1], ct))
-            assert p.poll() is None, ''.join(lines) + p.stdout.read()
-        if not (ks and ks[-1] >= 13500):
-            logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
-                           for n in ('fo_sim', 'fo_controller', 'fo_container')
-                           if (tmp_path / 'logs' / f'{n}.log').exists())
-            raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
-        p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=60)
-        lines.append(out)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        def on_log(m):                            # rows [k, e(3), de(3), u(3)], 100 steps a message
+            rows = np.asarray(m.data, dtype=np.float64).reshape(-1, 10)
+            ks.extend(int(v) for v in rows[:, 0])
+            es.extend(rows[:, 1:4])
+        node.create_subscription(Float64MultiArray, '/fo_controller/command_log', on_log, 1000)
+        from fo_robot_sim.nodes.common import QOS_LATCHED
+        node.create_subscription(String, '/fo_sim/status', lambda m: states.append(json.loads(m.data)['state']),
+                                 QOS_LATCHED)
+        cli = node.create_client(SetParameters, '/fo_controller/set_parameters')
+        lines = []
+        switches = [(3000, 'FOPTID'), (6000, 'PTID'), (9000, 'FOPID'), (11000, 'PID')]
+        done_at = []
+        try:
+            lines += read_until(p, 'running:')
+            assert cli.wait_for_service(timeout_sec=30.0)
+            end = time.monotonic() + 60
+            todo = list(switches)
+            while time.monotonic() < end and (not ks or ks[-1] < 13500):
+                ex.spin_once(timeout_sec=0.05)
+                if todo and ks and ks[-1] >= todo[0][0]:
+                    _, ct = todo.pop(0)
+                    fut = cli.call_async(SetParameters.Request(
+                        parameters=[Parameter('controller_type', value=ct).to_parameter_msg()]))
+                    ex.spin_until_future_complete(fut, timeout_sec=10.0)
+                    assert fut.result().results[0].successful, fut.result().results[0].reason
+                    done_at.append((ks[-1], ct))
+                assert p.poll() is None, ''.join(lines) + p.stdout.read()
+            if not (ks and ks[-1] >= 13500):
+                logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
+                               for n in ('fo_sim', 'fo_controller', 'fo_container')
+                               if (tmp_path / 'logs' / f'{n}.log').exists())
+                raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
+            p.send_signal(signal.SIGINT)
+            out, _ = p.communicate(timeout=60)
+            lines.append(out)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     text = ''.join(lines)
     assert p.returncode == 0, text
     assert 'diverged' not in states, text
