@@ -395,52 +395,83 @@ def _stamp_kind(cls) -> Optional[str]:
 
 
 # ------------------------------------------------------------------------------------------
+class StartUp:
+    """What :func:`wait_graph_ready` found: true when the graph is up; else ``missing`` names
+    what was still absent at the deadline (an endpoint count, a service, a node that did not
+    answer), for the error message."""
+
+    def __init__(self, ok: bool, missing: Iterable[str] = (), waited_s: float = 0.0):
+        self.ok = bool(ok)
+        self.missing = list(missing)
+        self.waited_s = float(waited_s)
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def why(self) -> str:
+        return (f'after {self.waited_s:.0f} s still missing: ' + '; '.join(self.missing)
+                if self.missing else f'after {self.waited_s:.0f} s')
+
+
 def wait_graph_ready(ex, node, timeout=60.0, disturbance=True, graph: Optional[Graph] = None,
-                     extra_subs=()) -> bool:
+                     extra_subs=()) -> StartUp:
     """Spin ``ex`` until the four nodes' endpoints see each other (and the simulator's services
-    answer), or ``timeout``; False on a failed child."""
+    answer), or ``timeout``; False on a failed child. The result names what was missing."""
+    from rcl_interfaces.srv import GetParameters
     from std_srvs.srv import SetBool
     cli = node.create_client(SetBool, '/fo_sim/run')
-    end = time.monotonic() + timeout
+    names = ['fo_sim', 'fo_reference', 'fo_controller'] + (['fo_disturbance'] if disturbance else [])
+    # made now, so that each node has matched their response readers by the first call
+    param_clis = {n: node.create_client(GetParameters, f'/{n}/get_parameters') for n in names}
+    t0 = time.monotonic()
+    end = t0 + timeout
+    js_subs = 1 + len([s for s in extra_subs if s == '/joint_states'])
+    want = [('subscribers', '/joint_states', js_subs),
+            ('publishers', '/fo_controller/command_stamped', 1),
+            ('publishers', '/fo_reference/joint_reference', 1),
+            ('subscribers', '/fo_reference/joint_reference', 1),
+            ('subscribers', '/fo_controller/command_stamped', 1),
+            ('subscribers', '/fo_sim/tick', 2 if disturbance else 1)]
+    if disturbance:
+        want.append(('publishers', '/fo_disturbance/torque', 1))
 
-    def ready():
-        if graph is not None and graph.failed():
-            return True
-        if not cli.service_is_ready():
-            return False
-        ok = (node.count_subscribers('/joint_states') >= 1 + len([s for s in extra_subs if s == '/joint_states'])
-              and node.count_publishers('/fo_controller/command_stamped') >= 1
-              and node.count_publishers('/fo_reference/joint_reference') >= 1
-              and node.count_subscribers('/fo_reference/joint_reference') >= 1
-              and node.count_subscribers('/fo_controller/command_stamped') >= 1
-              and node.count_subscribers('/fo_sim/tick') >= (2 if disturbance else 1))
-        if disturbance:
-            ok = ok and node.count_publishers('/fo_disturbance/torque') >= 1
-        return ok
+    def missing():
+        out = [] if cli.service_is_ready() else ['service /fo_sim/run']
+        for kind, topic, n in want:
+            have = (node.count_subscribers if kind == 'subscribers' else node.count_publishers)(topic)
+            if have < n:
+                out.append(f'{kind} of {topic} ({have} of {n})')
+        return out
+
+    def failed():
+        return graph is not None and bool(graph.failed())
 
     from .nodes.common import stop_requested
-    while not ready():
+    gone = missing()
+    while gone and not failed():
         if stop_requested() or time.monotonic() > end:
             break
         ex.spin_once(0.05)
-    good = ready() and not (graph is not None and graph.failed())
+        gone = missing()
     node.destroy_client(cli)
     # endpoints exist from construction on; a node answers services only once it spins (after
-    # its start-up work: plant fit, kernels): ask each for a parameter
-    from rcl_interfaces.srv import GetParameters
-    names = ['fo_sim', 'fo_reference', 'fo_controller'] + (['fo_disturbance'] if disturbance else [])
+    # its start-up work: plant fit, kernels): ask each for a parameter (a query: resent while
+    # unanswered, as a first answer can be lost, FastExecutor.call)
     for name in names:
-        if not good:
+        if gone or failed():
             break
         try:
             call_service(ex, node, GetParameters, f'/{name}/get_parameters',
                          GetParameters.Request(names=['use_sim_time']),
-                         timeout=max(1.0, end - time.monotonic()))
+                         timeout=max(1.0, end - time.monotonic()), resend_s=1.0,
+                         cli=param_clis[name])
         except TimeoutError:
-            good = False
-        if graph is not None and graph.failed():
-            good = False
-    return good
+            gone.append(f'an answer of /{name}/get_parameters')
+    for c in param_clis.values():
+        node.destroy_client(c)
+    if failed():
+        gone = gone + ['failed: ' + ', '.join(graph.failed())]
+    return StartUp(not gone, gone, time.monotonic() - t0)
 
 
 def _halt_simulator(ex, node, timeout=2.0) -> bool:
@@ -463,13 +494,19 @@ def _halt_simulator(ex, node, timeout=2.0) -> bool:
         node.destroy_client(cli)
 
 
-def call_service(ex, node, srv_type, name, request=None, timeout=10.0):
-    """Synchronous service call through ``ex``; returns the response or raises TimeoutError."""
-    cli = node.create_client(srv_type, name)
+def call_service(ex, node, srv_type, name, request=None, timeout=10.0, resend_s=None, cli=None):
+    """Synchronous service call through ``ex`` (on ``cli``, else a client made for it); returns
+    the response or raises TimeoutError. ``resend_s``: see :meth:`FastExecutor.call` (only for
+    a request the server may get twice)."""
+    own = cli is None
+    if own:
+        cli = node.create_client(srv_type, name)
     try:
-        return ex.call(cli, request if request is not None else srv_type.Request(), timeout)
+        return ex.call(cli, request if request is not None else srv_type.Request(), timeout,
+                       resend_s=resend_s)
     finally:
-        node.destroy_client(cli)
+        if own:
+            node.destroy_client(cli)
 
 
 # ------------------------------------------------------------------------------------------
@@ -612,19 +649,24 @@ def main(argv=None) -> int:
                            custom_data={'fo_ros.mode': args.mode, 'fo_ros.trajectory': args.trajectory,
                                         'fo_ros.time': 'sim time (ns)'})
             node.create_timer(0.5, rec.discover)
-        if not wait_graph_ready(ex, node, args.timeout, disturbance='fo_disturbance' in nodes,
-                                graph=graph):
+        up = wait_graph_ready(ex, node, args.timeout, disturbance='fo_disturbance' in nodes,
+                              graph=graph)
+        if not up:
             if stop_requested():
                 say('interrupted during start-up')
             else:
-                print('fo-bringup: graph did not come up: ' + (', '.join(graph.failed()) or 'timeout'),
+                tail = graph.log_tail()
+                print('fo-bringup: graph did not come up: '
+                      + (', '.join(graph.failed()) or 'timeout') + f' ({up.why()})'
+                      + (f'\nthe nodes\' logs ({args.log_dir}), their ends:\n{tail}' if tail else ''),
                       file=sys.stderr)
                 rc = 1
             return rc
         if rec is not None:     # every topic of the graph, before its first message
             rec.wait_for(ex, GRAPH_TOPICS + (DISTURBANCE_TOPICS if 'fo_disturbance' in nodes
                                              else ()), 5.0)
-        resp = call_service(ex, node, SetBool, '/fo_sim/run', SetBool.Request(data=True))
+        resp = call_service(ex, node, SetBool, '/fo_sim/run', SetBool.Request(data=True),
+                            resend_s=2.0)       # run while running: a no-op
         say(f'running: {resp.message}' + (' (no --duration: until Ctrl-C)' if args.duration is None else ''))
         if args.foxglove is not None:
             say(f'Foxglove live view: ws://localhost:{args.foxglove} (Open connection -> Foxglove '

@@ -100,8 +100,9 @@ class GraphSession:
         self.graph = Graph(params, find_params_file(), log_dir=self.log_dir,
                            env=dict(os.environ, ROS_DOMAIN_ID=str(self.domain)),
                            composed=self.composed).start()
-        if not wait_graph_ready(self.ex, self.node, timeout, disturbance=True, graph=self.graph):
-            why = ', '.join(self.graph.failed()) or 'timeout'
+        up = wait_graph_ready(self.ex, self.node, timeout, disturbance=True, graph=self.graph)
+        if not up:
+            why = (', '.join(self.graph.failed()) or 'timeout') + f'; {up.why()}'
             tail = self.graph.log_tail()
             self.graph.stop()
             self.graph = None

@@ -345,17 +345,38 @@ class FastExecutor:
                         ran += 1
         return ran
 
-    def call(self, client, request, timeout_sec: float, error=TimeoutError):
+    def call(self, client, request, timeout_sec: float, error=TimeoutError,
+             resend_s: Optional[float] = None):
         """Synchronous service call on ``client`` (a client of a node on this executor): wait for
         the service, send ``request``, spin until the answer; returns the response or raises
-        ``error`` (an exception class) naming the service."""
+        ``error`` (an exception class) naming the service.
+
+        ``resend_s``: for a request the server may get twice (a query, a set to the same value),
+        send it again every ``resend_s`` s while no answer came; the first answer wins. A new
+        client's first answer can be lost: ``service_is_ready`` says the server's endpoints are
+        discovered here, not that the server has matched this client's response reader yet,
+        and rmw_fastrtps drops a response whose reader is still unmatched after 100 ms ("failed
+        to send response (timeout)"), so the client would wait out ``timeout_sec``."""
         name = client.srv_name
         if not self.spin_until(client.service_is_ready, timeout_sec):
             raise error(f'service {name} is not available')
-        fut = client.call_async(request)
-        if not self.spin_until(fut.done, timeout_sec):
-            raise error(f'service {name} did not answer within {timeout_sec:g} s')
-        return fut.result()
+        end = time.monotonic() + float(timeout_sec)
+        futs = [client.call_async(request)]
+        while True:
+            left = end - time.monotonic()
+            step = left if resend_s is None else min(left, float(resend_s))
+            if self.spin_until(lambda: any(f.done() for f in futs), max(step, 0.0)):
+                break
+            if time.monotonic() >= end or stop_requested():
+                for f in futs:
+                    f.cancel()
+                raise error(f'service {name} did not answer within {timeout_sec:g} s')
+            futs.append(client.call_async(request))
+        done = next(f for f in futs if f.done())
+        for f in futs:
+            if f is not done:
+                f.cancel()                  # its late answer is dropped (no pending request)
+        return done.result()
 
     def spin_until(self, pred: Callable[[], bool], timeout_sec: Optional[float] = None,
                    poll_sec: float = IDLE_WAIT_S) -> bool:

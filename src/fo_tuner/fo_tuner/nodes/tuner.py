@@ -62,6 +62,11 @@ class TunerNode(Node):
         self._got = None
         self._n = 0
         self._t0 = time.monotonic()
+        # the episode's clients, made now rather than at their first call: a server that has not
+        # yet matched a new client's response reader drops its answer (FastExecutor.call)
+        for srv_type, name in ((SetBool, '/fo_sim/run'), (Trigger, '/fo_controller/reset'),
+                               (Trigger, '/fo_sim/reset')):
+            self.client(srv_type, name)
 
     # ------------------------------------------------------------------ topics
     def _on_status(self, msg):
@@ -99,10 +104,10 @@ class TunerNode(Node):
             c = self._svc_clients[name] = self.create_client(srv_type, name)
         return c
 
-    def call(self, ex, srv_type, name, request=None, timeout=30.0):
+    def call(self, ex, srv_type, name, request=None, timeout=30.0, resend_s=None):
         return ex.call(self.client(srv_type, name),
                        request if request is not None else srv_type.Request(), timeout,
-                       error=GraphError)
+                       error=GraphError, resend_s=resend_s)
 
     def graph_up(self, ex, timeout=0.0) -> bool:
         cli = self.client(SetBool, '/fo_sim/run')
@@ -148,8 +153,8 @@ class TunerNode(Node):
 
     def start_episode(self, ex, n_steps: int) -> int:
         """Stop, reset controller and simulator, start; returns the episode id."""
-        self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False))
-        self.call(ex, Trigger, '/fo_controller/reset')
+        self.call(ex, SetBool, '/fo_sim/run', SetBool.Request(data=False), resend_s=5.0)
+        self.call(ex, Trigger, '/fo_controller/reset', resend_s=5.0)      # both idempotent
         resp = self.call(ex, Trigger, '/fo_sim/reset', timeout=120.0)   # friction fit: seconds
         try:
             episode = json.loads(resp.message)['episode']
