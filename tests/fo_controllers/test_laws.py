@@ -305,16 +305,17 @@ def test_fast_path_on_strided_rows_falls_back_bit_for_bit():
         assert not wide_s[..., 8:].any() and not wide_u[:, 8:].any()
 
 
-def test_the_other_fast_form_gives_the_same_bits(tmp_path):
+def test_the_other_fast_form_gives_the_same_bits():
     """The fast path's two forms (the vector IR where the target has AVX-512, the lane loops
     elsewhere: ``laws.FAST_IR``): the tests above run the one this machine compiles; here the
-    other, forced with ``FO_FAST_IR`` in a fresh process with its own numba cache."""
+    other, forced with ``FO_FAST_IR`` in a fresh process (whose numba cache generation is its
+    own: test_numba_cache.py)."""
     import os
     import subprocess
     import sys
     from fo_controllers import laws
     other = '0' if laws.FAST_IR else '1'
-    env = dict(os.environ, FO_FAST_IR=other, FO_NUMBA_CACHE_DIR=str(tmp_path / 'numba'))
+    env = dict(os.environ, FO_FAST_IR=other)
     check = subprocess.run([sys.executable, '-c', 'import fo_controllers.laws as l; print(l.FAST_IR)'],
                            env=env, capture_output=True, text=True, check=True)
     assert check.stdout.strip() == str(other == '1')

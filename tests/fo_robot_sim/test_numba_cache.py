@@ -129,3 +129,19 @@ def test_inlined_kernel_change_flushes_the_callers_cache(tmp_path):
     inner.write_text('import numba\n\n\n@numba.njit\ndef scale(x):\n    return 3.0 * x\n')
     third = run()                      # stale code would still give 5.0
     assert third['v'] == 7.0 and third['misses'] >= 1
+
+
+def test_a_forced_fast_form_has_a_generation_of_its_own():
+    """``FO_FAST_IR`` fixes the control step's form at compile time and numba's cache does not
+    key on it: a forced form must never load (or overwrite) the other form's entries."""
+    code = 'from fo_robot_sim.numba_cache import generation; print(generation())'
+    env = {k: v for k, v in os.environ.items() if k != 'FO_FAST_IR'}
+    gens = {}
+    for force in (None, '0', '1'):
+        e = dict(env, **({'FO_FAST_IR': force} if force else {}))
+        r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                           timeout=120, env=e)
+        assert r.returncode == 0, r.stderr
+        gens[force] = r.stdout.strip()
+    assert gens[None] == nc.generation() or 'FO_FAST_IR' in os.environ
+    assert gens['0'] == gens[None] + '-fastir0' and gens['1'] == gens[None] + '-fastir1'

@@ -43,6 +43,24 @@ def _alive(pid):
 
 
 @contextlib.contextmanager
+def _bringup(cmd, env):
+    """``cmd`` (an fo-bringup) as a child, stdout and stderr in one pipe; yields (proc, lines),
+    where the test appends what it reads. When the block ends normally the child gets a
+    Ctrl-C (SIGINT) and what it prints until it exits is appended; on an error it is killed."""
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        yield p, lines
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+        lines.append(out)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+@contextlib.contextmanager
 def _probe_node(domain, name):
     """(node, executor) of a node of our own on ``domain``, in a context of its own."""
     import rclpy
@@ -89,9 +107,7 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, rea
     cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'lockstep', '--duration', '60',
            '--record', 'sigint', '--bag-dir', str(tmp_path), '--controller', 'PID',
            '--log-dir', str(tmp_path / 'logs'), layout]
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    try:
+    with _bringup(cmd, env) as (p, lines):
         lines += read_until(p, 'running:')
         kids = _children(p.pid)
         assert len(kids) == processes, kids
@@ -100,13 +116,6 @@ def test_sigint_stops_everything_and_finalises_the_bag(ros_domain, tmp_path, rea
                         ['fo_controller', 'fo_disturbance', 'fo_reference', 'fo_sim']), logs
         time.sleep(3.0)                                   # let it run and record a while,
         _wait_for_sim_time(ros_domain, 0.5, p)           # and past 500 steps on a slow machine
-        p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=60)
-        lines.append(out)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     text = ''.join(lines)
     assert p.returncode == 0, text
     assert 'bag finalised' in text and 'bag incomplete' not in text, text
@@ -194,8 +203,7 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
     cmd = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--no-disturbance-node',
            '--controller', 'PID', '--log-dir', str(tmp_path / 'logs'), layout]
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    with _probe_node(ros_domain, 'switcher') as (node, ex):
+    with _bringup(cmd, env) as (p, lines), _probe_node(ros_domain, 'switcher') as (node, ex):
         ks, es, states = [], [], []
 
         def on_log(m):                            # rows [k, e(3), de(3), u(3)], 100 steps a message
@@ -207,36 +215,27 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
         node.create_subscription(String, '/fo_sim/status', lambda m: states.append(json.loads(m.data)['state']),
                                  QOS_LATCHED)
         cli = node.create_client(SetParameters, '/fo_controller/set_parameters')
-        lines = []
         switches = [(3000, 'FOPTID'), (6000, 'PTID'), (9000, 'FOPID'), (11000, 'PID')]
         done_at = []
-        try:
-            lines += read_until(p, 'running:')
-            assert cli.wait_for_service(timeout_sec=30.0)
-            end = time.monotonic() + 60
-            todo = list(switches)
-            while time.monotonic() < end and (not ks or ks[-1] < 13500):
-                ex.spin_once(timeout_sec=0.05)
-                if todo and ks and ks[-1] >= todo[0][0]:
-                    _, ct = todo.pop(0)
-                    fut = cli.call_async(SetParameters.Request(
-                        parameters=[Parameter('controller_type', value=ct).to_parameter_msg()]))
-                    ex.spin_until_future_complete(fut, timeout_sec=10.0)
-                    assert fut.result().results[0].successful, fut.result().results[0].reason
-                    done_at.append((ks[-1], ct))
-                assert p.poll() is None, ''.join(lines) + p.stdout.read()
-            if not (ks and ks[-1] >= 13500):
-                logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
-                               for n in ('fo_sim', 'fo_controller', 'fo_container')
-                               if (tmp_path / 'logs' / f'{n}.log').exists())
-                raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
-            p.send_signal(signal.SIGINT)
-            out, _ = p.communicate(timeout=60)
-            lines.append(out)
-        finally:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        lines += read_until(p, 'running:')
+        assert cli.wait_for_service(timeout_sec=30.0)
+        end = time.monotonic() + 60
+        todo = list(switches)
+        while time.monotonic() < end and (not ks or ks[-1] < 13500):
+            ex.spin_once(timeout_sec=0.05)
+            if todo and ks and ks[-1] >= todo[0][0]:
+                _, ct = todo.pop(0)
+                fut = cli.call_async(SetParameters.Request(
+                    parameters=[Parameter('controller_type', value=ct).to_parameter_msg()]))
+                ex.spin_until_future_complete(fut, timeout_sec=10.0)
+                assert fut.result().results[0].successful, fut.result().results[0].reason
+                done_at.append((ks[-1], ct))
+            assert p.poll() is None, ''.join(lines) + p.stdout.read()
+        if not (ks and ks[-1] >= 13500):
+            logs = ''.join((tmp_path / 'logs' / f'{n}.log').read_text()[-1500:]
+                           for n in ('fo_sim', 'fo_controller', 'fo_container')
+                           if (tmp_path / 'logs' / f'{n}.log').exists())
+            raise AssertionError(f'graph stopped at step {ks[-1] if ks else None}: {states[-3:]}\n{logs}')
     text = ''.join(lines)
     assert p.returncode == 0, text
     assert 'diverged' not in states, text

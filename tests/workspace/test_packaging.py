@@ -119,7 +119,9 @@ def test_fresh_venv_pip_install_alone(tmp_path):
     for p in PACKAGES:
         shutil.copytree(ROOT / 'src' / p, src / p,
                         ignore=shutil.ignore_patterns('__pycache__', '*.egg-info', 'build'))
-    r = subprocess.run([str(py), '-m', 'pip', 'install', '-q', '-c', str(ROOT / 'requirements.txt'),
+    # --no-compile: no byte-compiling of every installed module (numpy, scipy, rclpy...): -13 s
+    r = subprocess.run([str(py), '-m', 'pip', 'install', '-q', '--no-compile',
+                        '-c', str(ROOT / 'requirements.txt'),
                         *(str(src / p) for p in PACKAGES)],
                        capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

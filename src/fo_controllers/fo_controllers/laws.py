@@ -508,8 +508,9 @@ def _has_avx512():
 #: The fast path's form, fixed when the kernel compiles (numba's cache is keyed by the CPU's
 #: features, so a cache made on one kind of machine is not loaded on the other): the
 #: straight-line vector IR (:func:`_fast_pass`) where the target has AVX-512, the lane loops
-#: (:func:`_fast_loop`) elsewhere.  ``FO_FAST_IR=0`` / ``1`` forces one (tests and benchmarks; with
-#: a ``FO_NUMBA_CACHE_DIR`` of its own, since the cache does not key on it).  Measured
+#: (:func:`_fast_loop`) elsewhere.  ``FO_FAST_IR=0`` / ``1`` forces one (tests and benchmarks; the
+#: cache does not key on it, so a forced form gets a cache generation of its own,
+#: :func:`fo_robot_sim.numba_cache.generation`).  Measured
 #: on an AVX2 machine (AMD Zen 3; ``benchmarks/bench_control.py --with-plant``): a FOPTID
 #: closed-loop step 64-70 ns with the IR, ~45 ns with the loops; on the AVX-512 host the IR was
 #: ~2 % faster (README, *Speed*).  The bits are the same (tested).
