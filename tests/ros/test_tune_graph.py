@@ -24,12 +24,28 @@ def _tune(out, extra, env):
     return json.load(open(out / 'results.json'))
 
 
+def _env(layout=None):
+    env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN, RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    if layout:
+        env['FO_GRAPH_LAYOUT'] = layout
+    return env
+
+
+@pytest.fixture(scope='module')
+def engine_runs(tmp_path_factory):
+    """The engine's tunings (``--no-ros``: no graph, so one pair serves both layouts): nominal,
+    and with an actuation delay of 2 samples."""
+    out = tmp_path_factory.mktemp('engine')
+    return (_tune(out / 'engine', ['--no-ros'], _env()),
+            _tune(out / 'engine2', ['--no-ros', '--delay', '2'], _env()))
+
+
 @pytest.mark.parametrize('layout', ['composed', 'separate'])
-def test_graph_evaluator_equals_engine_and_replays(tmp_path, layout):
+def test_graph_evaluator_equals_engine_and_replays(tmp_path, layout, engine_runs):
     """For both layouts of the graph (FO_GRAPH_LAYOUT: the nodes composed in one process, the
     default, or one process each)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN, RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', FO_GRAPH_LAYOUT=layout)
+    env = _env(layout)
     os.environ.update(ROS_DOMAIN_ID=DOMAIN)
     import rclpy
     from rclpy.node import Node
@@ -50,12 +66,11 @@ def test_graph_evaluator_equals_engine_and_replays(tmp_path, layout):
                           daemon=True)
     th.start()
     try:
-        engine = _tune(tmp_path / 'engine', ['--no-ros'], env)
+        engine, engine2 = engine_runs
         # the default: engine tuning with progress on /fo_tuner/progress and a recorded replay
         default = _tune(tmp_path / 'default', ['--bags', str(tmp_path / 'bags0')], env)
         # through the graph with an actuation delay of 2 samples (the simulator's
         # actuation_delay): the same tuning as the engine's with --delay 2
-        engine2 = _tune(tmp_path / 'engine2', ['--no-ros', '--delay', '2'], env)
         graph = _tune(tmp_path / 'graph', ['--evaluator', 'graph', '--delay', '2',
                                            '--bags', str(tmp_path / 'bags')], env)
         time.sleep(0.5)
