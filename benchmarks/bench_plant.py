@@ -1,6 +1,7 @@
 """Benchmark and accuracy check of the fast plant (``fo_robot_sim.plant``).
 
     python benchmarks/bench_plant.py [--quick] [--accuracy] [--asm FILE]
+    python benchmarks/bench_plant.py --halves [--rounds 4]
 
 * speed: ns per lane-step of ``plant_step`` (dt = 1 ms, substeps = 1) for B = 8, 32, 256 lanes,
   measured inside an njit loop of steps (no Python dispatch per step) with the thread's CPU
@@ -8,6 +9,11 @@
   ``forward_dynamics_kernel`` and the generic-basis kernel (``plant_params(generic=True)``);
 * SIMD: the FP instructions of a freshly compiled ``plant_step`` by family / packed-or-scalar /
   register width (zmm = 512-bit, ymm = 256-bit);
+* ``--halves``: the engine's 8-lane step ``plant_step8`` (driven through pointers, as the
+  engine calls it) in both forms of :data:`fo_robot_sim.plant.HALVES` (one 8-lane loop, two
+  4-lane loops), each in fresh processes (``FO_PLANT_HALVES=0/1``, their own numba cache
+  generations), alternating; ns per lane-step (best of 5 in each process) and whether the two
+  give the same bits;
 * ``--accuracy``: (a) closed-loop ITAE of a stiff PID (Kp 350, Ki 0..350, Kd 50..130, the same
   on every joint) on the two reference trajectories, friction off/on, for substeps 1 and 2
   against substeps 32; (b) energy of free motion without friction over 10 s (dt = 1 ms), with
@@ -21,6 +27,7 @@ from collections import Counter
 import numpy as np
 import numba
 
+from fo_robot_sim.fastmath import data_ptr
 from fo_robot_sim.model import Arm
 from fo_robot_sim import plant as pl
 
@@ -151,12 +158,67 @@ def accuracy(arm):
                                                      E[-1] - E[0], T.max(), np.ptp(V)))
 
 
+@numba.njit(error_model='numpy')
+def _run8(q, dq, tau, P, h, n):
+    pq, pdq, pt, pP = data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P)
+    for _ in range(n):
+        pl.plant_step8(pq, pdq, pt, pP, h)
+
+
+def one_form():
+    """This process's form of plant_step8: prints 'HALVES ns/lane-step digest'."""
+    import hashlib
+    P = pl.plant_params(Arm.rx60(), friction=True)
+    rng = np.random.default_rng(1)
+    q0 = rng.uniform(-1, 1, (3, 8))
+    dq0 = rng.uniform(-1, 1, (3, 8))
+    tau = np.zeros((3, 8))
+    q, dq = q0.copy(), dq0.copy()
+    _run8(q, dq, tau, P, 1e-3, 1000)
+    digest = hashlib.sha256(q.tobytes() + dq.tobytes()).hexdigest()[:16]
+    n, best = 20000, np.inf
+    for _ in range(5):
+        q[...], dq[...] = q0, dq0
+        t = time.perf_counter_ns()
+        _run8(q, dq, tau, P, 1e-3, n)
+        best = min(best, time.perf_counter_ns() - t)
+    print(int(pl.HALVES), best / (n * 8), digest)
+
+
+def halves(rounds):
+    import os
+    import subprocess
+    import sys
+    got = {0: [], 1: []}
+    digests = set()
+    for r in range(rounds):
+        for form in ((0, 1) if r % 2 == 0 else (1, 0)):
+            out = subprocess.run([sys.executable, __file__, '--one-form'], capture_output=True,
+                                 text=True, check=True,
+                                 env=dict(os.environ, FO_PLANT_HALVES=str(form))).stdout.split()
+            assert int(out[0]) == form
+            got[form].append(float(out[1]))
+            digests.add(out[2])
+    for form, name in ((0, 'one 8-lane loop'), (1, 'two 4-lane loops')):
+        v = got[form]
+        print('plant_step8, %-16s: %s ns/lane-step (min %.2f)'
+              % (name, ' '.join('%.2f' % x for x in v), min(v)))
+    print('same bits in both forms:', len(digests) == 1)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--quick', action='store_true')
     ap.add_argument('--accuracy', action='store_true')
     ap.add_argument('--asm', metavar='FILE', help='write the asm of plant_step to FILE')
+    ap.add_argument('--halves', action='store_true', help='plant_step8 in both HALVES forms')
+    ap.add_argument('--rounds', type=int, default=4)
+    ap.add_argument('--one-form', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.one_form:
+        return one_form()
+    if args.halves:
+        return halves(args.rounds)
     arm = Arm.rx60()
     P = pl.plant_params(arm)
     Pf = pl.plant_params(arm, friction=True)

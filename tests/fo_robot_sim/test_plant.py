@@ -301,22 +301,60 @@ def test_lane_count_does_not_change_bits(arm, friction, substeps):
     assert np.array_equal(a1, p.forward_dynamics(q, dq, tau))
 
 
+def _step8_drivers():
+    """(run, other): njit drivers of the 8-lane worker, built once per session (a kernel that
+    inlines the lane step compiles for tens of seconds). ``other`` is plant_step8 in the lane-loop
+    form this target does not compile (pl.HALVES), from the same lane step; ``run(which, ...)``
+    chains n steps of plant_step8 (0), plant_step_ptr's 8-lane path (1) or ``other`` (2)."""
+    import numba
+    from fo_robot_sim.fastmath import data_ptr
+    if _DRIVERS:
+        return _DRIVERS[0]
+    lanes8, KE, KG, HK = pl._lanes8, pl.KIND_ELBOW, pl.KIND_GENERIC, pl.H_KIND
+    if pl.HALVES:                                  # the other form: one loop of 8 lanes
+        @numba.njit
+        def lanes(P, q, dq, tau, R, h):
+            if P[HK] == KE:
+                lanes8(P, q, dq, tau, R, h, KE, 0, 8)
+            else:
+                lanes8(P, q, dq, tau, R, h, KG, 0, 8)
+    else:                                          # two loops of 4
+        @numba.njit
+        def lanes(P, q, dq, tau, R, h):
+            if P[HK] == KE:
+                lanes8(P, q, dq, tau, R, h, KE, 0, 4)
+                lanes8(P, q, dq, tau, R, h, KE, 4, 4)
+            else:
+                lanes8(P, q, dq, tau, R, h, KG, 0, 4)
+                lanes8(P, q, dq, tau, R, h, KG, 4, 4)
+
+    @numba.njit
+    def run(which, q, dq, tau, P, n):
+        R = np.empty((6, 8))
+        for _ in range(n):
+            if which == 0:
+                pl.plant_step8(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 1e-3)
+            elif which == 1:
+                pl.plant_step_ptr(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 8,
+                                  1e-3, 1)
+            else:
+                lanes(data_ptr(P), data_ptr(q), data_ptr(dq), data_ptr(tau), R, 1e-3)
+                q[...] = R[:3]
+                dq[...] = R[3:]
+    _DRIVERS.append(run)
+    return run
+
+
+_DRIVERS = []
+
+
 @pytest.mark.parametrize('generic, friction', [(False, False), (False, True), (True, True)])
 def test_plant_step8_equals_the_worker_bit_for_bit(arm, generic, friction):
     """The engine's 8-lane, one-substep worker (inputs read in place) against plant_step_ptr's
-    own 8-lane path, over 400 chained steps with a diverging lane and a resting one."""
-    import numba
-    from fo_robot_sim.fastmath import data_ptr
-
-    @numba.njit
-    def run(fn8, q, dq, tau, P, n):
-        for _ in range(n):
-            if fn8:
-                pl.plant_step8(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 1e-3)
-            else:
-                pl.plant_step_ptr(data_ptr(q), data_ptr(dq), data_ptr(tau), data_ptr(P), 8,
-                                  1e-3, 1)
-
+    own 8-lane path, and against plant_step8's other lane-loop form (pl.HALVES: this target
+    compiles one; the other is built here from the same lane step), over 400 chained steps
+    with a diverging lane and a resting one."""
+    run = _step8_drivers()
     P = plant_params(arm, friction=friction, generic=generic)
     rng = np.random.default_rng(5)
     q = rng.uniform(-2.0, 2.0, (3, 8))
@@ -326,10 +364,13 @@ def test_plant_step8_equals_the_worker_bit_for_bit(arm, generic, friction):
     tau[1, 3] = np.nan                               # a broken lane
     a = [x.copy() for x in (q, dq)]
     b = [x.copy() for x in (q, dq)]
-    run(True, a[0], a[1], tau, P, 400)
-    run(False, b[0], b[1], tau, P, 400)
-    for x, y in zip(a, b):
+    c = [x.copy() for x in (q, dq)]
+    run(0, a[0], a[1], tau, P, 400)
+    run(1, b[0], b[1], tau, P, 400)
+    run(2, c[0], c[1], tau, P, 400)
+    for x, y, z in zip(a, b, c):
         np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
+        np.testing.assert_array_equal(x.view(np.int64), z.view(np.int64))
     assert not np.isfinite(a[0][:, 3]).all() and np.isfinite(a[0][:, 0]).all()
 
 

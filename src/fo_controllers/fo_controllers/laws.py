@@ -497,12 +497,7 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
     return sig, codegen
 
 
-def _has_avx512():
-    """Whether numba compiles for a target with AVX-512 (its CPU features, as its cache keys)."""
-    from numba.core import config
-    from numba.core.codegen import get_host_cpu_features
-    feats = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
-    return '+avx512f' in feats.split(',')
+from fo_robot_sim.fastmath import target_has_avx512 as _has_avx512  # noqa: E402
 
 
 #: The fast path's form, fixed when the kernel compiles (numba's cache is keyed by the CPU's

@@ -151,6 +151,16 @@ def sign(x):
     return np.sign(x)
 
 
+def target_has_avx512() -> bool:
+    """Whether numba compiles for a target with AVX-512 (its CPU features, as its cache keys;
+    honours ``NUMBA_CPU_FEATURES``). Where a kernel's best form depends on it (the control
+    step's fast path, the plant's 8-lane step), the choice is a compile-time constant."""
+    from numba.core import config
+    from numba.core.codegen import get_host_cpu_features
+    feats = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+    return '+avx512f' in feats.split(',')
+
+
 @intrinsic
 def prefer_512(typingctx):
     """Ask LLVM for 512-bit vectors in the enclosing njit function (string attribute

@@ -12,7 +12,7 @@ folder numba picks is path-dependent.
 
 * ``<root>``: ``$FO_NUMBA_CACHE_DIR``, else ``$XDG_CACHE_HOME/fo-ros/numba``, else
   ``~/.cache/fo-ros/numba``;
-* ``<generation>``: numba's version and the Python version (and ``FO_FAST_IR`` when set);
+* ``<generation>``: numba's version and the Python version (and ``FO_FAST_IR``, ``FO_PLANT_HALVES`` when set);
 * ``<package>_<module>-<hash>``: one folder per module *and content* (the first 16 hex digits
   of the source's sha256), so two checkouts whose sources differ never overwrite each other's
   entries, while identical sources in any install path share one.
@@ -62,14 +62,16 @@ def _package_dirs() -> dict:
 
 def generation() -> str:
     """numba's and Python's version: compiled code is never shared across either. A forced
-    form of the control step's fast path (``FO_FAST_IR``, :data:`fo_controllers.laws.FAST_IR`,
-    a compile-time constant numba's cache does not key on) gets a generation of its own."""
+    form of a kernel (``FO_FAST_IR``: :data:`fo_controllers.laws.FAST_IR`; ``FO_PLANT_HALVES``:
+    :data:`fo_robot_sim.plant.HALVES`; compile-time constants numba's cache does not key on)
+    gets a generation of its own."""
     global _GEN
     if _GEN is None:
         import numba
         _GEN = f'numba{numba.__version__}-py{sys.version_info[0]}{sys.version_info[1]}'
-        if os.environ.get('FO_FAST_IR'):
-            _GEN += f"-fastir{os.environ['FO_FAST_IR']}"
+        for var, tag in (('FO_FAST_IR', 'fastir'), ('FO_PLANT_HALVES', 'halves')):
+            if os.environ.get(var):
+                _GEN += f'-{tag}{os.environ[var]}'
     return _GEN
 
 

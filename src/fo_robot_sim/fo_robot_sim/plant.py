@@ -119,13 +119,15 @@ partly latency-bound (one chunk, one long dependency chain per call), wider call
 chunks.
 """
 import inspect
+import os
 
 import numpy as np
 import numba
 
 
 from .fastmath import data_ptr as _data_ptr, fma, prefer_512 as _prefer_512, sincos, sign
-from .fastmath import stack_f64 as _stack_f64, v8_load as _v8_load, v8_store as _v8_store
+from .fastmath import stack_f64 as _stack_f64, target_has_avx512, v8_load as _v8_load
+from .fastmath import v8_store as _v8_store
 
 __all__ = ['plant_params', 'check_params', 'plant_step', 'plant_step_ptr', 'plant_step8',
            'forward_dynamics_kernel',
@@ -743,14 +745,37 @@ def plant_step8(q, dq, tau, P, h):
         _v8_store(dq, LANES * i, _v8_load(pR, LANES * (3 + i)))
 
 
+#: The lane loop of :func:`plant_step8` in two loops of 4 lanes (one 256-bit vector each)
+#: rather than one of 8, fixed at compile time: where the target has no AVX-512, LLVM splits
+#: the 8-lane loop into pairs of 256-bit operations and the step's ~40 live values need twice
+#: the 16 vector registers, so they spill; a 4-lane loop does not (AMD Zen 3:
+#: ``python benchmarks/bench_plant.py --halves``, 17.8 -> 15.7 ns per lane-step). With AVX-512
+#: one 8-lane loop is one zmm vector and stays. Each lane's operations are the same either way
+#: (the same bits, tested). ``FO_PLANT_HALVES=0`` / ``1`` forces one (its own numba cache
+#: generation, :func:`fo_robot_sim.numba_cache.generation`).
+HALVES = ((os.environ['FO_PLANT_HALVES'] == '1') if os.environ.get('FO_PLANT_HALVES')
+          else not target_has_avx512())
+
+
 @numba.njit(inline='always', error_model='numpy')
-def _substep8(P, q, dq, tau, R, h, kind):
-    """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call
-    sites)."""
-    for l in range(LANES):
+def _lanes8(P, q, dq, tau, R, h, kind, o, n):
+    """Lanes o .. o + n - 1 of :func:`plant_step8`'s chunk (o, n constants at the call)."""
+    for i in range(n):
+        l = o + i
         R[0, l], R[1, l], R[2, l], R[3, l], R[4, l], R[5, l] = _step_lane(
             P, q[l], q[LANES + l], q[2 * LANES + l], dq[l], dq[LANES + l], dq[2 * LANES + l],
             tau[l], tau[LANES + l], tau[2 * LANES + l], h, kind)
+
+
+@numba.njit(inline='always', error_model='numpy')
+def _substep8(P, q, dq, tau, R, h, kind):
+    """The lane loop of :func:`plant_step8` for one geometry kind (a constant at both call
+    sites): one loop of 8 lanes, or two of 4 (:data:`HALVES`)."""
+    if HALVES:
+        _lanes8(P, q, dq, tau, R, h, kind, 0, 4)
+        _lanes8(P, q, dq, tau, R, h, kind, 4, 4)
+    else:
+        _lanes8(P, q, dq, tau, R, h, kind, 0, LANES)
 
 
 @numba.njit(inline='always', error_model='numpy')
