@@ -64,8 +64,9 @@ def test_1khz_joint_states_and_clock(sess):
         # come within resend_timeout (a DDS discovery race at the start); nothing else repeats
         if got.size == 2001 and got[0] == got[1] == 0:
             got = got[1:]
-        assert got.size == 2000, f'{got.size} messages'
-        assert np.array_equal(got, want)              # exactly 1 ms apart, in order, none missing
+        assert got.size == 2000, f'{got.size} messages; the first {got[:5]}, the last {got[-5:]}'
+        bad = np.flatnonzero(got != want)              # exactly 1 ms apart, in order, none missing
+        assert bad.size == 0, f'{bad.size} stamps off, the first at {bad[0]}: {got[bad[:5]]}'
     print(f"graph episode: {r['real_time_factor']:.2f}x real time")
 
 
