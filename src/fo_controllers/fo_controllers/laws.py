@@ -120,6 +120,7 @@ from fo_robot_sim.fastmath import fma as _fma
 from fo_robot_sim.fastmath import ir_v8_fma as _ir_v8_fma, ir_v8_ptr as _ir_v8_ptr
 from fo_robot_sim.fastmath import ir_v8_splat as _ir_v8_splat
 from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
+from fo_robot_sim.fastmath import target_has_avx512 as _has_avx512
 
 from .oustaloup import check_band, parallel_sections
 
@@ -495,9 +496,6 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
         _fast_ir(builder, arrays, hI, hT, hD)
         return context.get_dummy_value()
     return sig, codegen
-
-
-from fo_robot_sim.fastmath import target_has_avx512 as _has_avx512  # noqa: E402
 
 
 #: The fast path's form, fixed when the kernel compiles (numba's cache is keyed by the CPU's
