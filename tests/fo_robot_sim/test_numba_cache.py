@@ -131,17 +131,23 @@ def test_inlined_kernel_change_flushes_the_callers_cache(tmp_path):
     assert third['v'] == 7.0 and third['misses'] >= 1
 
 
-def test_a_forced_fast_form_has_a_generation_of_its_own():
-    """``FO_FAST_IR`` fixes the control step's form at compile time and numba's cache does not
-    key on it: a forced form must never load (or overwrite) the other form's entries."""
+def test_a_forced_form_has_a_generation_of_its_own():
+    """``FO_FAST_IR`` / ``FO_PLANT_HALVES`` fix a kernel's form at compile time and numba's
+    cache does not key on them: a forced form must never load (or overwrite) the other form's
+    entries. An unregistered variable is refused."""
     code = 'from fo_robot_sim.numba_cache import generation; print(generation())'
-    env = {k: v for k, v in os.environ.items() if k != 'FO_FAST_IR'}
-    gens = {}
-    for force in (None, '0', '1'):
-        e = dict(env, **({'FO_FAST_IR': force} if force else {}))
-        r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                           timeout=120, env=e)
-        assert r.returncode == 0, r.stderr
-        gens[force] = r.stdout.strip()
-    assert gens[None] == nc.generation() or 'FO_FAST_IR' in os.environ
-    assert gens['0'] == gens[None] + '-fastir0' and gens['1'] == gens[None] + '-fastir1'
+    env = {k: v for k, v in os.environ.items() if k not in nc.FORM_VARS}
+    assert set(nc.FORM_VARS) == {'FO_FAST_IR', 'FO_PLANT_HALVES'}
+    for var, tag in nc.FORM_VARS.items():
+        gens = {}
+        for force in (None, '0', '1'):
+            e = dict(env, **({var: force} if force else {}))
+            r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                               timeout=120, env=e)
+            assert r.returncode == 0, r.stderr
+            gens[force] = r.stdout.strip()
+        assert gens[None] == nc.generation() or any(v in os.environ for v in nc.FORM_VARS)
+        assert gens['0'] == gens[None] + f'-{tag}0' and gens['1'] == gens[None] + f'-{tag}1'
+    import pytest
+    with pytest.raises(KeyError, match='FORM_VARS'):
+        nc.forced_form('FO_NOT_A_FORM', lambda: True)

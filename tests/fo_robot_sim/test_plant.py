@@ -4,6 +4,8 @@ Independent truth: ``Arm`` (model.py, the project's RNEA) and, for arbitrary ser
 a small textbook recursive Newton-Euler written here (Craig, modified D-H), also cross-checked
 against ``Arm`` on the RX-60 surrogate.
 """
+import functools
+
 import numpy as np
 import pytest
 
@@ -301,15 +303,14 @@ def test_lane_count_does_not_change_bits(arm, friction, substeps):
     assert np.array_equal(a1, p.forward_dynamics(q, dq, tau))
 
 
+@functools.lru_cache(maxsize=None)
 def _step8_drivers():
-    """(run, other): njit drivers of the 8-lane worker, built once per session (a kernel that
-    inlines the lane step compiles for tens of seconds). ``other`` is plant_step8 in the lane-loop
-    form this target does not compile (pl.HALVES), from the same lane step; ``run(which, ...)``
-    chains n steps of plant_step8 (0), plant_step_ptr's 8-lane path (1) or ``other`` (2)."""
+    """``run(which, q, dq, tau, P, n)``: an njit driver chaining n steps of plant_step8 (0),
+    plant_step_ptr's 8-lane path (1) or plant_step8 in the lane-loop form this target does not
+    compile (2; pl.HALVES), built from the same lane step. Built once per session (a kernel
+    that inlines the lane step compiles for tens of seconds)."""
     import numba
     from fo_robot_sim.fastmath import data_ptr
-    if _DRIVERS:
-        return _DRIVERS[0]
     lanes8, KE, KG, HK = pl._lanes8, pl.KIND_ELBOW, pl.KIND_GENERIC, pl.H_KIND
     if pl.HALVES:                                  # the other form: one loop of 8 lanes
         @numba.njit
@@ -341,11 +342,7 @@ def _step8_drivers():
                 lanes(data_ptr(P), data_ptr(q), data_ptr(dq), data_ptr(tau), R, 1e-3)
                 q[...] = R[:3]
                 dq[...] = R[3:]
-    _DRIVERS.append(run)
     return run
-
-
-_DRIVERS = []
 
 
 @pytest.mark.parametrize('generic, friction', [(False, False), (False, True), (True, True)])

@@ -1,6 +1,7 @@
 """Shared set-up of the ROS graph tests: real DDS between processes, localhost-only discovery,
 a ROS_DOMAIN_ID per test module (derived from the pytest process id, so concurrent test runs on
 one machine do not see each other either)."""
+import contextlib
 import os
 import time
 
@@ -57,3 +58,27 @@ def _read_until(proc, marker, timeout=150.0):
 def read_until():
     """:func:`_read_until`: wait for a line of a started graph (``fo-bringup``'s 'running:')."""
     return _read_until
+
+
+@contextlib.contextmanager
+def _ros_node(domain, name):
+    """(node, FastExecutor) of a node of the test's own on ``domain``, in a context (a DDS
+    participant) of its own; everything shut down after the block."""
+    import rclpy
+    from fo_robot_sim.nodes.common import FastExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(name, context=ctx)
+    ex = FastExecutor([node], context=ctx)
+    try:
+        yield node, ex
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope='session')
+def ros_node():
+    """:func:`_ros_node`: ``with ros_node(domain, name) as (node, ex):``."""
+    return _ros_node

@@ -392,26 +392,16 @@ def graph(ros_domain, tmp_path_factory, read_until):
                 p.communicate()
 
 
-def _controller_type(domain):
+def _controller_type(ros_node, domain):
     """controller_type as /fo_controller's own get_parameters service reports it."""
-    import rclpy
     from rcl_interfaces.srv import GetParameters
-    from fo_robot_sim.nodes.common import FastExecutor
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('fo_foxglove_test_check', context=ctx)
-    ex = FastExecutor([node], context=ctx)
-    try:
+    with ros_node(domain, 'fo_foxglove_test_check') as (node, ex):
         cli = node.create_client(GetParameters, '/fo_controller/get_parameters')
         r = ex.call(cli, GetParameters.Request(names=['controller_type']), 20.0)
         return r.values[0].string_value
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
-def test_live_graph_channels_messages_parameters(graph):
+def test_live_graph_channels_messages_parameters(graph, ros_node):
     from mcap.records import Schema
     from mcap_ros2.decoder import DecoderFactory
     from rclpy.serialization import deserialize_message
@@ -482,7 +472,7 @@ def test_live_graph_channels_messages_parameters(graph):
         r = c.request('setParameters', timeout=15.0,
                       parameters=[{'name': '/fo_controller.controller_type', 'value': 'FOPID'}])
         assert r['parameters'] == [{'name': '/fo_controller.controller_type', 'value': 'FOPID'}]
-        assert _controller_type(graph.domain) == 'FOPID'
+        assert _controller_type(ros_node, graph.domain) == 'FOPID'
         # a bad value: refused by the controller's own validation, reported, value unchanged
         n_status = len(c.status)
         r = c.request('setParameters', timeout=15.0,
@@ -491,7 +481,7 @@ def test_live_graph_channels_messages_parameters(graph):
         assert c.pump_until(lambda: len(c.status) > n_status, 5.0)
         st = c.status[-1]
         assert st['level'] == 2 and 'refused' in st['message'] and 'NOPE' in st['message'], st
-        assert _controller_type(graph.domain) == 'FOPID'
+        assert _controller_type(ros_node, graph.domain) == 'FOPID'
         # a negative gain (the controller's range check), whole numbers sent as ints
         r = c.request('setParameters', timeout=15.0,
                       parameters=[{'name': '/fo_controller.FOPID.Kp', 'value': [-1, 2, 3]}])

@@ -9,56 +9,41 @@ import pytest
 
 
 @pytest.fixture
-def lossy_server(ros_domain):
-    """A GetParameters server in a context (a DDS participant) of its own that takes every
+def lossy_server(ros_domain, ros_node):
+    """A GetParameters server on a node (a DDS participant) of its own that takes every
     request and answers all but the first one; yields the sequence numbers it took."""
-    import rclpy
     from rcl_interfaces.msg import ParameterValue
     from rcl_interfaces.srv import GetParameters
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    node = rclpy.create_node('fo_lossy_server', context=ctx)
-    srv = node.create_service(GetParameters, '/fo_lossy/get_parameters', lambda req, resp: resp)
-    taken = []
-    stop = threading.Event()
+    with ros_node(ros_domain, 'fo_lossy_server') as (node, _):
+        srv = node.create_service(GetParameters, '/fo_lossy/get_parameters', lambda req, resp: resp)
+        taken = []
+        stop = threading.Event()
 
-    def serve():
-        while not stop.is_set():
-            got = srv.handle.service_take_request(GetParameters.Request)
-            if got is None or got[0] is None:
-                time.sleep(0.005)
-                continue
-            req, header = got
-            taken.append(header.request_id.sequence_number)
-            if len(taken) > 1:             # the first request: taken, never answered
-                resp = GetParameters.Response(values=[ParameterValue(type=4, string_value='ok')])
-                srv.handle.service_send_response(resp, header.request_id)
+        def serve():                       # takes and answers by hand (no executor spins)
+            while not stop.is_set():
+                got = srv.handle.service_take_request(GetParameters.Request)
+                if got is None or got[0] is None:
+                    time.sleep(0.005)
+                    continue
+                req, header = got
+                taken.append(header.request_id.sequence_number)
+                if len(taken) > 1:             # the first request: taken, never answered
+                    resp = GetParameters.Response(values=[ParameterValue(type=4, string_value='ok')])
+                    srv.handle.service_send_response(resp, header.request_id)
 
-    t = threading.Thread(target=serve, daemon=True)
-    t.start()
-    try:
-        yield taken
-    finally:
-        stop.set()
-        t.join(5.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        t = threading.Thread(target=serve, daemon=True)
+        t.start()
+        try:
+            yield taken
+        finally:
+            stop.set()
+            t.join(5.0)
 
 
 @pytest.fixture
-def caller(ros_domain):
-    import rclpy
-    from fo_robot_sim.nodes.common import FastExecutor
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    node = rclpy.create_node('fo_caller', context=ctx)
-    ex = FastExecutor([node], context=ctx)
-    try:
+def caller(ros_domain, ros_node):
+    with ros_node(ros_domain, 'fo_caller') as (node, ex):
         yield node, ex
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_a_lost_first_answer_times_out_without_resend(lossy_server, caller):

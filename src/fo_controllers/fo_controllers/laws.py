@@ -106,7 +106,6 @@ Kernel notes
 from __future__ import annotations
 
 import math
-import os
 
 import numba
 import numpy as np
@@ -121,6 +120,7 @@ from fo_robot_sim.fastmath import ir_v8_fma as _ir_v8_fma, ir_v8_ptr as _ir_v8_p
 from fo_robot_sim.fastmath import ir_v8_splat as _ir_v8_splat
 from fo_robot_sim.fastmath import prefer_512 as _prefer_512  # 512-bit vectors, see there
 from fo_robot_sim.fastmath import target_has_avx512 as _has_avx512
+from fo_robot_sim.numba_cache import forced_form as _forced_form
 
 from .oustaloup import check_band, parallel_sections
 
@@ -507,7 +507,7 @@ def _fast_pass(typingctx, e, de, coef, state, u, hasI, hasT, hasD):
 #: on an AVX2 machine (AMD Zen 3; ``benchmarks/bench_control.py --with-plant``): a FOPTID
 #: closed-loop step 64-70 ns with the IR, ~45 ns with the loops; on the AVX-512 host the IR was
 #: ~2 % faster (README, *Speed*).  The bits are the same (tested).
-FAST_IR = (os.environ['FO_FAST_IR'] == '1') if os.environ.get('FO_FAST_IR') else _has_avx512()
+FAST_IR = _forced_form('FO_FAST_IR', _has_avx512)
 
 
 @numba.njit(inline='always')

@@ -12,7 +12,7 @@ folder numba picks is path-dependent.
 
 * ``<root>``: ``$FO_NUMBA_CACHE_DIR``, else ``$XDG_CACHE_HOME/fo-ros/numba``, else
   ``~/.cache/fo-ros/numba``;
-* ``<generation>``: numba's version and the Python version (and ``FO_FAST_IR``, ``FO_PLANT_HALVES`` when set);
+* ``<generation>``: numba's version and the Python version (and each of :data:`FORM_VARS` that is set);
 * ``<package>_<module>-<hash>``: one folder per module *and content* (the first 16 hex digits
   of the source's sha256), so two checkouts whose sources differ never overwrite each other's
   entries, while identical sources in any install path share one.
@@ -37,6 +37,19 @@ from pathlib import Path
 
 PACKAGES = ('fo_robot_sim', 'fo_controllers', 'fo_tuner')
 _GEN = None
+#: The environment variables that force a kernel's compile-time form, and their generation
+#: tags (:func:`forced_form`, :func:`generation`).
+FORM_VARS = {'FO_FAST_IR': 'fastir', 'FO_PLANT_HALVES': 'halves'}
+
+
+def forced_form(var: str, default) -> bool:
+    """A kernel form's compile-time switch: ``$var`` when set (``1`` / ``0``), else
+    ``default()`` (the target's best form). ``var`` must be one of :data:`FORM_VARS`, so that a
+    forced form always compiles into a cache generation of its own."""
+    if var not in FORM_VARS:
+        raise KeyError(f'{var} is not in numba_cache.FORM_VARS')
+    value = os.environ.get(var)
+    return value == '1' if value else bool(default())
 
 
 def cache_root() -> Path:
@@ -62,14 +75,14 @@ def _package_dirs() -> dict:
 
 def generation() -> str:
     """numba's and Python's version: compiled code is never shared across either. A forced
-    form of a kernel (``FO_FAST_IR``: :data:`fo_controllers.laws.FAST_IR`; ``FO_PLANT_HALVES``:
-    :data:`fo_robot_sim.plant.HALVES`; compile-time constants numba's cache does not key on)
-    gets a generation of its own."""
+    form of a kernel (:data:`FORM_VARS`: ``FO_FAST_IR`` for :data:`fo_controllers.laws.FAST_IR`,
+    ``FO_PLANT_HALVES`` for :data:`fo_robot_sim.plant.HALVES`; compile-time constants numba's
+    cache does not key on) gets a generation of its own."""
     global _GEN
     if _GEN is None:
         import numba
         _GEN = f'numba{numba.__version__}-py{sys.version_info[0]}{sys.version_info[1]}'
-        for var, tag in (('FO_FAST_IR', 'fastir'), ('FO_PLANT_HALVES', 'halves')):
+        for var, tag in FORM_VARS.items():
             if os.environ.get(var):
                 _GEN += f'-{tag}{os.environ[var]}'
     return _GEN

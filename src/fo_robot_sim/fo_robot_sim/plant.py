@@ -119,7 +119,6 @@ partly latency-bound (one chunk, one long dependency chain per call), wider call
 chunks.
 """
 import inspect
-import os
 
 import numpy as np
 import numba
@@ -128,6 +127,7 @@ import numba
 from .fastmath import data_ptr as _data_ptr, fma, prefer_512 as _prefer_512, sincos, sign
 from .fastmath import stack_f64 as _stack_f64, target_has_avx512, v8_load as _v8_load
 from .fastmath import v8_store as _v8_store
+from .numba_cache import forced_form
 
 __all__ = ['plant_params', 'check_params', 'plant_step', 'plant_step_ptr', 'plant_step8',
            'forward_dynamics_kernel',
@@ -754,8 +754,7 @@ def plant_step8(q, dq, tau, P, h):
 #: one 8-lane loop is one zmm vector and stays. Each lane's operations are the same either way
 #: (the same bits, tested). ``FO_PLANT_HALVES=0`` / ``1`` forces one (its own numba cache
 #: generation, :func:`fo_robot_sim.numba_cache.generation`).
-HALVES = ((os.environ['FO_PLANT_HALVES'] == '1') if os.environ.get('FO_PLANT_HALVES')
-          else not target_has_avx512())
+HALVES = forced_form('FO_PLANT_HALVES', lambda: not target_has_avx512())
 
 
 @numba.njit(inline='always', error_model='numpy')
