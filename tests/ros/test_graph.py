@@ -48,7 +48,19 @@ def test_1khz_joint_states_and_clock(sess):
     js, sub_js = _collect(sess, '/joint_states', JointState)
     clk, sub_clk = _collect(sess, '/clock', Clock)
     sess.ex.spin_until(lambda: sub_js.get_publisher_count() > 0 and sub_clk.get_publisher_count() > 0, 10)
-    sess.ex.spin_once(0.3)
+    # Our side seeing the publishers does not mean their side has matched our readers yet (DDS
+    # discovery is asynchronous each way; a volatile writer drops what it sends before): a short
+    # episode first, until a message of each topic has arrived, proves both matches.
+    for _ in range(20):
+        graph_eval.evaluate_in_graph('PID', PID, duration=0.005)
+        if sess.ex.spin_until(lambda: js and clk, 1.0):
+            break
+    assert js and clk, 'no /joint_states or /clock message reached the test node'
+    n = -1
+    while n != len(js) + len(clk):               # the warm-up's last messages, then quiet
+        n = len(js) + len(clk)
+        sess.ex.spin_until(lambda: len(js) + len(clk) > n, 0.2)
+    del js[:], clk[:]
     try:
         r = graph_eval.evaluate_in_graph('PID', PID, duration=2.0)
         sess.ex.spin_until(lambda: len(js) >= 2000 and len(clk) >= 2000, 10.0)
