@@ -252,6 +252,35 @@ def test_read_back_with_rosbags(written_bag):
         assert ts.hash_rihs01(name) == bag.type_description_hash(name)
 
 
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_iter_raw_messages_gives_mcaps_own_messages(tmp_path, monkeypatch, compression):
+    """The fast reader (summary's chunk index, Message records parsed from the chunk's bytes)
+    against mcap's own reader: the same (topic, log time, CDR bytes), every topic or a few, in
+    file order; a file without footer (a killed writer) goes through the scanning reader."""
+    d = tmp_path / compression
+    exp = _expected()
+    with bag.BagWriter(d, compression=compression, chunk_size=4096, scene=False) as w:
+        for topic, msg, t in exp:
+            w.write(topic, msg, t)
+    ref = [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in bag.read_bag_raw(d)]
+    scanning = bag.read_bag_raw
+    monkeypatch.setattr(bag, 'read_bag_raw', None)                   # a complete file: the fast path
+    got = [(tp, t, data) for tp, data, t in bag.iter_raw_messages(d)]
+    assert len(got) == len(exp) and sorted(got) == sorted(ref)
+    assert [t for _, t, _ in got] == [t for _, _, t in exp]        # written in time order
+    assert all(isinstance(data, bytes) for _, _, data in got)
+    want = ['/joint_states', '/fo_tuner/progress']
+    sel = [(tp, t, data) for tp, data, t in bag.iter_raw_messages(d, topics=want)]
+    assert sorted(sel) == sorted(r for r in ref if r[0] in want)
+    assert len(sel) == N + N // 100
+    f = d / f'{compression}_0.mcap'
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(f.read_bytes()[:f.stat().st_size // 2])            # no summary, no footer
+    monkeypatch.setattr(bag, 'read_bag_raw', scanning)
+    part = [(tp, t, bytes(data)) for tp, data, t in bag.iter_raw_messages(cut)]
+    assert 0 < len(part) < len(ref) and set(part) <= set(ref)
+
+
 def test_metadata_yaml(written_bag):
     d, exp = written_bag
     top = yaml.safe_load((d / 'metadata.yaml').read_text())

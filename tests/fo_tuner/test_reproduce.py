@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -124,6 +125,14 @@ def test_graph_matches_engine_and_bags_exist(job):
         counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
         missing = [t for t in need if counts.get(t, 0) == 0]
         assert not missing, (key, missing, counts)
+    # the report's series come from the bags: the graph episode's own (its NPZ), message for message
+    from fo_tuner.graph_eval import series_from_bag
+    for key, bag in tests['bags'].items():
+        s = series_from_bag(bag)
+        z = np.load(out / 'tests' / ('series_%s_%s.npz' % tuple(key.split('/'))))
+        assert np.array_equal(s['u'], z['u']) and np.array_equal(s['q_ref'], z['q_ref']), key
+        np.testing.assert_allclose(s['t'], z['t'], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s['q'], z['q'], rtol=0, atol=1e-15)
 
 
 def test_steps_alone_and_same_seed_same_numbers(job, tmp_path):

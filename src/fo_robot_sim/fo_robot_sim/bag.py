@@ -66,7 +66,7 @@ except Exception:  # pragma: no cover
     _VERSION = '0'
 
 __all__ = [
-    'BagWriter', 'BagClosedError', 'read_bag', 'read_bag_raw', 'recover', 'RecoverResult',
+    'BagWriter', 'BagClosedError', 'read_bag', 'read_bag_raw', 'iter_raw_messages', 'recover', 'RecoverResult',
     'load_metadata', 'install_signal_handlers', 'message_definition', 'type_description_hash',
     'type_name_of', 'exact_cdr', 'message_class', 'qos_profile', 'qos_yaml', 'DEFAULT_QOS',
     'METADATA_VERSION', 'uninstall_signal_handlers',
@@ -441,11 +441,16 @@ def qos_yaml(profiles: List[Dict[str, Any]]) -> str:
     return _dump_yaml(list(profiles))
 
 
+#: PyYAML's safe loader on libyaml's parser where the wheel has it (the same documents; a bag's
+#: metadata.yaml of 20,000 lines in ~0.02 s instead of ~0.25 s).
+_SafeLoader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def _parse_qos_yaml(text: str) -> List[Dict[str, Any]]:
     if not text:
         return []
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SafeLoader)
         return [qos_profile(d) for d in data] if isinstance(data, list) else []
     except Exception:
         return []
@@ -524,7 +529,7 @@ def load_metadata(path: PathLike) -> Dict[str, Any]:
     p = Path(path)
     d = p if p.is_dir() else p.parent
     with open(d / 'metadata.yaml', encoding='utf-8') as f:
-        return yaml.safe_load(f)['rosbag2_bagfile_information']
+        return yaml.load(f, Loader=_SafeLoader)['rosbag2_bagfile_information']
 
 
 # --------------------------------------------------------------------------------------------
@@ -1439,6 +1444,65 @@ def read_bag_raw(path: PathLike, topics: Optional[Iterable[str]] = None
                 if ch is None or (want is not None and ch.topic not in want):
                     continue
                 yield schemas.get(ch.schema_id), ch, m
+
+
+_MSG_HEAD = struct.Struct('<HIQQ')             # Message record: channel, sequence, log / publish time
+
+
+def _chunk_bytes(chunk: Chunk) -> bytes:
+    """A chunk's records, decompressed as mcap's own reader does (the same zstd / lz4 modules)."""
+    if chunk.compression == 'zstd':
+        import zstandard
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression:
+        raise ValueError(f'unsupported MCAP chunk compression {chunk.compression!r}')
+    return bytes(chunk.data)
+
+
+def iter_raw_messages(path: PathLike, topics: Optional[Iterable[str]] = None
+                      ) -> Iterator[Tuple[str, bytes, int]]:
+    """``(topic, CDR bytes, log_time_ns)`` of a bag directory or ``.mcap`` file, in **file
+    order** (chunk by chunk, each chunk's records as written), for readers that key the messages
+    themselves (by stamp, say) and want speed.
+
+    A complete file is read through its summary's chunk index, only the chunks that hold a
+    wanted channel, each chunk's Message records parsed straight from its bytes: ~10x mcap's
+    ``iter_messages``, which builds a record object for every record and orders every message
+    through a heap. A file without summary or chunk index, or without footer (a killed writer),
+    goes through :func:`read_bag_raw`. The same messages as :func:`read_bag_raw` (tested)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    want = set(topics) if topics is not None else None
+    for f in _bag_files(path):
+        summary = None
+        if _is_complete(f):
+            with open(f, 'rb') as fh:
+                summary = make_reader(fh).get_summary()
+        if summary is None or not summary.chunk_indexes:
+            for _, channel, message in read_bag_raw(f, topics):
+                yield channel.topic, message.data, message.log_time
+            continue
+        chans = {cid: ch.topic for cid, ch in summary.channels.items()
+                 if want is None or ch.topic in want}
+        head = _MSG_HEAD.unpack_from
+        with open(f, 'rb') as fh:
+            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                if not any(cid in chans for cid in ci.message_index_offsets):
+                    continue
+                fh.seek(ci.chunk_start_offset + 1 + 8)
+                data = _chunk_bytes(Chunk.read(ReadDataStream(fh)))
+                o, end = 0, len(data)
+                while o < end:
+                    (length,) = struct.unpack_from('<Q', data, o + 1)
+                    if data[o] == Opcode.MESSAGE:
+                        cid, _, log_time, _ = head(data, o + 9)
+                        topic = chans.get(cid)
+                        if topic is not None:
+                            yield topic, data[o + 31:o + 9 + length], log_time
+                    o += 9 + length
 
 
 def read_bag(path: PathLike, topics: Optional[Iterable[str]] = None, *,

@@ -351,13 +351,13 @@ def series_from_bag(bag) -> Dict[str, np.ndarray]:
     """Time series of a recorded episode: ``t`` (s), ``q``, ``q_ref``, ``e``, ``de``, ``u`` (N, 3),
     from ``/fo_controller/command_stamped`` (e, de, u by stamp), ``/joint_states`` (q) and
     ``/fo_reference/joint_reference`` (q_ref), on the steps the controller answered."""
-    from fo_robot_sim.bag import read_bag
+    from fo_robot_sim.bag import iter_raw_messages
     from fo_robot_sim.nodes.common import decode_joint_state
     cmd, js, ref = {}, {}, {}
     topics = {'/fo_controller/command_stamped': cmd, '/joint_states': js,
               '/fo_reference/joint_reference': ref}
-    for topic, data, _ in read_bag(bag, topics=list(topics), decode='raw'):
-        ns, _, a, b, c = decode_joint_state(bytes(data))
+    for topic, data, _ in iter_raw_messages(bag, topics=list(topics)):     # keyed by stamp below
+        ns, _, a, b, c = decode_joint_state(data)
         topics[topic][ns] = (a.copy(), b.copy(), c.copy())
     if not cmd:
         raise ValueError(f'{bag}: no /fo_controller/command_stamped messages')
