@@ -442,7 +442,7 @@ def qos_yaml(profiles: List[Dict[str, Any]]) -> str:
 
 
 #: PyYAML's safe loader on libyaml's parser where the wheel has it (the same documents; a bag's
-#: metadata.yaml of 20,000 lines in ~0.02 s instead of ~0.25 s).
+#: metadata.yaml in ~6 ms instead of ~55).
 _SafeLoader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
@@ -504,7 +504,10 @@ def _bag_info(files: List[Tuple[str, int, int, int]], topics: Iterable[_Topic],
     }
 
 
-class _NoAliasDumper(yaml.SafeDumper):
+class _NoAliasDumper(getattr(yaml, 'CSafeDumper', yaml.SafeDumper)):
+    """PyYAML's safe dumper, on libyaml's emitter where the wheel has it (a bag's metadata.yaml,
+    rewritten as topics register and chunks close, in ~3 ms instead of ~20; the same text for
+    the bags of fo-reproduce, compared), never writing anchors and aliases."""
     def ignore_aliases(self, data):
         return True
 
