@@ -289,6 +289,7 @@ def test_cold_start_line(monkeypatch, capsys):
     calls = []
     monkeypatch.setattr(episode, "engine_cached", lambda: False)
     monkeypatch.setattr(episode, "warmup", lambda: calls.append(1))
+    monkeypatch.setenv("FO_PRECOMPILE_SERIAL", "1")          # no child compiles
     cli._cold_start()
     err = capsys.readouterr().err
     assert calls == [1] and "compiling the engine kernels (first run only" in err

@@ -160,6 +160,7 @@ def test_cold_start_line(monkeypatch, capsys):
     from fo_tuner import episode, reproduce
     monkeypatch.setattr(episode, 'engine_cached', lambda: False)
     monkeypatch.setattr(episode, 'warmup', lambda: None)
+    monkeypatch.setenv('FO_PRECOMPILE_SERIAL', '1')          # no child compiles
     assert reproduce.cold_start() >= 0.0
     err = capsys.readouterr().err
     assert 'cold start: compiling the numba kernels (first run only' in err and 'compiled in' in err

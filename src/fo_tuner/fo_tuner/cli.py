@@ -735,9 +735,10 @@ def tune(settings: dict, progress: Progress | None = None, margins_out: dict | N
     if pending and jobs > 1:
         # compile the engine once here when needed, so that the workers load it from the cache
         # instead of all compiling it at the same time
-        from .episode import engine_cached, warmup
+        from .episode import engine_cached
+        from .precompile import compile_engine
         if not engine_cached():
-            warmup()
+            compile_engine()
     if jobs == 1:
         import numba
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
@@ -854,7 +855,8 @@ def _ros_progress(progress):
 
 def _cold_start(quiet=False):
     """Compile (first run only) or load the engine kernels, saying so on a cold start."""
-    from .episode import engine_cached, warmup
+    from .episode import engine_cached
+    from .precompile import compile_engine
     if engine_cached():
         return
     if not quiet:
@@ -862,7 +864,7 @@ def _cold_start(quiet=False):
                          "them on disk) ...\n")
         sys.stderr.flush()
     t0 = time.perf_counter()
-    warmup()
+    compile_engine()
     if not quiet:
         sys.stderr.write(f"fo-tune: engine kernels compiled in {time.perf_counter() - t0:.1f} s\n")
         sys.stderr.flush()

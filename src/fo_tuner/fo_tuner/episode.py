@@ -1074,9 +1074,9 @@ def _groups(S):
     return max(1, -(-2 * T // S))
 
 
-def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
-                objective="itae", prune_every=None):
-    eng = _engine_fn()
+def _engine_args(datas, coef, state, record=False, lanes=None, thresholds=None,
+                 objective="itae", prune_every=None):
+    """The argument tuple of one :func:`_engine` call (its outputs, zeroed, among them)."""
     lanes = chunk_lanes(coef.shape[2]) if lanes is None else int(lanes)
     if lanes < 1:
         raise ValueError("lanes must be >= 1")
@@ -1099,12 +1099,20 @@ def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
     pruned = np.zeros(S * B)
     shape = (N, 3, S * B) if record else (1, 1, 1)
     rq, rdq, ru = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    if B > 0:
-        # one worker per thread, each taking the next task when free (see _engine)
-        eng(coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
+    # one worker per thread, each taking the next task when free (see _engine)
+    return (coef, state, d0.q0, d0.dq0, d0.qref, d0.dqref, dists, d0.t, Ps,
             float(d0.spec.dt), int(d0.spec.substeps), dqlims, delays, thr, int(row), pe,
             sums, nd, alive, pruned, rq, rdq, ru, bool(record), int(lanes),
             _groups(S), numba.get_num_threads())
+
+
+def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
+                objective="itae", prune_every=None):
+    eng = _engine_fn()
+    args = _engine_args(datas, coef, state, record, lanes, thresholds, objective, prune_every)
+    sums, nd, alive, pruned, rq, rdq, ru = args[16:23]
+    if args[0].shape[2] > 0:
+        eng(*args)
     return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
 
 
@@ -1258,12 +1266,38 @@ def engine_cached() -> bool:
         return False
 
 
-def warmup():
-    """Compile the engine, or load it from numba's on-disk cache (a 2-step episode)."""
+def _warmup_case():
     spec = EpisodeSpec(duration=0.002)
     x = np.zeros((1, 9))
     x[0, 0::3] = 1.0
+    return spec, x
+
+
+def warmup():
+    """Compile the engine, or load it from numba's on-disk cache (a 2-step episode)."""
+    spec, x = _warmup_case()
     evaluate(spec, "PID", x)
+
+
+#: the engine's two runners, each a separate compilation (see :func:`compile_runner`)
+RUNNERS = ("_run_group8", "_run_chunk")
+
+
+def compile_runner(name):
+    """Compile one of the engine's runners (:data:`RUNNERS`) into the on-disk cache, for the
+    argument types every engine call passes (those of :func:`warmup`'s call). They are most of
+    the engine's compile and independent of each other, so ``fo-precompile`` compiles them in
+    two processes side by side; compiling :func:`_engine` then loads them."""
+    if name not in RUNNERS:
+        raise ValueError(f"no engine runner {name!r}; one of {RUNNERS}")
+    _engine_fn()                       # the cache's stamp of the inlined sources, checked first
+    spec, x = _warmup_case()
+    coef, state = controller_arrays(spec, "PID", x)
+    args = _engine_args([episode_data(spec)], coef, state)
+    i64 = numba.types.int64
+    # called from _engine as (s, b_lo, b_hi, ...) and (s, b0, lanes, ...): three int64 first
+    sig = (i64, i64, i64) + tuple(numba.typeof(a) for a in args[:24])
+    globals()[name].compile(sig)
 
 
 #: relative safety margin of the staged robust thresholds (float sums of <= a few dozen

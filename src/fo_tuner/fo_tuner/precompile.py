@@ -11,6 +11,8 @@ Prints one line when something had to be compiled (first run only), nothing when
 """
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import time
 
@@ -54,6 +56,36 @@ def _kernels():
             ('switch replay', switching)]
 
 
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _runners_side_by_side() -> bool:
+    """On an empty cache and 2+ cores: compile the engine's two runners (most of its compile,
+    independent of each other; ``episode.RUNNERS``) in two child processes at once, so that the
+    engine's own compile then loads them. True if both children succeeded; anything they did
+    not leave in the cache is compiled by the serial pass after, as without them."""
+    from fo_tuner import episode
+    if episode.engine_cached() or _cpus() < 2 or os.environ.get('FO_PRECOMPILE_SERIAL') == '1':
+        return False
+    episode._engine_fn()              # the inlined sources' stamp, checked once, before them
+    # the shorter runner's child then takes the other kernels (the plant's, the laws', ...)
+    procs = [subprocess.Popen([sys.executable, '-m', 'fo_tuner.precompile', '--runner', name]
+                              + (['--and-the-rest'] if name == episode.RUNNERS[-1] else []))
+             for name in episode.RUNNERS]
+    return all([p.wait() == 0 for p in procs])
+
+
+def compile_engine() -> None:
+    """Compile (or load) the swarm engine: on an empty cache, its runners side by side first."""
+    from fo_tuner.episode import warmup
+    _runners_side_by_side()
+    warmup()
+
+
 def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
     """Compile or load every kernel; returns the seconds it took."""
     from fo_tuner.episode import engine_cached
@@ -68,6 +100,7 @@ def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
 
     if stream is not None and not engine_cached():
         announced = announce()
+    _runners_side_by_side()
     for name, fn in _kernels():
         t = time.perf_counter()
         fn()
@@ -83,7 +116,16 @@ def main(argv=None) -> int:
     import argparse
     ap = argparse.ArgumentParser(prog='fo-precompile', description=__doc__.split('\n\n')[0])
     ap.add_argument('-v', '--verbose', action='store_true', help='print the time even when all was cached')
+    ap.add_argument('--runner', help=argparse.SUPPRESS)   # a child of _runners_side_by_side
+    ap.add_argument('--and-the-rest', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.runner:
+        from fo_tuner import episode
+        episode.compile_runner(a.runner)
+        for name, fn in _kernels():
+            if a.and_the_rest and name != 'engine':
+                fn()
+        return 0
     precompile(quiet_if_cached=not a.verbose)
     return 0
 
