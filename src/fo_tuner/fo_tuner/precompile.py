@@ -57,10 +57,8 @@ def _kernels():
 
 
 def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    from fo_tuner.cli import _cores
+    return _cores()
 
 
 def _runners_side_by_side() -> bool:
