@@ -1,6 +1,5 @@
 """fo_tuner.precompile: the set-up's compile of every kernel, the engine's two runners side by
 side in two child processes on an empty cache (~150 -> ~100 s wall on this 2-core VM)."""
-import os
 import subprocess
 import sys
 import textwrap
@@ -48,15 +47,19 @@ def test_side_by_side_only_on_an_empty_cache(monkeypatch):
     assert precompile._runners_side_by_side() is False and started == []
 
 
-def test_side_by_side_children(monkeypatch):
+def test_side_by_side_children(monkeypatch, capsys):
     """Two children, one per runner, the shorter one also taking the other kernels; a child that
-    fails makes it False (the serial pass then compiles what is missing)."""
+    fails makes it False, with one line and the end of its stderr (the serial pass then
+    compiles what is missing)."""
     cmds = []
 
     class P:
-        def __init__(self, cmd, rc):
+        def __init__(self, cmd, rc, stderr):
             cmds.append(cmd)
             self.rc = rc
+            if rc:
+                stderr.write('Traceback ...\nMemoryError\n')
+                stderr.flush()
 
         def wait(self):
             return self.rc
@@ -64,10 +67,16 @@ def test_side_by_side_children(monkeypatch):
     monkeypatch.setattr(episode, 'engine_cached', lambda: False)
     monkeypatch.setattr(precompile, '_cpus', lambda: 2)
     monkeypatch.delenv('FO_PRECOMPILE_SERIAL', raising=False)
-    monkeypatch.setattr(precompile.subprocess, 'Popen', lambda cmd: P(cmd, 0))
+    monkeypatch.setattr(precompile.subprocess, 'Popen',
+                        lambda cmd, stdout, stderr: P(cmd, 0, stderr))
     assert precompile._runners_side_by_side() is True
     assert [c[3:] for c in cmds] == [['--runner', '_run_group8'],
                                      ['--runner', '_run_chunk', '--and-the-rest']]
     assert all(c[:3] == [sys.executable, '-m', 'fo_tuner.precompile'] for c in cmds)
-    monkeypatch.setattr(precompile.subprocess, 'Popen', lambda cmd: P(cmd, len(cmds) % 2))
+    assert capsys.readouterr().err == ''
+    monkeypatch.setattr(precompile.subprocess, 'Popen',
+                        lambda cmd, stdout, stderr: P(cmd, 1 - len(cmds) % 2, stderr))
     assert precompile._runners_side_by_side() is False
+    err = capsys.readouterr().err
+    assert 'compiling _run_group8 in a child process failed (exit 1)' in err
+    assert 'MemoryError' in err and '_run_chunk' not in err

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 
@@ -70,11 +71,25 @@ def _runners_side_by_side() -> bool:
     if episode.engine_cached() or _cpus() < 2 or os.environ.get('FO_PRECOMPILE_SERIAL') == '1':
         return False
     episode._engine_fn()              # the inlined sources' stamp, checked once, before them
-    # the shorter runner's child then takes the other kernels (the plant's, the laws', ...)
-    procs = [subprocess.Popen([sys.executable, '-m', 'fo_tuner.precompile', '--runner', name]
-                              + (['--and-the-rest'] if name == episode.RUNNERS[-1] else []))
-             for name in episode.RUNNERS]
-    return all([p.wait() == 0 for p in procs])
+    ok = True
+    with tempfile.TemporaryDirectory(prefix='fo-precompile-') as tmp:
+        procs = []
+        for name in episode.RUNNERS:
+            err = open(os.path.join(tmp, name + '.err'), 'w+')
+            # the shorter runner's child then takes the other kernels (the plant's, the laws', ...)
+            cmd = [sys.executable, '-m', 'fo_tuner.precompile', '--runner', name] + (
+                ['--and-the-rest'] if name == episode.RUNNERS[-1] else [])
+            procs.append((name, subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), err))
+        for name, p, err in procs:
+            rc = p.wait()
+            if rc != 0:
+                ok = False
+                err.seek(0)
+                tail = err.read()[-800:].strip()
+                sys.stderr.write(f'fo-ros: compiling {name} in a child process failed (exit '
+                                 f'{rc}); compiling it here instead\n' + (tail + '\n' if tail else ''))
+            err.close()
+    return ok
 
 
 def compile_engine() -> None:
