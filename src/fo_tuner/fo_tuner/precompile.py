@@ -5,7 +5,10 @@ touches each compiled entry point the tools and the nodes call: the swarm engine
 episode loop, the plant step, the control step of the four laws, the controller's switch
 replay. With :mod:`fo_robot_sim.numba_cache` the results land in the one shared cache of this
 machine, so the first ``fo-tune``, the graph's node processes and a colcon or pip install of the
-same sources all load them instead of compiling (a cold engine compile is ~70-90 CPU-s).
+same sources all load them instead of compiling (a cold engine compile is ~90-140 CPU-s). On
+an empty cache and 2+ cores the engine's two runners compile side by side in two child
+processes (``--runner``), the engine's own compile then loading them: ~100 s wall instead of
+~160 on a 2-core AMD Zen 3 VM.
 
 Prints one line when something had to be compiled (first run only), nothing when all loaded.
 """
