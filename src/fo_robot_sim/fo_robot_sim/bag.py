@@ -1449,6 +1449,7 @@ def read_bag_raw(path: PathLike, topics: Optional[Iterable[str]] = None
                 yield schemas.get(ch.schema_id), ch, m
 
 
+_REC_HEAD = struct.Struct('<BQ')               # every record: opcode, length of its content
 _MSG_HEAD = struct.Struct('<HIQQ')             # Message record: channel, sequence, log / publish time
 
 
@@ -1479,33 +1480,32 @@ def iter_raw_messages(path: PathLike, topics: Optional[Iterable[str]] = None
     from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
     want = set(topics) if topics is not None else None
+    rec, head = _REC_HEAD.unpack_from, _MSG_HEAD.unpack_from
     for f in _bag_files(path):
-        summary = None
-        if _is_complete(f):
-            with open(f, 'rb') as fh:
-                summary = make_reader(fh).get_summary()
-        if summary is None or not summary.chunk_indexes:
+        with open(f, 'rb') as fh:
+            summary = make_reader(fh).get_summary() if _is_complete(f) else None
+            indexed = summary is not None and bool(summary.chunk_indexes)
+            if indexed:
+                chans = {cid: ch.topic for cid, ch in summary.channels.items()
+                         if want is None or ch.topic in want}
+                for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                    if not any(cid in chans for cid in ci.message_index_offsets):
+                        continue
+                    fh.seek(ci.chunk_start_offset + _REC_HEAD.size)
+                    data = _chunk_bytes(Chunk.read(ReadDataStream(fh)))
+                    o, end = 0, len(data)
+                    while o < end:
+                        op, length = rec(data, o)
+                        o += _REC_HEAD.size           # the record's content: data[o:o + length]
+                        if op == Opcode.MESSAGE:
+                            cid, _, log_time, _ = head(data, o)
+                            topic = chans.get(cid)
+                            if topic is not None:
+                                yield topic, data[o + _MSG_HEAD.size:o + length], log_time
+                        o += length
+        if not indexed:
             for _, channel, message in read_bag_raw(f, topics):
                 yield channel.topic, message.data, message.log_time
-            continue
-        chans = {cid: ch.topic for cid, ch in summary.channels.items()
-                 if want is None or ch.topic in want}
-        head = _MSG_HEAD.unpack_from
-        with open(f, 'rb') as fh:
-            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-                if not any(cid in chans for cid in ci.message_index_offsets):
-                    continue
-                fh.seek(ci.chunk_start_offset + 1 + 8)
-                data = _chunk_bytes(Chunk.read(ReadDataStream(fh)))
-                o, end = 0, len(data)
-                while o < end:
-                    (length,) = struct.unpack_from('<Q', data, o + 1)
-                    if data[o] == Opcode.MESSAGE:
-                        cid, _, log_time, _ = head(data, o + 9)
-                        topic = chans.get(cid)
-                        if topic is not None:
-                            yield topic, data[o + 31:o + 9 + length], log_time
-                    o += 9 + length
 
 
 def read_bag(path: PathLike, topics: Optional[Iterable[str]] = None, *,

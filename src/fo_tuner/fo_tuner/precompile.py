@@ -30,7 +30,7 @@ def _kernels():
     from fo_tuner import episode
 
     def engine():
-        episode.warmup()
+        compile_engine()
 
     def plain():
         spec = episode.EpisodeSpec(duration=0.002)
@@ -116,7 +116,6 @@ def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
 
     if stream is not None and not engine_cached():
         announced = announce()
-    _runners_side_by_side()
     for name, fn in _kernels():
         t = time.perf_counter()
         fn()
