@@ -1,10 +1,11 @@
-"""fo_robot_sim.dds: fo-ros's Fast DDS profile (100 ms writer heartbeats) and who gets it."""
+"""fo_robot_sim.dds: fo-ros's Fast DDS profile (100 ms writer heartbeats, readers without resource
+limits of their own) and who gets it."""
 import xml.etree.ElementTree as ET
 
 from fo_robot_sim import dds
 
 
-def test_the_profile_is_installed_and_sets_only_the_writer_heartbeat():
+def test_the_profile_is_installed_and_sets_the_writer_heartbeat_and_reader_limits():
     assert dds.PROFILE.is_file()
     root = ET.parse(dds.PROFILE).getroot()
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -14,7 +15,13 @@ def test_the_profile_is_installed_and_sets_only_the_writer_heartbeat():
     hb = writers[0].find('p:times/p:heartbeatPeriod', ns)
     period = int(hb.find('p:sec', ns).text) + int(hb.find('p:nanosec', ns).text) * 1e-9
     assert abs(period - dds.HEARTBEAT_S) < 1e-12
-    assert len(list(root)) == 1                       # nothing else: participants, readers, transports
+    readers = root.findall('p:data_reader', ns)
+    assert len(readers) == 1 and readers[0].get('is_default_profile') == 'true'
+    limits = readers[0].find('p:topic/p:resourceLimitsQos', ns)
+    assert {c.tag.split('}')[1]: int(c.text) for c in limits} == {
+        'max_samples': 0, 'max_instances': 0, 'max_samples_per_instance': 0}   # 0: no limit
+    assert [c.tag.split('}')[1] for c in readers[0]] == ['topic']
+    assert len(list(root)) == 2                       # nothing else: participants, transports
 
 
 def test_use_profile_sets_both_variables_and_respects_the_users_choice():

@@ -1,7 +1,8 @@
 """fo-ros's Fast DDS profile reaches the processes that start through ``init_rclpy`` (every node,
 the bring-up, the container): a reliable publisher's messages are acknowledged within about a
 heartbeat (0.1 s) instead of Fast DDS's 3 s, which is what lets a recorder get back what it
-lost on the way before a bag closes (fo_robot_sim.dds)."""
+lost on the way before a bag closes; and a reader keeps what its history depth asks for, past
+Fast DDS's default limit of 5,000 samples (fo_robot_sim.dds)."""
 import os
 import subprocess
 import sys
@@ -70,3 +71,80 @@ def test_init_rclpy_gives_the_writers_a_100_ms_heartbeat(ros_domain):
     assert max(ours) < 0.6, ours                      # ~0.1 s: one heartbeat
     default = _ack_waits(dict(base, FO_FASTDDS_PROFILE='0'), 2)
     assert min(default) > 0.6, default                # Fast DDS's 3 s heartbeat
+
+
+LAG_SUB = r'''
+import sys, time
+from rosgraph_msgs.msg import Clock
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from fo_robot_sim.nodes import common
+import rclpy
+common.init_rclpy()
+n = rclpy.create_node('fo_lag_sub')
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(sys.argv[1]),
+                 reliability=ReliabilityPolicy.RELIABLE)      # a Recorder's subscription
+sub = n.create_subscription(Clock, '/fo_lag_test', lambda m: None, qos)
+end = time.time() + 60
+while sub.get_publisher_count() < 1 and time.time() < end:
+    time.sleep(0.05)
+time.sleep(float(sys.argv[2]))               # lagging: takes nothing while the writer publishes
+got, last = set(), time.time()
+while time.time() - last < 1.0 and time.time() < end:   # then all, until 1 s without news
+    r = sub.handle.take_message(Clock, False)
+    if r is None:
+        time.sleep(0.01)
+        continue
+    got.add(r[0].clock.sec)
+    last = time.time()
+print(len(got))
+'''
+LAG_PUB = r'''
+import sys, time
+from rosgraph_msgs.msg import Clock
+from fo_robot_sim.nodes import common
+import rclpy
+common.init_rclpy()
+n = rclpy.create_node('fo_lag_pub')
+p = n.create_publisher(Clock, '/fo_lag_test', common.QOS_STREAM)   # the graph's per-step QoS
+end = time.time() + 60
+while p.get_subscription_count() < 1 and time.time() < end:
+    time.sleep(0.05)
+time.sleep(0.5)
+m = Clock()
+for i in range(int(sys.argv[1])):
+    m.clock.sec = i
+    p.publish(m)
+    if i % 50 == 49:
+        time.sleep(0.002)                    # ~25 k messages/s: a lockstep graph's pace
+time.sleep(float(sys.argv[2]))               # alive for the reader's repairs
+'''
+
+
+def _lagging_reader_gets(env, n, depth=20000):
+    sub = subprocess.Popen([sys.executable, '-c', LAG_SUB, str(depth), '3.0'], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        pub = subprocess.run([sys.executable, '-c', LAG_PUB, str(n), '6.0'], env=env,
+                             capture_output=True, text=True, timeout=90)
+        assert pub.returncode == 0, pub.stderr
+        out, _ = sub.communicate(timeout=60)
+        return int(out.strip().splitlines()[-1])
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+            sub.wait()
+
+
+def test_a_lagging_recorder_keeps_its_whole_queue(ros_domain):
+    """A reader of depth 20,000 (the Recorder's) that lags 12,000 messages behind a reliable
+    writer of the graph's QoS gets every one with fo-ros's profile. With Fast DDS's default
+    resource limits (max_samples 5,000) it rejects what comes past 5,000, and the writer can
+    resend only the last 4,000 it keeps: 3,000 were lost (README, *Bags*)."""
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
+        pytest.skip('a Fast DDS profile')
+    base = {k: v for k, v in os.environ.items()
+            if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                         'FO_FASTDDS_PROFILE')}
+    base['ROS_DOMAIN_ID'] = str(ros_domain)
+    assert _lagging_reader_gets(base, 12000) == 12000
+    assert _lagging_reader_gets(dict(base, FO_FASTDDS_PROFILE='0'), 12000) <= 9000 + 100

@@ -4,8 +4,15 @@ A reliable DDS writer resends a message that a reader did not receive (a recorde
 lockstep graph outruns drops some on the way) when the reader answers the writer's next
 *heartbeat*, and Fast DDS sends one every 3 s by default: a bag closed sooner lost its topics'
 last messages (1 bag in ~5 lost up to 0.4 s of /clock). ``data/fastdds_profile.xml`` sets the
-heartbeat of every writer to 100 ms (rmw_connextdds makes the same choice for its default); it
-changes nothing else, and the ROS QoS of each publisher still applies.
+heartbeat of every writer to 100 ms (rmw_connextdds makes the same choice for its default).
+
+It also lifts the readers' resource limits (``max_samples`` and the rest: 0, no limit of
+their own), so that a subscription's ROS history depth is what it keeps. rmw_fastrtps maps the
+depth to the history only, and Fast DDS's default ``max_samples`` of 5,000 capped it: a
+recorder (depth 20,000) lagging 12,000 messages behind a writer of the graph's QoS (depth
+4,000) rejected what came past 5,000 and got back only the writer's last 4,000, so 3,000 were
+lost (``tests/ros/test_dds_profile.py``). It changes nothing else; the ROS QoS of each publisher
+and subscription still applies.
 
 :func:`use_profile` points Fast DDS at that file (``FASTRTPS_DEFAULT_PROFILES_FILE`` for Fast
 DDS 2, Jazzy's, and ``FASTDDS_DEFAULT_PROFILES_FILE`` for 3) unless the user already set either

@@ -1,9 +1,12 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- fo-ros's Fast DDS profile (fo_robot_sim.dds): reliable writers send a heartbeat every
      100 ms instead of Fast DDS's 3 s, so that a message lost on the way to a slower reader (a
-     recorder behind a lockstep graph) is resent within ~0.1 s, not at the next 3 s heartbeat.
-     Every other setting is Fast DDS's default; ROS QoS (history, reliability, durability...)
-     still comes from each publisher. Used unless FASTRTPS_DEFAULT_PROFILES_FILE or
+     recorder behind a lockstep graph) is resent within ~0.1 s, not at the next 3 s heartbeat;
+     and readers have no resource limit of their own, so that a subscription keeps as many
+     samples as its ROS history depth asks for (Fast DDS's default max_samples, 5000, capped the
+     recorder's depth of 20000: what came past 5000 was rejected, and lost unless the writer
+     still held it). Every other setting is Fast DDS's default; ROS QoS (history, reliability,
+     durability...) still comes from each publisher and subscription. Used unless FASTRTPS_DEFAULT_PROFILES_FILE or
      FASTDDS_DEFAULT_PROFILES_FILE is already set, or FO_FASTDDS_PROFILE=0. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="fo_ros_reliable_writer" is_default_profile="true">
@@ -14,4 +17,13 @@
       </heartbeatPeriod>
     </times>
   </data_writer>
+  <data_reader profile_name="fo_ros_reader" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>0</max_samples>
+        <max_instances>0</max_instances>
+        <max_samples_per_instance>0</max_samples_per_instance>
+      </resourceLimitsQos>
+    </topic>
+  </data_reader>
 </profiles>
