@@ -9,6 +9,7 @@
     python benchmarks/bench_engine.py --side-by-side-ab --controllers FOPTID  # tune_runs A/B
     python benchmarks/bench_engine.py --protocol-only --baseline REV   # protocol, REV vs now
     python benchmarks/bench_engine.py --lane-steps --protocol-only     # steps the lanes need
+    python benchmarks/bench_engine.py --robust-stages --protocol-only  # robust staging A/B
 
 Engine: ``fo_tuner.episode.evaluate_arrays`` (the engine call of ``evaluate``) on a swarm of ``--batch`` candidates (the default gains
 of ``fo-episode`` perturbed by +-20 %, clipped to ``candidate_bounds``: stable ones, as most of a
@@ -244,6 +245,62 @@ def _lane_steps(types):
         ep._run_engine = orig
 
 
+def _robust_stages_ab(types, runs, repeat):
+    """``fo-tune --robust`` runs of each type in this process (jobs 1, threads 1, pruning on)
+    with the two stagings of the pruned robust objective, alternating ``repeat`` times: one
+    engine call a scenario (``episode.robust_stages``, the default) and the fourth session's
+    two calls (the largest-delay scenarios, then the rest). Lane-steps the engine ran (the
+    samples of every lane), engine calls, CPU seconds (best of ``repeat``), and whether the
+    results are equal."""
+    import json
+    from fo_tuner import cli
+    from fo_tuner import episode as ep
+    orig_stages, orig_run = ep.robust_stages, ep._run_engine
+    two = lambda first, S: [list(first), [i for i in range(S) if i not in first]]  # noqa: E731
+    tally = {}
+
+    def counted(datas, coef, state, *args, **kw):
+        out = orig_run(datas, coef, state, *args, **kw)
+        tally["steps"] += float(out[1].sum())
+        tally["calls"] += 1
+        return out
+    ep._run_engine = counted
+    try:
+        for c in types:
+            res = {}
+            for _ in range(repeat):
+                for name, fn in (("one a call", orig_stages), ("two calls", two)):
+                    ep.robust_stages = fn
+                    cli._OBJECTIVES.clear()           # (cached objectives keep their stages)
+                    tally.update(steps=0.0, calls=0)
+                    with tempfile.TemporaryDirectory() as d:
+                        out = os.path.join(d, "res")
+                        c0 = time.process_time()
+                        cli.main(["--robust", "--controllers", c, "--runs", str(runs), "--out",
+                                  out, "--jobs", "1", "--threads", "1", "--quiet", "--no-ros",
+                                  "--no-margins"])
+                        cpu = time.process_time() - c0
+                        doc = json.load(open(os.path.join(out, "results.json")))["controllers"]
+                    r = res.setdefault(name, {"cpu": [], "doc": doc})
+                    r["cpu"].append(cpu)
+                    r.update(steps=tally["steps"], calls=tally["calls"])
+            a, b = res["one a call"], res["two calls"]
+            print(f"\n{c}, robust, {runs} runs, jobs 1, 1 thread: one scenario a call "
+                  f"{a['steps'] / 1e6:.1f} M lane-steps in {a['calls']} calls, "
+                  f"{min(a['cpu']):.1f} CPU-s; two calls {b['steps'] / 1e6:.1f} M in "
+                  f"{b['calls']}, {min(b['cpu']):.1f} CPU-s (best of {repeat}); lane-steps "
+                  f"{100 * (1 - a['steps'] / b['steps']):.1f} % fewer; results equal: "
+                  f"{_runs_of(a['doc']) == _runs_of(b['doc'])}")
+            sys.stdout.flush()
+    finally:
+        ep.robust_stages, ep._run_engine = orig_stages, orig_run
+
+
+def _runs_of(controllers):
+    """What a tuning found, without its timings: each run's best and cost."""
+    return {c: [(r["best_x"], r["cost"]) for r in v["runs"]] for c, v in controllers.items()}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, default=240)
@@ -270,7 +327,17 @@ def main(argv=None):
                         "--repeat times (separate processes)")
     p.add_argument("--lane-steps", dest="lane_steps", action="store_true",
                    help="lane-steps needed vs a full evaluation in the default protocol's runs")
+    p.add_argument("--robust-stages", dest="robust_stages", action="store_true",
+                   help="robust runs of --controllers with one engine call a scenario vs two "
+                        "calls (lane-steps, CPU, equal results)")
+    p.add_argument("--robust-runs", dest="robust_runs", type=int, default=3,
+                   help="runs a type of --robust-stages")
     a = p.parse_args(argv)
+    if a.robust_stages:
+        _robust_stages_ab([c.strip() for c in a.controllers.split(",") if c.strip()],
+                          a.robust_runs, a.repeat)
+        if a.protocol_only and not (a.protocol or a.robust_protocol or a.baseline):
+            return
     if a.lane_steps:
         _lane_steps([c.strip() for c in a.controllers.split(",") if c.strip()])
         if a.protocol_only and not (a.protocol or a.robust_protocol or a.baseline):

@@ -185,13 +185,16 @@ def test_pruned_optimisation_is_bit_identical(name):
         assert a[key] == b[key], key
 
 
+@pytest.mark.parametrize("delays", [(0, 2, 0, 2), (0, 0, 0, 0)])
 @pytest.mark.parametrize("stat", ["mean", "worst"])
-def test_pruned_robust_optimisation_is_bit_identical(stat):
-    """The staged robust objective (largest-delay scenarios first, then the others with what is
-    known) under pruning leaves the optimisation bit-identical."""
+def test_pruned_robust_optimisation_is_bit_identical(stat, delays):
+    """The staged robust objective (one engine call a scenario, the largest-delay ones first,
+    each pruned against what the calls before left of the threshold) under pruning leaves the
+    optimisation bit-identical, with scenarios of different delays or all of one."""
     base = ep.EpisodeSpec(duration=0.5)
-    specs = [base, base.replace(delay=2), base.replace(inertia_scale=1.25, friction=True),
-             base.replace(delay=2, inertia_scale=0.8)]
+    specs = [base.replace(delay=delays[0]), base.replace(delay=delays[1]),
+             base.replace(inertia_scale=1.25, friction=True, delay=delays[2]),
+             base.replace(delay=delays[3], inertia_scale=0.8)]
     lo, hi = candidate_bounds("PTID")
     f = ep.make_objective(specs, "PTID", stat=stat)
     runs = []
@@ -217,8 +220,12 @@ def test_pruned_robust_optimisation_is_bit_identical(stat):
         assert a[key] == b[key], key
 
 
+@pytest.mark.parametrize("stages", [None, [[1, 3], [0, 2]], [[3], [1, 2], [0]]])
 @pytest.mark.parametrize("stat", ["mean", "worst"])
-def test_staged_robust_costs_against_full_evaluation(stat):
+def test_staged_robust_costs_against_full_evaluation(stat, stages):
+    """Any staging (default: one scenario a call, ``robust_stages``; the fourth session's two
+    calls; a mixed one) returns the full evaluation's robust cost, or a lower bound of it at or
+    above the threshold."""
     base = ep.EpisodeSpec(duration=1.0)
     # delay 1 first (the tuned-looking gains diverge at delay 2 within 0.3 s, see issue #10)
     specs = [base, base.replace(delay=1), base.replace(friction=True),
@@ -229,9 +236,17 @@ def test_staged_robust_costs_against_full_evaluation(stat):
     assert (full < m.PENALTY_BASE / 10).sum() > 12
     for q in (0.2, 0.5, 0.8):
         thr = np.full(24, np.quantile(full[full < m.PENALTY_BASE], q))
-        C, n = ep._staged_robust_costs(specs, datas, [1, 3], "PTID", X, thr, "itae", stat)
+        C, n = ep._staged_robust_costs(specs, datas, [1, 3], "PTID", X, thr, "itae", stat,
+                                       stages=stages)
         cp = ep.robust_reduce(C, stat)
         low = cp != full
         assert n > 0 and low.any()
         np.testing.assert_array_equal(cp[~low], full[~low])
         assert np.all(cp[low] >= thr[low]) and np.all(cp[low] <= full[low])
+
+
+def test_robust_stages_are_one_scenario_each_the_largest_delay_first():
+    assert ep.robust_stages([1, 3], 4) == [[1], [3], [0], [2]]
+    assert ep.robust_stages([0, 1, 2], 3) == [[0], [1], [2]]
+    specs = [ep.EpisodeSpec(duration=0.1, delay=d) for d in (0, 2, 1, 2)]
+    assert ep.make_objective(specs, "PID").stages == [[1], [3], [0], [2]]

@@ -1305,54 +1305,68 @@ def compile_runner(name):
 _STAGE_MARGIN = 1e-9
 
 
-def _staged_robust_costs(specs, datas, first, ctype, X, thresholds, objective, stat):
-    """(S, B) costs for a pruning tuner, in two engine calls: first the scenarios ``first``
-    (those with the largest delay: where candidates diverge, early), then the others for the
-    candidates still able to beat their threshold, with thresholds lowered by what the first
-    call already knows. A candidate whose known costs already prove robust_cost >= threshold
-    (e.g. one that diverged under delay: a penalty >= PENALTY_BASE) skips the other scenarios
-    (their costs stay 0, a lower bound). Exact for the optimiser (see
+def robust_stages(first, S):
+    """The engine calls of a staged robust evaluation (:func:`_staged_robust_costs`): one
+    scenario each, the scenarios ``first`` (the largest delay) first, then the others in
+    order. Each call's lanes are pruned against what the calls before left of the robust
+    threshold, so the later scenarios get the tighter budgets; ``benchmarks/bench_engine.py
+    --robust-stages`` compares this with the two calls of the fourth session ([first, rest])."""
+    return [[i] for i in first] + [[i] for i in range(S) if i not in first]
+
+
+def _staged_robust_costs(specs, datas, first, ctype, X, thresholds, objective, stat,
+                         stages=None):
+    """(S, B) costs for a pruning tuner, in engine calls stage by stage (``stages``: lists of
+    scenario indices, default :func:`robust_stages`, one scenario each): first the scenarios
+    ``first`` (those with the largest delay: where candidates diverge, early), then the others
+    for the candidates still able to beat their threshold, with thresholds lowered by what the
+    stages before already know. A candidate whose known costs already prove robust_cost >=
+    threshold (e.g. one that diverged under delay: a penalty >= PENALTY_BASE) skips the other
+    scenarios (their costs stay 0, a lower bound). Exact for the optimiser (see
     ``Optimizer.prune_thresholds``): every returned robust cost of a skipped or pruned
     candidate is >= its threshold, every other one is bit for bit the full evaluation's.
     Returns (costs (S, B), lanes pruned or skipped)."""
     S = len(specs)
+    stages = robust_stages(first, S) if stages is None else stages
     thr = np.asarray(thresholds, dtype=np.float64).reshape(-1)
     coef, state = controller_arrays(specs[0], ctype, X)
     B = coef.shape[2]
     C = np.zeros((S, B))
     thr_ok = thr <= _m.PENALTY_BASE                         # else never prune (NaN, inf too)
-    # stage 1: the per-scenario lane threshold of a robust threshold (scenario_thresholds)
-    T1 = scenario_thresholds(np.where(thr_ok, thr, np.inf), S, stat)[:len(first)].reshape(-1)
-    sums, nd, alive, pruned, _ = _run_engine([datas[i] for i in first], coef, state,
-                                             thresholds=T1, objective=objective)
-    n_pruned = int((pruned > 0).sum())
-    for g, i in enumerate(first):
-        sl = slice(g * B, (g + 1) * B)
-        C[i] = result_from_sums(datas[i], sums[:, :, sl], nd[sl], alive[sl]).cost(objective)
-    # what the known costs prove: mean >= fl(seq sum with the unknown ones 0) / S, worst >= max
-    known = robust_reduce(C, stat) if stat == "mean" else C.max(axis=0)
-    skip = thr_ok & (known >= thr)
-    rest = [i for i in range(S) if i not in first]
-    todo = np.flatnonzero(~skip)
-    n_pruned += int(skip.sum()) * len(rest)
-    if todo.size:
-        if stat == "mean":
-            # lane threshold T: cost_s >= T proves sum >= S thr (1 + margin) - ... >= S thr
-            K = np.zeros(B)
-            for s_ in range(S):
-                K = K + C[s_]
-            T = (thr[todo] * float(S)) * (1.0 + _STAGE_MARGIN) - K[todo] * (1.0 - _STAGE_MARGIN)
-            T = np.maximum(T, 0.0)
+    todo = np.arange(B)
+    n_pruned = 0
+    for j, stage in enumerate(stages):
+        if j == 0:
+            # the per-scenario lane threshold of a robust threshold (scenario_thresholds)
+            T = scenario_thresholds(np.where(thr_ok, thr, np.inf), S, stat)[0].copy()
+            sub = coef, state
         else:
-            T = thr[todo].copy()
-        T[~(thr_ok[todo] & (T <= _m.PENALTY_BASE))] = np.inf
-        T2 = np.ascontiguousarray(np.broadcast_to(T, (len(rest), todo.size))).reshape(-1)
-        sub = np.ascontiguousarray(coef[:, :, todo]), np.ascontiguousarray(state[:, :, todo])
-        sums, nd, alive, pruned, _ = _run_engine([datas[i] for i in rest], *sub, thresholds=T2,
+            # what the known costs prove: mean >= fl(seq sum with the unknown ones 0) / S,
+            # worst >= max
+            known = robust_reduce(C, stat) if stat == "mean" else C.max(axis=0)
+            skip = thr_ok[todo] & (known[todo] >= thr[todo])
+            n_pruned += int(skip.sum()) * sum(len(st) for st in stages[j:])
+            todo = todo[~skip]
+            if not todo.size:
+                break
+            if stat == "mean":
+                # lane threshold T: cost_s >= T proves sum >= S thr (1 + margin) - ... >= S thr
+                K = np.zeros(B)
+                for s_ in range(S):
+                    K = K + C[s_]
+                T = ((thr[todo] * float(S)) * (1.0 + _STAGE_MARGIN)
+                     - K[todo] * (1.0 - _STAGE_MARGIN))
+                T = np.maximum(T, 0.0)
+            else:
+                T = thr[todo].copy()
+            T[~(thr_ok[todo] & (T <= _m.PENALTY_BASE))] = np.inf
+            sub = np.ascontiguousarray(coef[:, :, todo]), np.ascontiguousarray(state[:, :, todo])
+        T2 = np.ascontiguousarray(np.broadcast_to(T, (len(stage), todo.size))).reshape(-1)
+        sums, nd, alive, pruned, _ = _run_engine([datas[i] for i in stage], *sub, thresholds=T2,
                                                  objective=objective)
         n_pruned += int((pruned > 0).sum())
         nb = todo.size
-        for g, i in enumerate(rest):
+        for g, i in enumerate(stage):
             sl = slice(g * nb, (g + 1) * nb)
             C[i, todo] = result_from_sums(datas[i], sums[:, :, sl], nd[sl],
                                           alive[sl]).cost(objective)
@@ -1363,7 +1377,7 @@ def make_objective(spec, ctype, objective="itae", stat="mean"):
     """Cost function for a tuner: ``f(X, thresholds=None)``, X (B, 3*P) -> (B,) float64,
     penalty for diverged candidates. ``spec``: one EpisodeSpec, or a list of them (a robust
     objective: ``stat`` 'mean' or 'worst' over the scenarios, one engine call; with
-    ``thresholds`` and scenarios of different delays, two: :func:`_staged_robust_costs`).
+    ``thresholds``, one a scenario, the largest delay first: :func:`_staged_robust_costs`).
     ``thresholds`` (B,): exact pruning (``Optimizer.prune_thresholds()``); ``f.pruned`` counts
     the pruned (or skipped) episodes, ``f.episodes`` all."""
     if objective not in _m.OBJECTIVES:
@@ -1376,12 +1390,12 @@ def make_objective(spec, ctype, objective="itae", stat="mean"):
 
         delays = [sp.delay for sp in specs]
         first = [i for i, d in enumerate(delays) if d == max(delays)]
-        staged = len(first) < len(specs)
+        staged = len(specs) > 1
 
         def f(X, thresholds=None):
             if thresholds is not None and staged:
                 c, n_pruned = _staged_robust_costs(specs, datas, first, ctype, X, thresholds,
-                                                   objective, stat)
+                                                   objective, stat, stages=f.stages)
                 f.episodes += c.size
                 f.pruned += n_pruned
                 f.last = None
@@ -1394,6 +1408,8 @@ def make_objective(spec, ctype, objective="itae", stat="mean"):
             f.last = r
             return r.robust_cost(objective, stat)
         f.spec, f.specs = specs[0], specs
+        #: the engine calls of a pruned evaluation (robust_stages; a benchmark may set others)
+        f.stages = robust_stages(first, len(specs))
     else:
         spec = spec or EpisodeSpec()
         data = episode_data(spec)
