@@ -8,6 +8,7 @@
     python benchmarks/bench_engine.py --protocol --protocol-only --no-prune   # without pruning
     python benchmarks/bench_engine.py --side-by-side-ab --controllers FOPTID  # tune_runs A/B
     python benchmarks/bench_engine.py --protocol-only --baseline REV   # protocol, REV vs now
+    python benchmarks/bench_engine.py --robust-protocol --protocol-only --baseline REV  # robust
     python benchmarks/bench_engine.py --lane-steps --protocol-only     # steps the lanes need
     python benchmarks/bench_engine.py --robust-stages --protocol-only  # robust staging A/B
 
@@ -323,8 +324,9 @@ def main(argv=None):
     p.add_argument("--side-by-side-ab", dest="side_by_side", action="store_true",
                    help="CPU of --controllers' 10 runs tuned side by side vs one run an engine call")
     p.add_argument("--baseline", default=None, metavar="REV",
-                   help="the default protocol of git revision REV and of this tree, alternating "
-                        "--repeat times (separate processes)")
+                   help="the default protocol (with --robust-protocol: the robust one) of git "
+                        "revision REV and of this tree, alternating --repeat times (separate "
+                        "processes)")
     p.add_argument("--lane-steps", dest="lane_steps", action="store_true",
                    help="lane-steps needed vs a full evaluation in the default protocol's runs")
     p.add_argument("--robust-stages", dest="robust_stages", action="store_true",
@@ -343,8 +345,11 @@ def main(argv=None):
         if a.protocol_only and not (a.protocol or a.robust_protocol or a.baseline):
             return
     if a.baseline:
-        _baseline_ab(a.baseline, a.repeat, [] if a.prune else ["--no-prune"])
-        if a.protocol_only and not (a.protocol or a.robust_protocol or a.side_by_side):
+        # with --robust-protocol the A/B is of the robust protocol (and measures it)
+        _baseline_ab(a.baseline, a.repeat, (["--robust"] if a.robust_protocol else [])
+                     + ([] if a.prune else ["--no-prune"]))
+        a.robust_protocol = False
+        if a.protocol_only and not (a.protocol or a.side_by_side):
             return
     import numba
     if a.threads:
