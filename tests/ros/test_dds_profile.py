@@ -60,13 +60,19 @@ def _ack_waits(env, n):
         sub.wait()
 
 
-def test_init_rclpy_gives_the_writers_a_100_ms_heartbeat(ros_domain):
+def _plain_env(domain):
+    """This process's environment without a profile choice, on ``domain`` (Fast DDS only)."""
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
         pytest.skip('a Fast DDS profile')
     base = {k: v for k, v in os.environ.items()
             if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
                          'FO_FASTDDS_PROFILE')}
-    base['ROS_DOMAIN_ID'] = str(ros_domain)
+    base['ROS_DOMAIN_ID'] = str(domain)
+    return base
+
+
+def test_init_rclpy_gives_the_writers_a_100_ms_heartbeat(ros_domain):
+    base = _plain_env(ros_domain)
     ours = _ack_waits(base, 4)
     assert max(ours) < 0.6, ours                      # ~0.1 s: one heartbeat
     default = _ack_waits(dict(base, FO_FASTDDS_PROFILE='0'), 2)
@@ -140,11 +146,6 @@ def test_a_lagging_recorder_keeps_its_whole_queue(ros_domain):
     writer of the graph's QoS gets every one with fo-ros's profile. With Fast DDS's default
     resource limits (max_samples 5,000) it rejects what comes past 5,000, and the writer can
     resend only the last 4,000 it keeps: 3,000 were lost (README, *Bags*)."""
-    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
-        pytest.skip('a Fast DDS profile')
-    base = {k: v for k, v in os.environ.items()
-            if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
-                         'FO_FASTDDS_PROFILE')}
-    base['ROS_DOMAIN_ID'] = str(ros_domain)
+    base = _plain_env(ros_domain)
     assert _lagging_reader_gets(base, 12000) == 12000
     assert _lagging_reader_gets(dict(base, FO_FASTDDS_PROFILE='0'), 12000) <= 9000 + 100
