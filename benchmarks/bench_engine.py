@@ -154,7 +154,8 @@ def _side_by_side_ab(types, repeat):
 
 
 def _baseline_ab(rev, rounds, extra=()):
-    """The default protocol (``fo-tune --no-ros --no-margins``, jobs 2) of git revision ``rev``
+    """The default protocol (``fo-tune --no-ros --no-margins``, jobs 2; ``extra`` may add
+    ``--robust``) of git revision ``rev``
     (its src/ exported to a temporary folder, first on PYTHONPATH, its own numba cache) and of
     this tree, alternating
     ``rounds`` times in separate processes: wall and CPU seconds (children's rusage), and
