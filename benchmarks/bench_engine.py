@@ -187,8 +187,7 @@ def _baseline_ab(rev, rounds, extra=()):
                     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
                     cpu = c1.ru_utime - c0.ru_utime + c1.ru_stime - c0.ru_stime
                     doc = json.load(open(d + "/r/results.json"))["controllers"]
-                    docs[arm] = {c: [(x["best_x"], x["cost"]) for x in v["runs"]]
-                                 for c, v in doc.items()}
+                    docs[arm] = _runs_of(doc)
                 res[arm].append((wall, cpu))
                 print(f"round {r} {arm}: {wall:.1f} s wall, {cpu:.1f} CPU-s "
                       f"(load {os.getloadavg()[0]:.2f})")
@@ -250,8 +249,8 @@ def _lane_steps(types):
 def _robust_stages_ab(types, runs, repeat):
     """``fo-tune --robust`` runs of each type in this process (jobs 1, threads 1, pruning on)
     with the two stagings of the pruned robust objective, alternating ``repeat`` times: one
-    engine call a scenario (``episode.robust_stages``, the default) and the fourth session's
-    two calls (the largest-delay scenarios, then the rest). Lane-steps the engine ran (the
+    engine call a scenario (``episode.robust_stages``, the default) and the two calls used
+    before (the largest-delay scenarios, then the rest). Lane-steps the engine ran (the
     samples of every lane), engine calls, CPU seconds (best of ``repeat``), and whether the
     results are equal."""
     import json

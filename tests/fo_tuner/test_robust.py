@@ -223,8 +223,8 @@ def test_pruned_robust_optimisation_is_bit_identical(stat, delays):
 @pytest.mark.parametrize("stages", [None, [[1, 3], [0, 2]], [[3], [1, 2], [0]]])
 @pytest.mark.parametrize("stat", ["mean", "worst"])
 def test_staged_robust_costs_against_full_evaluation(stat, stages):
-    """Any staging (default: one scenario a call, ``robust_stages``; the fourth session's two
-    calls; a mixed one) returns the full evaluation's robust cost, or a lower bound of it at or
+    """Any staging (default: one scenario a call, ``robust_stages``; the two calls used before;
+    a mixed one) returns the full evaluation's robust cost, or a lower bound of it at or
     above the threshold."""
     base = ep.EpisodeSpec(duration=1.0)
     # delay 1 first (the tuned-looking gains diverge at delay 2 within 0.3 s, see issue #10)

@@ -1310,7 +1310,7 @@ def robust_stages(first, S):
     scenario each, the scenarios ``first`` (the largest delay) first, then the others in
     order. Each call's lanes are pruned against what the calls before left of the robust
     threshold, so the later scenarios get the tighter budgets; ``benchmarks/bench_engine.py
-    --robust-stages`` compares this with the two calls of the fourth session ([first, rest])."""
+    --robust-stages`` compares this with the two calls used before ([first, rest])."""
     return [[i] for i in first] + [[i] for i in range(S) if i not in first]
 
 
