@@ -1,8 +1,12 @@
-"""fo_robot_sim.dds: fo-ros's Fast DDS profile (100 ms writer heartbeats, readers without resource
-limits of their own) and who gets it."""
+"""fo_robot_sim.dds: fo-ros's Fast DDS profile (100 ms writer heartbeats and 10 ms NACK
+suppression, readers without resource limits of their own) and who gets it."""
 import xml.etree.ElementTree as ET
 
 from fo_robot_sim import dds
+
+
+def _duration(el, ns):
+    return int(el.find('p:sec', ns).text) + int(el.find('p:nanosec', ns).text) * 1e-9
 
 
 def test_the_profile_is_installed_and_sets_the_writer_heartbeat_and_reader_limits():
@@ -12,9 +16,14 @@ def test_the_profile_is_installed_and_sets_the_writer_heartbeat_and_reader_limit
     writers = root.findall('p:data_writer', ns)
     assert len(writers) == 1 and writers[0].get('is_default_profile') == 'true'
     assert [c.tag.split('}')[1] for c in writers[0]] == ['times']
-    hb = writers[0].find('p:times/p:heartbeatPeriod', ns)
-    period = int(hb.find('p:sec', ns).text) + int(hb.find('p:nanosec', ns).text) * 1e-9
-    assert abs(period - dds.HEARTBEAT_S) < 1e-12
+    times = writers[0].find('p:times', ns)
+    assert [c.tag.split('}')[1] for c in times] == ['heartbeatPeriod', 'nackSupressionDuration']
+    assert abs(_duration(times.find('p:heartbeatPeriod', ns), ns) - dds.HEARTBEAT_S) < 1e-12
+    # NACK suppression: coalesces the event thread's wake-ups (many sends of a 1 kHz stream
+    # fall within it) and stays far below a heartbeat, so that repairs are not held back
+    supp = _duration(times.find('p:nackSupressionDuration', ns), ns)
+    assert abs(supp - dds.NACK_SUPPRESSION_S) < 1e-12
+    assert 0.001 < supp <= dds.HEARTBEAT_S / 5
     readers = root.findall('p:data_reader', ns)
     assert len(readers) == 1 and readers[0].get('is_default_profile') == 'true'
     limits = readers[0].find('p:topic/p:resourceLimitsQos', ns)

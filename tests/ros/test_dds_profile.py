@@ -149,3 +149,72 @@ def test_a_lagging_recorder_keeps_its_whole_queue(ros_domain):
     base = _plain_env(ros_domain)
     assert _lagging_reader_gets(base, 12000) == 12000
     assert _lagging_reader_gets(dict(base, FO_FASTDDS_PROFILE='0'), 12000) <= 9000 + 100
+
+
+LOSS_SUB = r'''
+import json, sys, time
+from rosgraph_msgs.msg import Clock
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from fo_robot_sim.nodes import common
+import rclpy
+common.init_rclpy()
+n = rclpy.create_node('fo_loss_sub')
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
+                 reliability=ReliabilityPolicy.RELIABLE)      # a Recorder's subscription
+sub = n.create_subscription(Clock, '/fo_lag_test', lambda m: None, qos)   # LAG_PUB's
+end = time.time() + 60
+while sub.get_publisher_count() < 1 and time.time() < end:
+    time.sleep(0.05)
+print('matched' if sub.get_publisher_count() else 'no publisher', flush=True)
+got = {}
+while len(got) < int(sys.argv[1]) and time.time() < end:
+    r = sub.handle.take_message(Clock, False)
+    if r is None:
+        time.sleep(0.001)
+        continue
+    got.setdefault(r[0].clock.sec, time.time())
+ts = sorted(got.values())
+first = sum(1 for t in ts if t < ts[0] + 0.02) if ts else 0    # what was waiting at the resume
+print(json.dumps({'n': len(got), 'first': first, 'done': time.time()}), flush=True)
+'''
+
+
+def _resume_to_complete(env, n=3000):
+    """A reader stopped (SIGSTOP) while a reliable writer of the graph's QoS publishes ``n``
+    messages at a lockstep graph's pace loses some on the way (its transport queue fills); it
+    is resumed once they are all sent. Returns (messages received, those received in the
+    first 20 ms, seconds from the resume to the last one)."""
+    import json
+    import signal
+    sub = subprocess.Popen([sys.executable, '-c', LOSS_SUB, str(n)], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    pub = subprocess.Popen([sys.executable, '-c', LAG_PUB, str(n), '12.0'], env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert sub.stdout.readline().strip() == 'matched'
+        time.sleep(0.3)
+        os.kill(sub.pid, signal.SIGSTOP)
+        time.sleep(0.5 + n / 25000 + 1.0)            # the writer's start-up pause and its burst
+        resumed = time.time()
+        os.kill(sub.pid, signal.SIGCONT)
+        out, _ = sub.communicate(timeout=60)
+        r = json.loads(out.strip().splitlines()[-1])
+        return r['n'], r['first'], r['done'] - resumed
+    finally:
+        for p in (sub, pub):
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGCONT)
+                p.kill()
+                p.wait()
+
+
+def test_messages_lost_on_the_way_come_back_within_a_heartbeat(ros_domain):
+    """The profile's NACK suppression (10 ms after a send: what keeps Fast DDS's event thread
+    from waking once a sample, benchmarks/bench_record.py) must not hold back repairs. A reader
+    stopped while 3,000 messages are sent holds only what its shared-memory port queued (512
+    on Fast DDS 2.14); the rest was lost on the way and must come back by repair, within ~a
+    heartbeat of its resuming (0.18-0.23 s measured; 4.7 s with a suppression of 5 s, and
+    4.2-4.7 s with Fast DDS's defaults, whose heartbeat is 3 s)."""
+    n, first, wait = _resume_to_complete(_plain_env(ros_domain))
+    assert first < 3000, first                       # some were lost on the way
+    assert n == 3000 and wait < 2.0, (n, wait)       # and all came back, within ~a heartbeat

@@ -11,8 +11,17 @@ their own), so that a subscription's ROS history depth is what it keeps. rmw_fas
 depth to the history only, and Fast DDS's default ``max_samples`` of 5,000 capped it: a
 recorder (depth 20,000) lagging 12,000 messages behind a writer of the graph's QoS (depth
 4,000) rejected what came past 5,000 and got back only the writer's last 4,000, so 3,000 were
-lost (``tests/ros/test_dds_profile.py``). It changes nothing else; the ROS QoS of each publisher
-and subscription still applies.
+lost (``tests/ros/test_dds_profile.py``).
+
+And it gives reliable writers a NACK suppression of 10 ms (Fast DDS's default: 0). A writer
+restarts its suppression timer for each sample it sends to a reader in another process; with
+0 the timer fires at once, so each sample woke Fast DDS's event thread (~7,000 wake-ups a sim
+second of a recorded lockstep episode, which cost the graph ~0.8 CPU-s and the recorder's
+process more per 12 s episode). With 10 ms the timer, already armed, ignores the restarts and
+fires at most every 10 ms. NACKs for a sample sent less than 10 ms ago are ignored, so a lost
+sample is repaired at the reader's next ACKNACK, within a heartbeat and 10 ms
+(``tests/ros/test_dds_profile.py``; ``benchmarks/bench_record.py`` measures the cost). It
+changes nothing else; the ROS QoS of each publisher and subscription still applies.
 
 :func:`use_profile` points Fast DDS at that file (``FASTRTPS_DEFAULT_PROFILES_FILE`` for Fast
 DDS 2, Jazzy's, and ``FASTDDS_DEFAULT_PROFILES_FILE`` for 3) unless the user already set either
@@ -25,13 +34,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['PROFILE', 'ENV_VARS', 'HEARTBEAT_S', 'FASTDDS_DEFAULT_HEARTBEAT_S', 'use_profile',
-           'writer_heartbeat_s']
+__all__ = ['PROFILE', 'ENV_VARS', 'HEARTBEAT_S', 'NACK_SUPPRESSION_S', 'FASTDDS_DEFAULT_HEARTBEAT_S',
+           'use_profile', 'writer_heartbeat_s']
 
 PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
 ENV_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 #: writer heartbeat period of PROFILE (s)
 HEARTBEAT_S = 0.1
+#: writer NACK suppression of PROFILE (s)
+NACK_SUPPRESSION_S = 0.01
 #: Fast DDS's own default (s)
 FASTDDS_DEFAULT_HEARTBEAT_S = 3.0
 

@@ -855,19 +855,12 @@ def _ros_progress(progress):
 
 def _cold_start(quiet=False):
     """Compile (first run only) or load the engine kernels, saying so on a cold start."""
-    from .episode import engine_cached
-    from .precompile import compile_engine
-    if engine_cached():
-        return
-    if not quiet:
-        sys.stderr.write("fo-tune: compiling the engine kernels (first run only; numba caches "
-                         "them on disk) ...\n")
+    from .precompile import cold_start
+
+    def say(line):
+        sys.stderr.write(f"fo-tune: {line}\n")
         sys.stderr.flush()
-    t0 = time.perf_counter()
-    compile_engine()
-    if not quiet:
-        sys.stderr.write(f"fo-tune: engine kernels compiled in {time.perf_counter() - t0:.1f} s\n")
-        sys.stderr.flush()
+    cold_start(None if quiet else say)
 
 
 def robust_summary(settings, results) -> dict:

@@ -102,6 +102,25 @@ def compile_engine() -> None:
     warmup()
 
 
+def cold_start(say=None, compiling='compiling the engine kernels (first run only; numba caches '
+               'them on disk) ...', compiled='engine kernels compiled in %.1f s') -> float:
+    """Compile the engine's kernels before a tool's first step on a cold start (nothing in
+    numba's on-disk cache), with ``say(line)`` before and after (None: silent); returns the
+    seconds it took (0.0 when cached). ``fo-tune`` and ``fo-reproduce`` call it with their own
+    prefix and wording."""
+    from fo_tuner.episode import engine_cached
+    if engine_cached():
+        return 0.0
+    if say is not None:
+        say(compiling)
+    t = time.perf_counter()
+    compile_engine()
+    dt = time.perf_counter() - t
+    if say is not None:
+        say(compiled % dt)
+    return dt
+
+
 def precompile(stream=sys.stderr, quiet_if_cached=True) -> float:
     """Compile or load every kernel; returns the seconds it took."""
     from fo_tuner.episode import engine_cached

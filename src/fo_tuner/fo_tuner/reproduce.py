@@ -501,16 +501,10 @@ def step_report(args):
 def cold_start(quiet=False):
     """Compile the engine's numba kernels before the first step, with one line saying so, on a
     cold start (nothing in numba's on-disk cache); returns the seconds it took (0 when cached)."""
-    from .episode import engine_cached
-    from .precompile import compile_engine
-    if engine_cached():
-        return 0.0
-    _log('cold start: compiling the numba kernels (first run only, cached afterwards) ...', quiet)
-    t = time.perf_counter()
-    compile_engine()
-    dt = time.perf_counter() - t
-    _log('cold start: kernels compiled in %.1f s' % dt, quiet)
-    return dt
+    from .precompile import cold_start as _cold
+    return _cold(None if quiet else _log,
+                 'cold start: compiling the numba kernels (first run only, cached afterwards) ...',
+                 'cold start: kernels compiled in %.1f s')
 
 
 def summary_claims(claims):
