@@ -251,3 +251,19 @@ def test_the_engine_is_cached_on_disk():
     process, ~25 s each, with only a NumbaWarning to say so."""
     ep.warmup()
     assert ep.engine_cached()
+
+
+def test_the_engine_argument_tuple_matches_its_parameters():
+    """_run_engine reads the outputs, and compile_runner the runners' arguments, by the names
+    of _engine's parameters: the tuple _engine_args builds must follow them."""
+    spec, x = ep._warmup_case()
+    coef, state = ep.controller_arrays(spec, "PID", x)
+    args = ep._engine_args([ep.episode_data(spec)], coef, state, record=True)
+    assert len(args) == len(ep._ENGINE_PARAMS)
+    named = dict(zip(ep._ENGINE_PARAMS, args))
+    assert named["coef"] is args[0] and named["record"] is True
+    S_B = coef.shape[2]
+    outs = args[ep._OUTPUTS]
+    assert [a.shape for a in outs[:4]] == [named["sums_out"].shape, (S_B,), (S_B,), (S_B,)]
+    assert all(a.shape == (ep.episode_data(spec).n_steps, 3, S_B) for a in outs[4:])
+    assert ep._ENGINE_PARAMS[ep._RUNNER_ARGS - 1] == "record"

@@ -1106,11 +1106,19 @@ def _engine_args(datas, coef, state, record=False, lanes=None, thresholds=None,
             _groups(S), numba.get_num_threads())
 
 
+#: :func:`_engine`'s parameter names, in order: where its outputs sit in the argument tuple of
+#: :func:`_engine_args`, and how many of its arguments (all up to ``record``) it passes on to a
+#: runner after the runner's three indices
+_ENGINE_PARAMS = tuple(inspect.signature(_engine.py_func).parameters)
+_OUTPUTS = slice(_ENGINE_PARAMS.index("sums_out"), _ENGINE_PARAMS.index("rec_u") + 1)
+_RUNNER_ARGS = _ENGINE_PARAMS.index("record") + 1
+
+
 def _run_engine(datas, coef, state, record=False, lanes=None, thresholds=None,
                 objective="itae", prune_every=None):
     eng = _engine_fn()
     args = _engine_args(datas, coef, state, record, lanes, thresholds, objective, prune_every)
-    sums, nd, alive, pruned, rq, rdq, ru = args[16:23]
+    sums, nd, alive, pruned, rq, rdq, ru = args[_OUTPUTS]
     if args[0].shape[2] > 0:
         eng(*args)
     return sums, nd, alive, pruned, ((rq, rdq, ru) if record else None)
@@ -1296,7 +1304,7 @@ def compile_runner(name):
     args = _engine_args([episode_data(spec)], coef, state)
     i64 = numba.types.int64
     # called from _engine as (s, b_lo, b_hi, ...) and (s, b0, lanes, ...): three int64 first
-    sig = (i64, i64, i64) + tuple(numba.typeof(a) for a in args[:24])
+    sig = (i64, i64, i64) + tuple(numba.typeof(a) for a in args[:_RUNNER_ARGS])
     globals()[name].compile(sig)
 
 
