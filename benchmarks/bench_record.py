@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """What recording a lockstep episode costs, and what the Fast DDS profile changes in it.
 
-    python benchmarks/bench_record.py [--rounds 2] [--replays 3] [--controller PID]
+    python benchmarks/bench_record.py [--rounds 2] [--replays 3] [--plain 1] [--controller PID]
                                       [--duration 12] [--layout composed|separate]
                                       [--arms before,ours] [--domain 70]
 
@@ -21,9 +21,9 @@ topic, the bag writer and the 3D scene). Each arm is one Fast DDS profile:
 Fast DDS reads its profiles once per process, so every arm runs in processes of its own: one
 process a round and arm (its own ``ROS_DOMAIN_ID`` and graph), the arms alternating round by
 round so that a change of the host's load hits each. A process records one warm-up episode (not
-counted), then ``--replays`` recorded episodes and one unrecorded. Per episode it prints the
-wall time, the CPU time of each process (the tuner's and the graph's) split into the Python
-thread and the DDS threads (from /proc), and whether the bag is complete (``/clock`` and
+counted), then ``--replays`` recorded episodes and ``--plain`` unrecorded ones. Per episode it
+prints the wall time, the CPU time of each process (the tuner's and the graph's) split into the
+Python thread and the DDS threads (from /proc), and whether the bag is complete (``/clock`` and
 ``/joint_states`` hold one message a step). The summary gives each arm's median. Figures are
 printed, never asserted; compare arms of the same run only.
 """
@@ -47,7 +47,8 @@ from fo_tuner import graph_eval
 from fo_tuner.episode_cli import DEFAULT_GAINS
 from fo_robot_sim.bag import load_metadata
 
-ctype, duration, replays, bag_dir = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+ctype, duration, replays, plain, bag_dir = (sys.argv[1], float(sys.argv[2]), int(sys.argv[3]),
+                                            int(sys.argv[4]), sys.argv[5])
 TCK = os.sysconf('SC_CLK_TCK')
 
 def threads(pid):
@@ -88,7 +89,7 @@ x = np.asarray(DEFAULT_GAINS[ctype], dtype=float).reshape(-1)
 graph_eval.session()
 pids = [os.getpid()] + children()
 steps = int(round(duration / 1e-3))
-for i in range(replays + 2):
+for i in range(replays + plain + 1):
     record = f'rec_{i}' if i <= replays else None
     a = cpu(pids)
     t0 = time.perf_counter()
@@ -137,8 +138,8 @@ def run_arm(env_over, args, domain, bag_dir):
         if v not in env_over:
             env.pop(v, None)
     p = subprocess.run([sys.executable, '-c', CHILD, args.controller, str(args.duration),
-                        str(args.replays), str(bag_dir)], env=env, capture_output=True, text=True,
-                       timeout=900)
+                        str(args.replays), str(args.plain), str(bag_dir)], env=env,
+                       capture_output=True, text=True, timeout=900)
     rows = [json.loads(ln[4:]) for ln in p.stdout.splitlines() if ln.startswith('ROW ')]
     if p.returncode != 0 or not rows:
         sys.stderr.write(p.stdout[-2000:] + p.stderr[-4000:])
@@ -150,6 +151,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--rounds', type=int, default=2)
     ap.add_argument('--replays', type=int, default=3, help='recorded episodes a process')
+    ap.add_argument('--plain', type=int, default=1,
+                    help='unrecorded episodes a process, after them')
     ap.add_argument('--controller', default='PID')
     ap.add_argument('--duration', type=float, default=12.0)
     ap.add_argument('--layout', choices=('composed', 'separate'), default='composed')
@@ -159,8 +162,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / 'src' / 'fo_robot_sim'))
     print(f'# {args.layout} graph, {args.controller}, {args.duration:g} s episodes, '
-          f'{args.replays} recorded + 1 unrecorded a process, {args.rounds} rounds; uptime: '
-          + subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip(), flush=True)
+          f'{args.replays} recorded + {args.plain} unrecorded a process, {args.rounds} rounds; '
+          'uptime: ' + subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip(),
+          flush=True)
     results = {}
     with tempfile.TemporaryDirectory(prefix='bench_record_') as tmp:
         tmp = Path(tmp)
@@ -189,8 +193,9 @@ def main(argv=None):
 
         def med(rs, k):
             return statistics.median(x[k] for x in rs) if rs else float('nan')
-        print(f"  {label:>8}: recorded wall {med(rec, 'wall_s'):.2f} s, loop {med(rec, 'loop_s'):.2f} s, "
-              f"CPU {med(rec, 'cpu_s'):.2f} s, complete {sum(x['complete'] for x in rec)}/{len(rec)}"
+        print(f"  {label:>8}: recorded wall {med(rec, 'wall_s'):.2f} s, "
+              f"loop {med(rec, 'loop_s'):.2f} s, CPU {med(rec, 'cpu_s'):.2f} s, "
+              f"complete {sum(x['complete'] for x in rec)}/{len(rec)}"
               f" | unrecorded wall {med(plain, 'wall_s'):.2f} s, CPU {med(plain, 'cpu_s'):.2f} s")
 
 
