@@ -16,8 +16,8 @@ lost (``tests/ros/test_dds_profile.py``).
 And it gives reliable writers a NACK suppression of 10 ms (Fast DDS's default: 0). A writer
 restarts its suppression timer for each sample it sends to a reader in another process; with
 0 the timer fires at once, so each sample woke Fast DDS's event thread (~7,000 wake-ups a sim
-second of a recorded lockstep episode, which cost the graph ~0.8 CPU-s and the recorder's
-process more per 12 s episode). With 10 ms the timer, already armed, ignores the restarts and
+second of a recorded lockstep episode: 0.7-0.9 CPU-s of the graph's process in that thread
+alone per 12 s episode, and both processes' Python threads slowed by the switches). With 10 ms the timer, already armed, ignores the restarts and
 fires at most every 10 ms. NACKs for a sample sent less than 10 ms ago are ignored, so a lost
 sample is repaired at the reader's next ACKNACK, within a heartbeat and 10 ms
 (``tests/ros/test_dds_profile.py``; ``benchmarks/bench_record.py`` measures the cost). It
@@ -34,8 +34,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['PROFILE', 'ENV_VARS', 'HEARTBEAT_S', 'NACK_SUPPRESSION_S', 'FASTDDS_DEFAULT_HEARTBEAT_S',
-           'use_profile', 'writer_heartbeat_s']
+__all__ = ['PROFILE', 'ENV_VARS', 'HEARTBEAT_S', 'NACK_SUPPRESSION_S',
+           'FASTDDS_DEFAULT_HEARTBEAT_S', 'use_profile', 'writer_heartbeat_s']
 
 PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
 ENV_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')

@@ -10,9 +10,10 @@
      reader in another process, then fires at most every 10 ms instead of once a sample, which
      woke Fast DDS's event thread ~7,000 times a sim second of a recorded lockstep episode; a
      lost sample is still repaired at the reader's next ACKNACK, within a heartbeat and 10 ms
-     (benchmarks/bench_record.py). Every other setting is Fast DDS's default; ROS QoS (history, reliability,
-     durability...) still comes from each publisher and subscription. Used unless FASTRTPS_DEFAULT_PROFILES_FILE or
-     FASTDDS_DEFAULT_PROFILES_FILE is already set, or FO_FASTDDS_PROFILE=0. -->
+     (benchmarks/bench_record.py). Every other setting is Fast DDS's default; ROS QoS (history,
+     reliability, durability...) still comes from each publisher and subscription. Used unless
+     FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE is already set, or
+     FO_FASTDDS_PROFILE=0. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="fo_ros_reliable_writer" is_default_profile="true">
     <times>
