@@ -344,7 +344,8 @@ def main(argv=None):
                                 f, tm, st = paced_episode(sess, args.duration, args.rtf)
                                 busy = sum(tm.get(k, float('nan')) for k in
                                            ('mean_publish_state_us', 'mean_publish_clock_us'))
-                                cpu = _cpu_line(sess, c0, live, st.get('step', 0) * 1e-3)
+                                later = []
+                                cpu = _cpu_line(sess, c0, live, st.get('step', 0) * 1e-3, later)
                                 if st.get('state') == 'done':     # a diverged episode is no figure
                                     res[lay, arm, mode].append((f, busy, cpu))
                                 print(f"round {i + 1} {tag}[{arm}] paced {args.rtf:g}x: {st.get('state')} at "
@@ -353,12 +354,16 @@ def main(argv=None):
                                       f"{tm.get('mean_publish_state_us', float('nan')):.0f} us, clock "
                                       f"{tm.get('mean_publish_clock_us', float('nan')):.0f} us"
                                       + _deadline_note(st), flush=True)
+                                for line in later:
+                                    print(line)
                                 continue
                             r = graph_eval.evaluate_in_graph(args.controller, x, duration=args.duration,
                                                              disturbance=args.disturbance,
                                                              graph_session=sess)
+                            later = []            # (printed after the episode's line)
                             res[lay, arm, mode].append((r['real_time_factor'], float('nan'),
-                                                        _cpu_line(sess, c0, live, args.duration)))
+                                                        _cpu_line(sess, c0, live, args.duration,
+                                                                  later)))
                             tm = sess.node.status.get('timing', {})
                             from std_srvs.srv import Trigger
                             import json
@@ -368,6 +373,8 @@ def main(argv=None):
                                 rtf[lay].append(r['real_time_factor'])
                             print(f"round {i + 1} {tag}[{arm}] " if args.foxglove else tag, end='')
                             _episode_line(i, r, tm, cs)
+                            for line in later:
+                                print(line)
                     finally:
                         if live is not None:
                             for c in live.stop():
@@ -426,18 +433,23 @@ def _deadline_note(st):
             f"{dl.get('late_max_ms', float('nan')):.2f} ms")
 
 
-def _cpu_line(sess, c0, live, duration):
-    """Prints the CPU time per second of sim time of each process in the last episode;
-    returns (graph's own, live view's) ms per sim second."""
+def _cpu_line(sess, c0, live, duration, out=None):
+    """Prints the CPU time per second of sim time of each process in the last episode (or
+    appends the line to the list ``out``, to print it after the episode's line); returns
+    (graph's own, live view's) ms per sim second."""
     duration = max(float(duration), 1e-3)
     c1 = cpu_snapshot(sess, live)
     d = {k: 1e3 * (c1.get(k, 0.0) - v) / duration for k, v in c0.items()}
     node, cl = d.pop('fo_foxglove', 0.0), d.pop('clients', 0.0)
     lv = node + cl
     g = sum(d.values())
-    print('    CPU ms per sim s: ' + ', '.join(f'{k} {v:.0f}' for k, v in d.items())
-          + (f'; live view {lv:.0f} (fo_foxglove {node:.0f}, clients {cl:.0f})'
-             if live is not None else ''))
+    line = ('    CPU ms per sim s: ' + ', '.join(f'{k} {v:.0f}' for k, v in d.items())
+            + (f'; live view {lv:.0f} (fo_foxglove {node:.0f}, clients {cl:.0f})'
+               if live is not None else ''))
+    if out is None:
+        print(line)
+    else:
+        out.append(line)
     return g, lv
 
 

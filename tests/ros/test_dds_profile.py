@@ -213,8 +213,8 @@ def test_messages_lost_on_the_way_come_back_within_a_heartbeat(ros_domain):
     from waking once a sample, benchmarks/bench_record.py) must not hold back repairs. A reader
     stopped while 3,000 messages are sent holds only what its shared-memory port queued (512
     on Fast DDS 2.14); the rest was lost on the way and must come back by repair, within ~a
-    heartbeat of its resuming (0.18-0.23 s measured; 4.7 s with a suppression of 5 s, and
-    4.2-4.7 s with Fast DDS's defaults, whose heartbeat is 3 s)."""
+    heartbeat of its resuming (0.18-0.23 s measured; 3.8-4.7 s with a suppression of 5 s,
+    and 4.2-4.7 s with Fast DDS's defaults, whose heartbeat is 3 s)."""
     n, first, wait = _resume_to_complete(_plain_env(ros_domain))
     assert first < 3000, first                       # some were lost on the way
     assert n == 3000 and wait < 2.0, (n, wait)       # and all came back, within ~a heartbeat
