@@ -52,6 +52,11 @@ def test_launch_and_params_installed(workspace):
     src = ROOT / 'src' / 'fo_controllers' / 'config' / 'fo_controller.yaml'
     assert cfg.is_file() and cfg.read_bytes() == src.read_bytes()
     assert (ROOT / 'ros_ws' / 'config' / 'fo_controller.yaml').read_bytes() == src.read_bytes()
+    # fo-ros's Fast DDS profile, which every node process loads (fo_robot_sim.dds)
+    prof = list((workspace / 'fo_robot_sim').glob('lib/python3*/site-packages/fo_robot_sim/data/'
+                                                  'fastdds_profile.xml'))
+    src = ROOT / 'src' / 'fo_robot_sim' / 'fo_robot_sim' / 'data' / 'fastdds_profile.xml'
+    assert len(prof) == 1 and prof[0].read_bytes() == src.read_bytes(), prof
 
 
 _LAUNCH_PARAMS = r"""

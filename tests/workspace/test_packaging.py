@@ -130,6 +130,14 @@ def test_fresh_venv_pip_install_alone(tmp_path):
                        capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert str(env_dir) in r.stdout, r.stdout
+    # the Fast DDS profile ships as package data (without it every process runs Fast DDS's
+    # defaults: 3 s heartbeats, readers capped at 5,000 samples, a wake-up a sample)
+    r = subprocess.run([str(py), '-c', 'from fo_robot_sim.dds import PROFILE; print(PROFILE)'],
+                       capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    shipped = Path(r.stdout.strip())
+    assert str(env_dir) in str(shipped) and shipped.read_bytes() == (
+        ROOT / 'src' / 'fo_robot_sim' / 'fo_robot_sim' / 'data' / 'fastdds_profile.xml').read_bytes()
     out = tmp_path / 'out'
     r = subprocess.run([str(env_dir / 'bin' / 'fo-tune'), '--runs', '1', '--iterations', '2', '--no-ros',
                         '--out', str(out)], capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
