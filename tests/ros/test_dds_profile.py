@@ -115,13 +115,18 @@ p = n.create_publisher(Clock, '/fo_lag_test', common.QOS_STREAM)   # the graph's
 end = time.time() + 60
 while p.get_subscription_count() < 1 and time.time() < end:
     time.sleep(0.05)
-time.sleep(0.5)
+print('matched' if p.get_subscription_count() else 'no subscriber', flush=True)
+if sys.argv[3:] == ['wait']:
+    sys.stdin.readline()                     # go (the test has stopped the reader)
+else:
+    time.sleep(0.5)
 m = Clock()
 for i in range(int(sys.argv[1])):
     m.clock.sec = i
     p.publish(m)
     if i % 50 == 49:
         time.sleep(0.002)                    # ~25 k messages/s: a lockstep graph's pace
+print('sent', flush=True)
 time.sleep(float(sys.argv[2]))               # alive for the reader's repairs
 '''
 
@@ -179,30 +184,6 @@ print(json.dumps({'n': len(got), 'first': first, 'done': time.time()}), flush=Tr
 '''
 
 
-LOSS_PUB = r'''
-import sys, time
-from rosgraph_msgs.msg import Clock
-from fo_robot_sim.nodes import common
-import rclpy
-common.init_rclpy()
-n = rclpy.create_node('fo_loss_pub')
-p = n.create_publisher(Clock, '/fo_lag_test', common.QOS_STREAM)   # the graph's per-step QoS
-end = time.time() + 60
-while p.get_subscription_count() < 1 and time.time() < end:
-    time.sleep(0.05)
-print('matched' if p.get_subscription_count() else 'no subscriber', flush=True)
-sys.stdin.readline()                         # go: the reader is stopped now
-m = Clock()
-for i in range(int(sys.argv[1])):
-    m.clock.sec = i
-    p.publish(m)
-    if i % 50 == 49:
-        time.sleep(0.002)                    # ~25 k messages/s: a lockstep graph's pace
-print('sent', flush=True)
-time.sleep(30.0)                             # alive for the reader's repairs
-'''
-
-
 def _resume_to_complete(env, n=3000):
     """A reader stopped (SIGSTOP), once both ends have matched, while a reliable writer of the
     graph's QoS publishes ``n`` messages at a lockstep graph's pace, loses some on the way (its
@@ -212,7 +193,7 @@ def _resume_to_complete(env, n=3000):
     import signal
     sub = subprocess.Popen([sys.executable, '-c', LOSS_SUB, str(n)], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    pub = subprocess.Popen([sys.executable, '-c', LOSS_PUB, str(n)], env=env,
+    pub = subprocess.Popen([sys.executable, '-c', LAG_PUB, str(n), '30.0', 'wait'], env=env,
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                            stderr=subprocess.DEVNULL, text=True)
     try:
