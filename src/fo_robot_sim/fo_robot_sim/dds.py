@@ -17,11 +17,12 @@ And it gives reliable writers a NACK suppression of 10 ms (Fast DDS's default: 0
 restarts its suppression timer for each sample it sends to a reader in another process; with
 0 the timer fires at once, so each sample woke Fast DDS's event thread (~7,000 wake-ups a sim
 second of a recorded lockstep episode: 0.7-0.9 CPU-s of the graph's process in that thread
-alone per 12 s episode, and both processes' Python threads slowed by the switches). With 10 ms the timer, already armed, ignores the restarts and
-fires at most every 10 ms. NACKs for a sample sent less than 10 ms ago are ignored, so a lost
-sample is repaired at the reader's next ACKNACK, within a heartbeat and 10 ms
-(``tests/ros/test_dds_profile.py``; ``benchmarks/bench_record.py`` measures the cost). It
-changes nothing else; the ROS QoS of each publisher and subscription still applies.
+alone per 12 s episode, and both processes' Python threads slowed by the switches). With
+10 ms the timer, already armed, ignores the restarts and fires at most every 10 ms. NACKs for
+a sample sent less than 10 ms ago are ignored, so a lost sample is repaired at the reader's
+next ACKNACK, within a heartbeat and 10 ms (``tests/ros/test_dds_profile.py``;
+``benchmarks/bench_record.py`` measures the cost). It changes nothing else; the ROS QoS of
+each publisher and subscription still applies.
 
 :func:`use_profile` points Fast DDS at that file (``FASTRTPS_DEFAULT_PROFILES_FILE`` for Fast
 DDS 2, Jazzy's, and ``FASTDDS_DEFAULT_PROFILES_FILE`` for 3) unless the user already set either
