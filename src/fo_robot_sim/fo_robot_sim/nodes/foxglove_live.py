@@ -28,11 +28,13 @@ as foxglove_bridge does with ``use_sim_time``.
 Decimation, and why the graph never waits for this node
 -------------------------------------------------------
 A browser draws at most ~60 frames/s, and every reader of a per-step topic is one more delivery
-per step for its publisher (~0.1-0.3 ms each here, simulator module doc). So by default
-(``source = log``) this node reads none of the lockstep loop's per-step topics, and samples on an
-exact sim-time grid whatever the loop's speed. (Measured with ``benchmarks/bench_graph.py
---foxglove`` on a loaded 2-core host, neither source costs the lockstep loop measurably:
-``topics`` +1-2 %, ``log`` nothing, within +-30 % noise.)
+per step for its publisher (~12-15 us each for a best-effort reader in another process,
+simulator module doc). So by default (``source = log``) this node reads none of the lockstep
+loop's per-step topics, and samples on an exact sim-time grid whatever the loop's speed.
+Measured with ``benchmarks/bench_graph.py --layout composed --foxglove --source topics
+--clients idle,read``, 12 s PID episodes: with a reading client, ``topics`` (three readers on the
+loop's path) slows the composed lockstep loop from 9.5x to 6.2x real time (+34 %); ``log``, or no
+client, costs nothing measurable.
 
 * ``/fo_controller/command_log`` (the controller's rows ``[k, e, de, u]``, one message per 100
   steps): its rows on the sim-time grid give ``/effort_controller/commands`` (``u``) and

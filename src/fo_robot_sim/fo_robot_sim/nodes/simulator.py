@@ -15,7 +15,8 @@ publishes
     ``/fo_sim/tick`` (rosgraph_msgs/Clock): the clock every ``tick_every`` steps (100) and at
     every jump (start, reset, re-send): what the reference and disturbance nodes follow, so that
     the per-step ``/clock`` has no reader in the lockstep loop (each reader of a per-step topic
-    costs the publisher ~0.1-0.3 ms here).
+    in another process costs its publisher a delivery per step: ~12 us for a best-effort one,
+    ``benchmarks/bench_graph.py --layout composed --foxglove --source topics``).
     ``/fo_sim/status`` (std_msgs/String, JSON, transient local): state changes (``running``,
     ``stopped``, ``reset``, ``done``, ``diverged``) and a 1 s heartbeat with the step rate.
 subscribes
