@@ -346,3 +346,24 @@ def test_runs_side_by_side_equal_runs_alone(tmp_path, extra):
         alone = cli.tune_run(settings, "FOPTID", r, tmp_path / f"alone{r}")
         for k in ("best_x", "cost", "convergence", "evaluations", "iterations", "metrics"):
             assert together[r][k] == alone[k], (r, k)
+
+
+@pytest.mark.parametrize('prog, argv, says', [
+    ('tune', ['--trajectory', 'square'], "unknown trajectory 'square'"),
+    ('tune', ['--runs', 'x'], "argument --runs: expected an integer, got 'x'"),
+    ('reproduce', ['--mc-samples', '-1'], 'argument --mc-samples: must be >= 0'),
+    ('reproduce', ['--disturbance-scale', 'nan'], 'argument --disturbance-scale: must be a number'),
+    ('reproduce', ['--duration', '0'], 'argument --duration: must be a positive number'),
+    ('episode', ['--trajectory', 'square'], "unknown trajectory 'square'"),
+    ('episode', ['--substeps', '0'], 'argument --substeps: must be >= 1'),
+])
+def test_bad_arguments_are_usage_errors_before_any_work(prog, argv, says, tmp_path, capsys):
+    """``fo-tune --trajectory square`` used to start its workers and end in a worker's
+    traceback; ``fo-reproduce --mc-samples -1`` ran the whole job without its Monte Carlo."""
+    from fo_tuner import cli, episode_cli, reproduce
+    main = {'tune': cli.main, 'reproduce': reproduce.main, 'episode': episode_cli.main}[prog]
+    with pytest.raises(SystemExit) as exc:
+        main(argv + (['--out', str(tmp_path / 'o')] if prog != 'episode' else []))
+    assert exc.value.code == 2
+    assert says in capsys.readouterr().err
+    assert not (tmp_path / 'o').exists()

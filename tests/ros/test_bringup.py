@@ -252,3 +252,36 @@ def test_paced_graph_without_duration_stays_up_and_switches(ros_domain, tmp_path
         deadlines = [ln for ln in text.splitlines() if 'deadlines' in ln]
         assert np.all(e[sel].max(0) <= 2.0 * env_of[ct]), (ct, e[sel].max(0), env_of[ct], deadlines)
     assert (k > 12000).sum() > 1000           # running and tracking after the trajectory's 12 s
+
+
+@pytest.mark.parametrize('argv, says', [
+    (['--duration', '-1'], 'argument --duration: must be a positive number'),
+    (['--duration', 'nan'], 'argument --duration: must be a positive number'),
+    (['--rtf', '0', '--mode', 'paced'], 'argument --real-time-factor/--rtf: must be a positive'),
+    (['--trajectory', 'square'], "unknown trajectory 'square'; one of circle, figure_eight"),
+    (['--foxglove', '99999'], 'argument --foxglove: must be a TCP port'),
+    (['--delay', '-2'], 'argument --delay: must be >= 0'),
+    (['--duration', '0.0005'], '--duration must cover at least two 1 ms steps'),
+    (['--controller', 'PIDX'], "unknown controller 'PIDX'"),
+])
+def test_bad_arguments_are_refused_before_anything_starts(argv, says, capsys):
+    """Each of these once started a graph that failed (a node refused the value) or waited for
+    ever (``--duration -1``: a run that could not end). Now: exit code 2 and the reason, before
+    a node process exists."""
+    from fo_robot_sim import bringup
+    try:
+        rc = bringup.main(argv)
+    except SystemExit as exc:                # argparse's own errors
+        rc = exc.code
+    assert rc == 2
+    assert says in capsys.readouterr().err
+
+
+def test_a_params_file_rcl_cannot_parse_is_refused_with_rcl_s_reason(tmp_path, capsys):
+    from fo_robot_sim import bringup
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('Kp: [1, 2]\n')                   # a sequence where rcl wants a node name
+    assert bringup.params_file_error(bad).startswith("Couldn't parse params file")
+    assert bringup.main(['--params', str(bad)]) == 2
+    assert f'params file {bad}: Couldn' in capsys.readouterr().err
+    assert bringup.params_file_error(bringup.find_params_file()) is None     # the shipped one

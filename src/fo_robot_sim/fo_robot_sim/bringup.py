@@ -511,18 +511,20 @@ def call_service(ex, node, srv_type, name, request=None, timeout=10.0, resend_s=
 
 # ------------------------------------------------------------------------------------------
 def build_parser():
+    from .argtypes import nonneg_int, one_of, port, positive_float
+    from .trajectory import trajectory_names
     ap = argparse.ArgumentParser(prog='fo-bringup', description=__doc__.split('\n\n')[0])
     ap.add_argument('--mode', choices=('lockstep', 'paced'), default='lockstep')
-    ap.add_argument('--real-time-factor', '--rtf', type=float, default=1.0, dest='rtf',
+    ap.add_argument('--real-time-factor', '--rtf', type=positive_float, default=1.0, dest='rtf',
                     help='paced mode: sim seconds per wall second (default 1.0)')
-    ap.add_argument('--duration', type=float, default=None,
+    ap.add_argument('--duration', type=positive_float, default=None,
                     help='seconds of sim time, then stop (default: run until Ctrl-C, the reference '
                          'looping the last period of its path)')
-    ap.add_argument('--delay', type=int, default=0, metavar='SAMPLES',
+    ap.add_argument('--delay', type=nonneg_int, default=0, metavar='SAMPLES',
                     help='actuation delay: the command of step k is applied at step k + SAMPLES '
                          '(the simulator\'s actuation_delay; default 0)')
     ap.add_argument('--record', metavar='NAME', default=None, help='record a bag to BAG_DIR/NAME/')
-    ap.add_argument('--foxglove', nargs='?', const=8765, type=int, default=None, metavar='PORT',
+    ap.add_argument('--foxglove', nargs='?', const=8765, type=port, default=None, metavar='PORT',
                     help='also start the live Foxglove WebSocket server /fo_foxglove on PORT '
                          '(default 8765; fo_robot_sim.nodes.foxglove_live)')
     ap.add_argument('--bag-dir', default='bags', help='parent folder of the bags (default bags/)')
@@ -530,7 +532,8 @@ def build_parser():
                     help='PID | FOPID | PTID | FOPTID (overrides the params file)')
     ap.add_argument('--params', default=None, metavar='FILE',
                     help='controller parameter YAML (default ros_ws/config/fo_controller.yaml)')
-    ap.add_argument('--trajectory', default='circle')
+    ap.add_argument('--trajectory', type=one_of(trajectory_names(), 'trajectory'), default='circle',
+                    help='reference: ' + ' | '.join(trajectory_names()) + ' (default circle)')
     ap.add_argument('--friction', action='store_true')
     ap.add_argument('--disturbance', action='store_true', help='enable the Eq. 31 disturbance')
     ap.add_argument('--no-disturbance-node', action='store_true',
@@ -552,6 +555,24 @@ def build_parser():
     ap.add_argument('--timeout', type=float, default=120.0, help='start-up timeout (s)')
     ap.add_argument('--quiet', action='store_true')
     return ap
+
+
+def params_file_error(path) -> Optional[str]:
+    """Why rcl would refuse ``path`` as a ``--params-file`` (None: it parses), from rcl's own
+    parser (an rclpy context initialised with the file and shut down; no node, no DDS), so that
+    a bad file is one clear error before any node starts, not a failed start of each node."""
+    import rclpy
+    ctx = rclpy.Context()
+    try:
+        ctx.init(args=['fo-bringup', '--ros-args', '--params-file', str(path)])
+    except Exception as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return msg.replace('failed to initialize rcl: ', '')
+    try:
+        ctx.shutdown()
+    except Exception:
+        pass
+    return None
 
 
 def node_params_for(args) -> Dict[str, Dict]:
@@ -607,8 +628,14 @@ def main(argv=None) -> int:
             print(f'fo-bringup: unknown controller {args.controller!r}; one of {CONTROLLER_TYPES}',
                   file=sys.stderr)
             return 2
-    if args.delay < 0:
-        print('fo-bringup: --delay must be >= 0 samples', file=sys.stderr)
+    from .trajectory import DEFAULT_DT
+    if args.duration is not None and int(round(args.duration / DEFAULT_DT)) < 2:
+        print(f'fo-bringup: --duration must cover at least two {DEFAULT_DT * 1e3:g} ms steps, '
+              f'got {args.duration:g} s', file=sys.stderr)
+        return 2
+    bad = params_file_error(params_file) if params_file else None
+    if bad:
+        print(f'fo-bringup: params file {params_file}: {bad}', file=sys.stderr)
         return 2
     nodes = [n for n in NODE_MODULES if not (n == 'fo_disturbance' and args.no_disturbance_node)]
     if args.no_disturbance_node and args.disturbance:

@@ -42,6 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
+from fo_robot_sim.argtypes import (nonneg_float as _nonneg_float, nonneg_int as _nonneg_int,
+                                   one_of, positive_float as _positive_float,
+                                   positive_int as _positive_int)
+from fo_robot_sim.trajectory import trajectory_names
+
 from . import checkpoint as ck
 from .metrics import OBJECTIVES
 
@@ -101,27 +106,6 @@ def _band(text):
     return parts
 
 
-def _positive_int(text):
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return v
-
-
-def _nonneg_int(text):
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return v
-
-
-def _positive_float(text):
-    v = float(text)
-    if not (np.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fo-tune",
@@ -143,7 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(tcp://HOST:8786; fo_tuner.cluster); the results are the same")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="numba threads per process (default: cores // jobs, at least 1)")
-    p.add_argument("--trajectory", default="circle", help="reference: circle | figure_eight")
+    p.add_argument("--trajectory", type=one_of(trajectory_names(), "trajectory"), default="circle",
+                   help="reference: " + " | ".join(trajectory_names()))
     p.add_argument("--duration", type=_positive_float, default=None,
                    help="episode length in s (default: the trajectory's, 12 s)")
     p.add_argument("--oustaloup-N", dest="oustaloup_N", type=_positive_int, default=5,
@@ -192,13 +177,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-prune", dest="prune", action="store_false",
                    help="evaluate every episode to its end (pruning is exact: same results)")
     return p
-
-
-def _nonneg_float(text):
-    v = float(text)
-    if not (np.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
-    return v
 
 
 def _int_list(text):

@@ -88,20 +88,23 @@ def format_metrics(ctype, x, spec, res) -> str:
 
 def main(argv=None) -> int:
     from fo_controllers.laws import CONTROLLER_TYPES
+    from fo_robot_sim.argtypes import nonneg_int, one_of, positive_float, positive_int
+    from fo_robot_sim.trajectory import trajectory_names
     from .episode import EpisodeSpec, run_episode
     p = argparse.ArgumentParser(prog="fo-episode", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--controller", default="FOPTID",
                    type=lambda s: {c.upper(): c for c in CONTROLLER_TYPES}.get(s.upper(), s),
                    choices=CONTROLLER_TYPES)
-    p.add_argument("--trajectory", default="circle", help="circle | figure_eight")
+    p.add_argument("--trajectory", type=one_of(trajectory_names(), "trajectory"), default="circle",
+                   help=" | ".join(trajectory_names()))
     p.add_argument("--friction", action="store_true", help="Table 2 friction on")
     p.add_argument("--disturbance", action="store_true", help="Eq. 31 disturbance on")
     p.add_argument("--gains-json", default=None, help="gains file (see module doc)")
-    p.add_argument("--duration", type=float, default=None, help="s (default: trajectory's)")
-    p.add_argument("--substeps", type=int, default=1)
-    p.add_argument("--oustaloup-N", dest="oustaloup_N", type=int, default=5)
-    p.add_argument("--delay", type=int, default=0,
+    p.add_argument("--duration", type=positive_float, default=None, help="s (default: trajectory's)")
+    p.add_argument("--substeps", type=positive_int, default=1)
+    p.add_argument("--oustaloup-N", dest="oustaloup_N", type=positive_int, default=5)
+    p.add_argument("--delay", type=nonneg_int, default=0,
                    help="actuation delay in samples (u_k applied from step k + delay)")
     p.add_argument("--disturbance-scale", dest="disturbance_scale", type=float, default=None,
                    help="with --disturbance: Eq. 31's shape, peak at this fraction of the rated "

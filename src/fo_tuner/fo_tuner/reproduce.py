@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fo_robot_sim.argtypes import nonneg_float, nonneg_int, positive_float, positive_int
+
 STEPS = ('tune', 'tests', 'report')
 #: test name -> (trajectory, friction, disturbance)
 TEST_SPECS = {
@@ -50,16 +52,16 @@ DEFAULT_DISTURBANCE_SCALE = 0.5
 def build_parser():
     p = argparse.ArgumentParser(prog='fo-reproduce', description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--runs', type=int, default=10, help='independent runs per controller type (10)')
-    p.add_argument('--iterations', type=int, default=100, help='optimiser iterations (100)')
-    p.add_argument('--population', type=int, default=30, help='population size (30)')
-    p.add_argument('--seed', type=int, default=0, help='root seed (0)')
+    p.add_argument('--runs', type=positive_int, default=10, help='independent runs per controller type (10)')
+    p.add_argument('--iterations', type=nonneg_int, default=100, help='optimiser iterations (100)')
+    p.add_argument('--population', type=positive_int, default=30, help='population size (30)')
+    p.add_argument('--seed', type=nonneg_int, default=0, help='root seed (0)')
     p.add_argument('--out', default='out', help='output folder (out/)')
     p.add_argument('--controllers', default='PID,FOPID,PTID,FOPTID')
     p.add_argument('--optimizer', default='gwo-pso', choices=('gwo-pso', 'gwo', 'pso'))
-    p.add_argument('--duration', type=float, default=None,
+    p.add_argument('--duration', type=positive_float, default=None,
                    help='episode length in s (default: the trajectories\' own, 12 s)')
-    p.add_argument('--jobs', type=int, default=2, help='tuning processes (2)')
+    p.add_argument('--jobs', type=positive_int, default=2, help='tuning processes (2)')
     p.add_argument('--cluster', default=None, metavar='ADDRESS',
                    help='tune on the Dask scheduler at ADDRESS (fo-tune --cluster; same results)')
     p.add_argument('--steps', default=','.join(STEPS), help='comma list of tune,tests,report')
@@ -67,7 +69,7 @@ def build_parser():
                    help='run the best-gain test episodes through the ROS 2 graph (default) or the engine')
     p.add_argument('--bags', default='bags', help='folder for the test bags (bags/)')
     p.add_argument('--bag-prefix', default='reproduce', help='bag name prefix')
-    p.add_argument('--disturbance-scale', type=float, default=DEFAULT_DISTURBANCE_SCALE,
+    p.add_argument('--disturbance-scale', type=nonneg_float, default=DEFAULT_DISTURBANCE_SCALE,
                    help='the extra disturbance test: Eq. 31\'s shape with each joint\'s peak at this '
                         'fraction of its rated torque (default 0.5 = 50 %%; 0 skips the test; the '
                         'printed Eq. 31 test always runs)')
@@ -77,7 +79,7 @@ def build_parser():
                         'by default both protocols run and the report compares them')
     p.add_argument('--robust-stat', choices=('mean', 'worst'), default='mean',
                    help='robust cost over the scenarios (mean)')
-    p.add_argument('--mc-samples', type=int, default=1000,
+    p.add_argument('--mc-samples', type=nonneg_int, default=1000,
                    help='Monte Carlo: plants sampled (masses and inertias +-20 %%, friction 0-2x Table 2, '
                         'payload 0-2.5 kg, delay 0-2 samples) for each type\'s nominal and robust best on '
                         'the figure-eight (1000; 0 skips; seeded by --seed)')
