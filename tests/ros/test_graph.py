@@ -173,6 +173,17 @@ def test_switching_and_refusals(sess):
             [(pn, ok, reason)] = node.set_params_each(ex, 'fo_controller', {name: value})
             assert pn == name and not ok, (name, value)
             assert why.lower() in reason.lower(), (name, reason)
+        # the other nodes refuse theirs too, mid-run (a NaN duration was taken as "no end")
+        for target, name, value, why in [
+                ('fo_sim', 'duration', float('nan'), 'finite number of seconds'),
+                ('fo_sim', 'real_time_factor', 0.0, '> 0'),
+                ('fo_sim', 'trajectory', 'square', 'unknown trajectory'),
+                ('fo_reference', 'duration', float('inf'), 'finite number of seconds'),
+                ('fo_reference', 'trajectory', 'square', 'unknown trajectory'),
+                ('fo_disturbance', 'amplitude', [float('nan'), 1.0, 1.0], 'finite')]:
+            [(pn, ok, reason)] = node.set_params_each(ex, target, {name: value})
+            assert pn == name and not ok, (target, name, value)
+            assert why.lower() in reason.lower(), (target, name, reason)
         r = node.wait_episode(ex, episode, 120.0)
         ex.spin_once(0.2)
         st = json.loads(node.call(ex, Trigger, '/fo_controller/get_status').message)

@@ -115,7 +115,9 @@ class ReferenceNode(Node):
                 name = p.value
             elif p.name == 'duration':
                 if not (isinstance(p.value, float) and math.isfinite(p.value)):
-                    return SetParametersResult(successful=False, reason='duration must be a float')
+                    return SetParametersResult(successful=False,
+                                               reason="duration must be a finite number of seconds "
+                                                      "(<= 0: the trajectory's own)")
                 dur = float(p.value)
             elif p.name == 'loop':
                 if not isinstance(p.value, bool):

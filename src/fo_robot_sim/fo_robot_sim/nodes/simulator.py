@@ -227,6 +227,11 @@ class SimulatorNode(Node):
                 return SetParametersResult(successful=False, reason="mode must be 'lockstep' or 'paced'")
             if p.name == 'real_time_factor' and not (isinstance(v, float) and math.isfinite(v) and v > 0):
                 return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
+            if p.name == 'duration' and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                         or not math.isfinite(v)):
+                return SetParametersResult(successful=False,
+                                           reason='duration must be a finite number of seconds '
+                                                  '(<= 0: no end)')
             if p.name == 'disturbance_sync' and v not in ('auto', 'always', 'never'):
                 return SetParametersResult(successful=False, reason='disturbance_sync: auto|always|never')
             if p.name in ('dt', 'substeps') and self.running:
