@@ -285,3 +285,45 @@ def test_a_params_file_rcl_cannot_parse_is_refused_with_rcl_s_reason(tmp_path, c
     assert bringup.main(['--params', str(bad)]) == 2
     assert f'params file {bad}: Couldn' in capsys.readouterr().err
     assert bringup.params_file_error(bringup.find_params_file()) is None     # the shipped one
+
+
+def _fifo_permitted() -> bool:
+    r = subprocess.run([sys.executable, '-c', 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, '
+                        'os.sched_param(20))'], capture_output=True, timeout=30)
+    return r.returncode == 0
+
+
+@pytest.mark.parametrize('layout', ['--composed', '--separate'])
+def test_paced_loop_keeps_real_time_and_its_commands_on_a_loaded_machine(ros_domain, tmp_path,
+                                                                          layout):
+    """Paced mode at 1x with the shipped FOPTID gains while four busy loops load the 2 cores
+    (twice as many runnable processes as cores). The composed graph takes each command in the
+    step's own round; one process per node relies on SCHED_FIFO (the default --rt-priority 20):
+    measured here 115 of 4,000 steps without their command with it, 2,468 with --rt-priority 0
+    (README, *Shipped gains and the real loop*). Either way the run must end at 1x, undiverged,
+    with nearly every step on its command."""
+    if layout == '--separate' and not _fifo_permitted():
+        pytest.skip('SCHED_FIFO is not permitted here: one process per node is not real-time')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(4)]
+    try:
+        time.sleep(0.5)
+        args = [sys.executable, '-m', 'fo_robot_sim.bringup', '--mode', 'paced', '--duration', '4',
+                '--controller', 'FOPTID', '--no-disturbance-node', '--log-dir', str(tmp_path / 'l')]
+        r = subprocess.run(args + ([layout] if layout == '--separate' else []), env=env,
+                           capture_output=True, text=True, timeout=240)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    done = [ln for ln in out.splitlines() if 'sim done at step 4000' in ln]
+    assert done and 'diverged' not in out, out
+    wall = float(done[0].split(' after ')[1].split(' s wall')[0])
+    dl = [ln for ln in out.splitlines() if 'sim deadlines:' in ln]
+    assert dl, out
+    missed = int(dl[0].split('sim deadlines: ')[1].split(' of ')[0])
+    report = '\n'.join(ln for ln in out.splitlines() if 'fo-bringup' in ln or 'WARN' in ln)
+    assert 3.9 <= wall <= 4.6, report                    # it kept the wall clock, under load
+    assert missed <= (40 if layout == '--composed' else 400), report    # 1 % / 10 % of 4,000

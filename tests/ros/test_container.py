@@ -131,3 +131,57 @@ def test_running_container_serves_each_node_and_stops_on_sigterm(ros_domain, tmp
     assert rc == 0, text
     assert 'done at step 2000' in text, text              # the composed lockstep episode ran
     assert 'scheduling: ' in text, text                    # SCHED_FIFO applied, or why not
+
+
+def test_a_paced_simulator_holds_the_arm_until_the_first_command(ros_domain, tmp_path):
+    """Paced mode used to start its clock at once: with the controller of another process still
+    being discovered, the arm fell under zero torque (1,451 steps without a command, then
+    divergence, once in ~30 loaded runs). Now the run's first step waits for a command: state 0
+    is re-sent meanwhile, the step stays 0, and the first command starts the clock."""
+    import json
+
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+
+    from fo_robot_sim.nodes.common import (FastExecutor, QOS_STREAM, TOPIC_COMMANDS,
+                                           decode_stamp)
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    log = open(tmp_path / 'sim.log', 'w+')
+    p = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.container', '--node', 'fo_sim',
+                          '--ros-args', '-p', 'mode:=paced', '-p', 'duration:=1.0',
+                          '-p', 'resend_timeout:=0.2', '--'],
+                         env=env, stdout=log, stderr=subprocess.STDOUT)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    node = rclpy.create_node('hold_probe', context=ctx)
+    ex = FastExecutor([node], context=ctx)
+    stamps = []
+    node.create_subscription(JointState, '/joint_states', lambda m: stamps.append(decode_stamp(m)),
+                             QOS_STREAM, raw=True)
+    pub = node.create_publisher(Float64MultiArray, TOPIC_COMMANDS, QOS_STREAM)
+    status = node.create_client(Trigger, '/fo_sim/get_status')
+
+    def step():
+        return json.loads(ex.call(status, Trigger.Request(), 30.0).message)['step']
+    try:
+        assert ex.spin_until(lambda: len(stamps) >= 3, 60.0), stamps     # re-sent state 0
+        ex.spin_once(0.5)
+        assert set(stamps) == {0} and step() == 0, (stamps[-5:], step())  # held, not stepping
+        assert ex.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
+        pub.publish(Float64MultiArray(data=[0.0, 0.0, 0.0]))             # any command
+        assert ex.spin_until(lambda: max(stamps) > 100_000_000, 10.0), max(stamps)   # stepping
+        assert step() > 100
+    finally:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(timeout=30)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)

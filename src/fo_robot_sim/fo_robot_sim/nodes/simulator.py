@@ -43,6 +43,11 @@ The controller answers a repeated stamp with its cached command, it does not ste
 ``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
 received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
 one). If the loop falls more than ``max_lag`` s behind, it re-anchors the wall clock (logged).
+A run's first step waits for the first command since the reset (``t0`` is that moment; state 0
+is re-sent every ``resend_timeout`` s meanwhile, and a log line says so after 5 s): a controller
+in another process that is still being discovered would otherwise leave the arm to fall under
+zero torque (seen once in ~30 loaded runs with one process per node: 1,451 steps without a
+command, then divergence).
 
 Actuation delay (``actuation_delay`` = d samples, default 0; as ``fo_tuner.episode``'s
 ``EpisodeSpec.delay``): the command stamped k is applied at step k + d, ``tau_k = u_{k-d} + d_k``,
@@ -177,6 +182,7 @@ class SimulatorNode(Node):
         self._have_cmd = False
         self._dist = {}            # k -> (3,) disturbance
         self._latest_cmd = None    # paced
+        self._hold_since, self._hold_logged = None, False
         self._last_pub_wall = time.monotonic()
         self._await_peer = None    # lockstep: monotonic time since the first state waits
         self._wait_dist = False
@@ -341,6 +347,7 @@ class SimulatorNode(Node):
         self._dist.clear()
         self._latest_cmd = None
         self._paced_t0 = None
+        self._hold_since, self._hold_logged = None, False     # paced: waiting for a command
         self._tick_pending = True
         self._answered = False
         self.episode += 1
@@ -642,6 +649,23 @@ class SimulatorNode(Node):
         if self._step(u, d):
             self._publish_state()
 
+    def _hold_for_first_command(self, now, resend):
+        """Paced: a run's first step waits for the controller's first command (the clock is
+        anchored at that step), so the arm does not fall under zero torque while a controller
+        in another process is still being discovered. State 0 goes out again every
+        ``resend_timeout`` s until a command comes (it may have been sent before the controller's
+        subscription matched); after 5 s one log line says what the simulator waits for."""
+        self._paced_t0 = None
+        if resend > 0 and now - self._last_pub_wall > resend:
+            self._tick_pending = True
+            self._publish_state()
+        if self._hold_since is None:
+            self._hold_since = now
+        elif not self._hold_logged and now - self._hold_since > 5.0:
+            self._hold_logged = True
+            self.get_logger().warn('paced: holding the arm at step 0 until a controller\'s first '
+                                   'command arrives (none for 5 s)')
+
     # ------------------------------------------------------------------ main loop
     def loop(self, ex):
         resend = float(self.get_parameter('resend_timeout').value)
@@ -669,6 +693,10 @@ class SimulatorNode(Node):
                 continue
             # paced
             now = time.monotonic()
+            if self.k == 0 and self._latest_cmd is None:
+                self._hold_for_first_command(now, resend)
+                ex.spin_once(IDLE_WAIT_S)
+                continue
             if self._paced_t0 is None:
                 self._paced_t0, self._paced_k0 = now, self.k
             due = self._paced_t0 + (self.k + 1 - self._paced_k0) * self.dt / self.rtf
