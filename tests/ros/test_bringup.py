@@ -321,6 +321,8 @@ def test_paced_loop_keeps_real_time_and_its_commands_on_a_loaded_machine(ros_dom
     done = [ln for ln in out.splitlines() if 'sim done at step 4000' in ln]
     assert done and 'diverged' not in out, out
     wall = float(done[0].split(' after ')[1].split(' s wall')[0])
+    if 'waiting for the first command' in done[0]:     # (the arm held until the controller came)
+        wall -= float(done[0].split(' s wall (')[1].split(' s of it')[0])
     dl = [ln for ln in out.splitlines() if 'sim deadlines:' in ln]
     assert dl, out
     missed = int(dl[0].split('sim deadlines: ')[1].split(' of ')[0])

@@ -716,8 +716,11 @@ def main(argv=None) -> int:
         wall = time.monotonic() - t0
         if status:
             steps = status.get('step', 0)
+            # paced: the clock starts at the first command (the simulator holds the arm till then)
+            held = float((status.get('deadline') or {}).get('held_s', 0.0))
+            wait = f' ({held:.2f} s of it waiting for the first command)' if held >= 0.005 else ''
             say(f"sim {status.get('state')} at step {steps} (t = {steps * 1e-3:.3f} s) after "
-                f"{wall:.2f} s wall: {steps * 1e-3 / max(wall, 1e-9):.2f}x real time"
+                f"{wall:.2f} s wall{wait}: {steps * 1e-3 / max(wall - held, 1e-9):.2f}x real time"
                 + (f" -- {status.get('reason')}" if status.get('reason') else ''))
         if status.get('timing') and not args.quiet:
             say('sim timing: ' + ', '.join(f'{k} {v:.0f}' for k, v in status['timing'].items()))

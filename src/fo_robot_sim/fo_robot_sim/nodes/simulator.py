@@ -46,8 +46,8 @@ one). If the loop falls more than ``max_lag`` s behind, it re-anchors the wall c
 A run's first step waits for the first command since the reset (``t0`` is that moment; state 0
 is re-sent every ``resend_timeout`` s meanwhile, and a log line says so after 5 s): a controller
 in another process that is still being discovered would otherwise leave the arm to fall under
-zero torque (seen once in ~30 loaded runs with one process per node: 1,451 steps without a
-command, then divergence).
+zero torque (one process per node under four busy loops: 2 of 20 runs waited ~2 s for it;
+before the wait such a run stepped 1,451 times without a command, then diverged).
 
 Actuation delay (``actuation_delay`` = d samples, default 0; as ``fo_tuner.episode``'s
 ``EpisodeSpec.delay``): the command stamped k is applied at step k + d, ``tau_k = u_{k-d} + d_k``,
@@ -360,7 +360,7 @@ class SimulatorNode(Node):
             self._ring[...] = 0.0
         self._latest_stamp = -1           # paced: stamp of the latest stamped command
         self._step_wall = np.zeros(4096)  # paced: monotonic time each step k was taken (ring)
-        self._dl = {'misses': 0, 'late': 0, 'late_max_s': 0.0, 'late_sum_s': 0.0}
+        self._dl = {'misses': 0, 'late': 0, 'late_max_s': 0.0, 'late_sum_s': 0.0, 'held_s': 0.0}
 
     def _update_dist_sync(self):
         mode = self.get_parameter('disturbance_sync').value
@@ -386,7 +386,8 @@ class SimulatorNode(Node):
             return None
         return {'steps': self.k, 'misses': d['misses'], 'late_commands': d['late'],
                 'late_max_ms': d['late_max_s'] * 1e3,
-                'late_mean_ms': d['late_sum_s'] / max(d['late'], 1) * 1e3}
+                'late_mean_ms': d['late_sum_s'] / max(d['late'], 1) * 1e3,
+                'held_s': d.get('held_s', 0.0)}
 
     def _end_line(self, state):
         t = self._timing()
@@ -697,6 +698,9 @@ class SimulatorNode(Node):
                 self._hold_for_first_command(now, resend)
                 ex.spin_once(IDLE_WAIT_S)
                 continue
+            if self._hold_since is not None:             # the first command came: the clock starts
+                self._dl['held_s'] = now - self._hold_since
+                self._hold_since = None
             if self._paced_t0 is None:
                 self._paced_t0, self._paced_k0 = now, self.k
             due = self._paced_t0 + (self.k + 1 - self._paced_k0) * self.dt / self.rtf
