@@ -718,7 +718,7 @@ def main(argv=None) -> int:
             steps = status.get('step', 0)
             # paced: the clock starts at the first command (the simulator holds the arm till then)
             held = float((status.get('deadline') or {}).get('held_s', 0.0))
-            wait = f' ({held:.2f} s of it waiting for the first command)' if held >= 0.005 else ''
+            wait = f' ({held:.2f} s of it waiting for the first command)' if held >= 0.05 else ''
             say(f"sim {status.get('state')} at step {steps} (t = {steps * 1e-3:.3f} s) after "
                 f"{wall:.2f} s wall{wait}: {steps * 1e-3 / max(wall - held, 1e-9):.2f}x real time"
                 + (f" -- {status.get('reason')}" if status.get('reason') else ''))
