@@ -75,7 +75,28 @@ def test_a_node_that_fails_to_start_ends_the_container_with_its_reason(ros_domai
     r = _run(['--node', 'fo_reference', '--', '--node', 'fo_controller', '--ros-args', '-p',
               "controller_type:='XYZ'"], env=env)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "unknown controller_type 'XYZ'" in r.stderr, r.stderr
+    assert "fo_controller: bad initial parameter: unknown controller_type 'XYZ'" in r.stderr, r.stderr
+    assert 'Traceback' not in r.stderr, r.stderr          # the reason is the whole story
+
+
+@pytest.mark.parametrize('node, param, why', [
+    ('fo_sim', 'duration:=.nan', 'duration must be a finite number of seconds'),
+    ('fo_sim', "mode:='fast'", "mode must be 'lockstep' or 'paced'"),
+    ('fo_sim', 'real_time_factor:=0.0', 'real_time_factor must be > 0'),
+    ('fo_sim', "trajectory:='square'", "unknown trajectory 'square'"),
+    ('fo_sim', 'actuation_delay:=-1', 'actuation_delay must be an integer'),
+    ('fo_reference', 'duration:=.inf', 'duration must be a finite number of seconds'),
+])
+def test_nodes_check_the_values_they_start_with(ros_domain, node, param, why):
+    """rclpy runs a node's set-parameters callback for later changes only: a value given at
+    start-up (``-p``, a params file, ``ros2 launch ... duration:=nan``) used to be taken as it was
+    (a NaN duration ran without end). The simulator and the reference now check their start-up
+    values with the same rules and refuse to start, naming the reason."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
+    r = _run(['--node', node, '--ros-args', '-p', param, '--'], env=env)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert f'{node}: bad initial parameter: {why}' in r.stderr, r.stderr
+    assert 'Traceback' not in r.stderr, r.stderr
 
 
 def test_running_container_serves_each_node_and_stops_on_sigterm(ros_domain, tmp_path):

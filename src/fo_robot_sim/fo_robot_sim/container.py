@@ -93,6 +93,7 @@ def factory(name: str, args: List[str]):
     def build():
         node_cls = getattr(importlib.import_module(module), cls)
         return node_cls(cli_args=list(args) if args else None)
+    build.node_name = name
     return build
 
 

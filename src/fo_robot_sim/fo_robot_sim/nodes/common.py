@@ -451,9 +451,12 @@ def run_nodes(factories: Iterable[Callable], args=None, loop: Optional[Callable]
     nodes = []
     ex = None
     rc = 0
+    building = None
     try:
         for factory in factories:
+            building = getattr(factory, 'node_name', None) or getattr(factory, '__name__', 'node')
             nodes.append(factory())
+        building = None
         ex = FastExecutor(nodes)
         for node in nodes:
             if hasattr(node, 'attach_executor'):
@@ -468,10 +471,14 @@ def run_nodes(factories: Iterable[Callable], args=None, loop: Optional[Callable]
     except KeyboardInterrupt:
         pass
     except Exception as exc:  # pragma: no cover - reported, then a clean exit code
-        import traceback
-        traceback.print_exc()
-        names = ', '.join(n.get_name() for n in nodes) or 'node'
-        print(f'{names}: {exc}', file=sys.stderr)
+        if building is not None and isinstance(exc, ValueError):
+            # a node refusing the values it was started with: its reason is the whole story
+            print(f'{building}: {exc}', file=sys.stderr)
+        else:
+            import traceback
+            traceback.print_exc()
+            names = building or ', '.join(n.get_name() for n in nodes) or 'node'
+            print(f'{names}: {exc}', file=sys.stderr)
         rc = 1
     finally:
         for node in reversed(nodes):

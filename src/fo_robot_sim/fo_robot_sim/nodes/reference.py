@@ -44,6 +44,9 @@ from .common import (JOINT_NAMES, QOS_CLOCK, QOS_STREAM, TOPIC_SIM_TICK, TOPIC_R
                      run_node)
 
 
+_DURATION_RULE = "duration must be a finite number of seconds (<= 0: the trajectory's own)"
+
+
 class ReferenceNode(Node):
     def __init__(self, **kw):
         super().__init__('fo_reference', **kw)
@@ -58,6 +61,8 @@ class ReferenceNode(Node):
         self.pub = self.create_publisher(JointState, TOPIC_REFERENCE, QOS_STREAM)
         self._pub = raw_publisher(self.pub)
         self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
+        if not math.isfinite(float(self.get_parameter('duration').value)):
+            raise ValueError(f'bad initial parameter: {_DURATION_RULE}')
         self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value),
                    bool(self.get_parameter('loop').value))
         self.add_on_set_parameters_callback(self._on_params)
@@ -115,9 +120,7 @@ class ReferenceNode(Node):
                 name = p.value
             elif p.name == 'duration':
                 if not (isinstance(p.value, float) and math.isfinite(p.value)):
-                    return SetParametersResult(successful=False,
-                                               reason="duration must be a finite number of seconds "
-                                                      "(<= 0: the trajectory's own)")
+                    return SetParametersResult(successful=False, reason=_DURATION_RULE)
                 dur = float(p.value)
             elif p.name == 'loop':
                 if not isinstance(p.value, bool):

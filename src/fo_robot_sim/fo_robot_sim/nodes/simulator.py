@@ -213,6 +213,7 @@ class SimulatorNode(Node):
         self._js = JointStateCodec(JOINT_NAMES)
         self._warmup()
 
+        self._check_start_params()
         self._apply_episode_params()
         self._reset_state()
         self.get_logger().info(
@@ -227,36 +228,9 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _on_params(self, params):
-        for p in params:
-            v = p.value
-            if p.name == 'mode' and v not in ('lockstep', 'paced'):
-                return SetParametersResult(successful=False, reason="mode must be 'lockstep' or 'paced'")
-            if p.name == 'real_time_factor' and not (isinstance(v, float) and math.isfinite(v) and v > 0):
-                return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
-            if p.name == 'duration' and (isinstance(v, bool) or not isinstance(v, (int, float))
-                                         or not math.isfinite(v)):
-                return SetParametersResult(successful=False,
-                                           reason='duration must be a finite number of seconds '
-                                                  '(<= 0: no end)')
-            if p.name == 'disturbance_sync' and v not in ('auto', 'always', 'never'):
-                return SetParametersResult(successful=False, reason='disturbance_sync: auto|always|never')
-            if p.name in ('dt', 'substeps') and self.running:
-                return SetParametersResult(successful=False, reason=f'{p.name} is fixed at start-up')
-            if p.name == 'trajectory':
-                from fo_robot_sim.trajectory import trajectory_names
-                if v not in trajectory_names():
-                    return SetParametersResult(successful=False,
-                                               reason=f'unknown trajectory {v!r}; one of {trajectory_names()}')
-            if p.name in ('initial_position', 'initial_velocity'):
-                a = list(v)
-                if len(a) != 3 or not all(math.isfinite(x) for x in a):
-                    return SetParametersResult(successful=False, reason=f'{p.name}: 3 finite values')
-            if p.name == 'actuation_delay' and (isinstance(v, bool) or not isinstance(v, int) or v < 0
-                                                or v > 100000):
-                return SetParametersResult(successful=False,
-                                           reason='actuation_delay must be an integer number of samples in [0, 100000]')
-            if p.name == 'dq_limit_factor' and not (isinstance(v, float) and v > 0):
-                return SetParametersResult(successful=False, reason='dq_limit_factor must be > 0')
+        why = self._refusal(params)
+        if why:
+            return SetParametersResult(successful=False, reason=why)
         for p in params:
             if p.name == 'mode':
                 self.mode = p.value
@@ -266,6 +240,50 @@ class SimulatorNode(Node):
                 self.rtf = float(p.value)
                 self._paced_t0 = None
         return SetParametersResult(successful=True)
+
+    #: checked at start-up too (rclpy runs the set-parameters callback only for later changes,
+    #: not for the values a node starts with: ``-p``, a params file, a launch argument)
+    _CHECKED_AT_START = ('mode', 'real_time_factor', 'duration', 'disturbance_sync', 'trajectory',
+                         'initial_position', 'initial_velocity', 'actuation_delay',
+                         'dq_limit_factor')
+
+    def _check_start_params(self):
+        params = [self.get_parameter(n) for n in self._CHECKED_AT_START]
+        why = self._refusal([p for p in params
+                             if not (p.name.startswith('initial_') and len(p.value) == 0)])
+        if why:
+            raise ValueError(f'bad initial parameter: {why}')
+
+    def _refusal(self, params):
+        """Why ``params`` are refused (None: accepted)."""
+        for p in params:
+            v = p.value
+            if p.name == 'mode' and v not in ('lockstep', 'paced'):
+                return "mode must be 'lockstep' or 'paced'"
+            if p.name == 'real_time_factor' and not (isinstance(v, float) and math.isfinite(v) and v > 0):
+                return 'real_time_factor must be > 0'
+            if p.name == 'duration' and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                         or not math.isfinite(v)):
+                return 'duration must be a finite number of seconds (<= 0: no end)'
+            if p.name == 'disturbance_sync' and v not in ('auto', 'always', 'never'):
+                return 'disturbance_sync: auto|always|never'
+            if p.name in ('dt', 'substeps') and self.running:
+                return f'{p.name} is fixed at start-up'
+            if p.name == 'trajectory':
+                from fo_robot_sim.trajectory import trajectory_names
+                if v not in trajectory_names():
+                    return f'unknown trajectory {v!r}; one of {trajectory_names()}'
+            if p.name in ('initial_position', 'initial_velocity'):
+                a = list(v)
+                if len(a) != 3 or not all(math.isfinite(x) for x in a):
+                    return f'{p.name}: 3 finite values'
+            if p.name == 'actuation_delay' and (isinstance(v, bool) or not isinstance(v, int) or v < 0
+                                                or v > 100000):
+                return 'actuation_delay must be an integer number of samples in [0, 100000]'
+            if p.name == 'dq_limit_factor' and not (isinstance(v, float) and math.isfinite(v)
+                                                    and v > 0):
+                return 'dq_limit_factor must be > 0'
+        return None
 
     def _sync_plain_sub(self):
         # the unstamped ros2_control-style command topic is only read in paced mode, so that in
