@@ -99,6 +99,23 @@ def test_nodes_check_the_values_they_start_with(ros_domain, node, param, why):
     assert 'Traceback' not in r.stderr, r.stderr
 
 
+def _end(p, ex, node, ctx, timeout=30):
+    """SIGTERM the container, wait for it (killed if it hangs), shut the probe node down;
+    returns the container's exit code."""
+    import rclpy
+    try:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+        return p.wait(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_running_container_serves_each_node_and_stops_on_sigterm(ros_domain, tmp_path):
     """All four nodes in one process: each is a node of its own on the graph, answers its own
     parameter services (a good value accepted, a bad one refused with the node's reason), the
@@ -138,15 +155,8 @@ def test_running_container_serves_each_node_and_stops_on_sigterm(ros_domain, tmp
         end = time.monotonic() + 60
         while time.monotonic() < end and 'done at step' not in (tmp_path / 'container.log').read_text():
             time.sleep(0.1)
-        p.send_signal(signal.SIGTERM)
-        rc = p.wait(timeout=30)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        rc = _end(p, ex, node, ctx)
     log.seek(0)
     text = log.read()
     assert rc == 0, text
@@ -196,13 +206,4 @@ def test_a_paced_simulator_holds_the_arm_until_the_first_command(ros_domain, tmp
         assert ex.spin_until(lambda: max(stamps) > 100_000_000, 10.0), max(stamps)   # stepping
         assert step() > 100
     finally:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(timeout=30)
-        finally:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+        _end(p, ex, node, ctx)
