@@ -44,10 +44,11 @@ The controller answers a repeated stamp with its cached command, it does not ste
 received (zero-order hold, any stamp) and the disturbance stamped ``t_k`` (or the latest older
 one). If the loop falls more than ``max_lag`` s behind, it re-anchors the wall clock (logged).
 A run's first step waits for the first command since the reset (``t0`` is that moment; state 0
-is re-sent every ``resend_timeout`` s meanwhile, and a log line says so after 5 s): a controller
+is re-sent every 0.1 s meanwhile, and a log line says so after 5 s): a controller
 in another process that is still being discovered would otherwise leave the arm to fall under
-zero torque (one process per node under four busy loops: 2 of 20 runs waited ~2 s for it;
-before the wait such a run stepped 1,451 times without a command, then diverged).
+zero torque (one process per node under four busy loops: before the wait, such a run once
+stepped 1,451 times without a command, then diverged; re-sending every 1 s, 2 of 20 runs waited
+~2 s; every 0.1 s, none of 20 waited 50 ms).
 
 Actuation delay (``actuation_delay`` = d samples, default 0; as ``fo_tuner.episode``'s
 ``EpisodeSpec.delay``): the command stamped k is applied at step k + d, ``tau_k = u_{k-d} + d_k``,
@@ -671,11 +672,12 @@ class SimulatorNode(Node):
     def _hold_for_first_command(self, now, resend):
         """Paced: a run's first step waits for the controller's first command (the clock is
         anchored at that step), so the arm does not fall under zero torque while a controller
-        in another process is still being discovered. State 0 goes out again every
-        ``resend_timeout`` s until a command comes (it may have been sent before the controller's
-        subscription matched); after 5 s one log line says what the simulator waits for."""
+        in another process is still being discovered. State 0 (and the tick the reference
+        follows) goes out again every 0.1 s (``resend_timeout`` if shorter) until a command
+        comes: a sample sent before a reader matched is never repaired; after 5 s one log line
+        says what the simulator waits for."""
         self._paced_t0 = None
-        if resend > 0 and now - self._last_pub_wall > resend:
+        if resend > 0 and now - self._last_pub_wall > min(resend, 0.1):
             self._tick_pending = True
             self._publish_state()
         if self._hold_since is None:
