@@ -207,3 +207,43 @@ def test_a_paced_simulator_holds_the_arm_until_the_first_command(ros_domain, tmp
         assert step() > 100
     finally:
         _end(p, ex, node, ctx)
+
+
+def test_lockstep_recovers_a_first_tick_the_disturbance_node_missed(ros_domain, tmp_path):
+    """The lockstep simulator re-sent its first state only until the first command came. A
+    disturbance node that had not matched the tick writer when the run's first tick went out
+    (volatile: never repaired) then published nothing, and the simulator waited for disturbance
+    0 for ever (seen once in the suite: sim time 0.0 after 90 s, one process per node). Here
+    the disturbance node starts only after that first tick: the re-sent state and tick must
+    bring it in, and the episode must run to its end."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED='1')
+    log = open(tmp_path / 'graph.log', 'w+')
+    a = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.container', '--node', 'fo_sim',
+                          '--ros-args', '-p', 'duration:=1.0', '-p', "disturbance_sync:='always'",
+                          '-p', 'resend_timeout:=0.2', '--', '--node', 'fo_reference',
+                          '--node', 'fo_controller'],
+                         env=env, stdout=log, stderr=subprocess.STDOUT)
+    b = None
+    try:
+        end = time.monotonic() + 60
+        while 'steps/episode=1000' not in (tmp_path / 'graph.log').read_text():
+            assert time.monotonic() < end and a.poll() is None, (tmp_path / 'graph.log').read_text()
+            time.sleep(0.1)
+        time.sleep(1.5)                     # its first state, command and tick have gone out
+        assert 'done at step' not in (tmp_path / 'graph.log').read_text()
+        b = subprocess.Popen([sys.executable, '-m', 'fo_robot_sim.container',
+                              '--node', 'fo_disturbance'], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        end = time.monotonic() + 60
+        while 'done at step 1000' not in (tmp_path / 'graph.log').read_text():
+            assert time.monotonic() < end, (tmp_path / 'graph.log').read_text()
+            time.sleep(0.1)
+    finally:
+        for p in (a, b):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()

@@ -34,9 +34,10 @@ checked at every start/reset and once a second) or ``disturbance_sync = always``
 stamped ``t_k`` too. Then ``plant_step``, divergence check, publish state k+1. Messages with
 other stamps are ignored (older) or kept (newer, for the disturbance). Deterministic: the same
 kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``resend_timeout`` s
-the current state is published again -- only until the first command of a run has arrived
-(a discovery race at the start; later, reliable delivery loses nothing and a stall is only
-waited out). The first state of a run itself waits until a controller is on the graph and a
+the current state (and the tick) is published again -- only until the run's first step is
+taken (a discovery race at the start: a state the controller's reader had not matched yet, or
+a tick the disturbance node missed, which left the simulator waiting for disturbance 0 for
+ever; later, reliable delivery loses nothing and a stall is only waited out). The first state of a run itself waits until a controller is on the graph and a
 /joint_states subscription is matched (at most ``resend_timeout`` s), so the race is rare.
 The controller answers a repeated stamp with its cached command, it does not step twice.
 
@@ -184,6 +185,7 @@ class SimulatorNode(Node):
         self._dist = {}            # k -> (3,) disturbance
         self._latest_cmd = None    # paced
         self._hold_since, self._hold_logged = None, False
+        self._k_start = 0
         self._last_pub_wall = time.monotonic()
         self._await_peer = None    # lockstep: monotonic time since the first state waits
         self._wait_dist = False
@@ -367,6 +369,7 @@ class SimulatorNode(Node):
         self._latest_cmd = None
         self._paced_t0 = None
         self._hold_since, self._hold_logged = None, False     # paced: waiting for a command
+        self._k_start = 0
         self._tick_pending = True
         self._answered = False
         self.episode += 1
@@ -442,6 +445,7 @@ class SimulatorNode(Node):
 
     def _start(self):
         self._answered = False
+        self._k_start = self.k          # the run's first step: re-sends until it is taken
         self._update_dist_sync()
         self._sync_plain_sub()
         self._tick_pending = True
@@ -707,7 +711,8 @@ class SimulatorNode(Node):
                         self._publish_state()
                     continue
                 if (self.running and not (self.done or self.diverged) and resend > 0
-                        and not self._answered and time.monotonic() - self._last_pub_wall > resend):
+                        and self.k == self._k_start
+                        and time.monotonic() - self._last_pub_wall > resend):
                     self._update_dist_sync()
                     self._tick_pending = True
                     self._publish_state()
