@@ -99,10 +99,9 @@ def test_nodes_check_the_values_they_start_with(ros_domain, node, param, why):
     assert 'Traceback' not in r.stderr, r.stderr
 
 
-def _end(p, ex, node, ctx, timeout=30):
-    """SIGTERM the container, wait for it (killed if it hangs), shut the probe node down;
-    returns the container's exit code."""
-    import rclpy
+def _stop(p, timeout=30):
+    """SIGTERM the container and wait for its exit code (killed, and the wait's timeout
+    raised, if it hangs)."""
     try:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
@@ -111,6 +110,14 @@ def _end(p, ex, node, ctx, timeout=30):
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def _end(p, ex, node, ctx, timeout=30):
+    """:func:`_stop` the container, then shut the probe node down; returns the exit code."""
+    import rclpy
+    try:
+        return _stop(p, timeout)
+    finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -239,11 +246,8 @@ def test_lockstep_recovers_a_first_tick_the_disturbance_node_missed(ros_domain, 
             assert time.monotonic() < end, (tmp_path / 'graph.log').read_text()
             time.sleep(0.1)
     finally:
-        for p in (a, b):
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        try:
+            if b is not None:
+                _stop(b)
+        finally:
+            _stop(a)

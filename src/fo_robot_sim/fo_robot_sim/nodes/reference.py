@@ -61,9 +61,10 @@ class ReferenceNode(Node):
         self.pub = self.create_publisher(JointState, TOPIC_REFERENCE, QOS_STREAM)
         self._pub = raw_publisher(self.pub)
         self.streamer = LookaheadStreamer(self._publish, int(self.get_parameter('lookahead').value))
-        if not math.isfinite(float(self.get_parameter('duration').value)):
+        dur = float(self.get_parameter('duration').value)
+        if not math.isfinite(dur):
             raise ValueError(f'bad initial parameter: {_DURATION_RULE}')
-        self._load(self.get_parameter('trajectory').value, float(self.get_parameter('duration').value),
+        self._load(self.get_parameter('trajectory').value, dur,
                    bool(self.get_parameter('loop').value))
         self.add_on_set_parameters_callback(self._on_params)
         self.create_subscription(Clock, self.get_parameter('clock_topic').value, self._on_clock,

@@ -37,8 +37,9 @@ kernels in the same order as ``fo_tuner.episode``. If nothing arrives for ``rese
 the current state (and the tick) is published again -- only until the run's first step is
 taken (a discovery race at the start: a state the controller's reader had not matched yet, or
 a tick the disturbance node missed, which left the simulator waiting for disturbance 0 for
-ever; later, reliable delivery loses nothing and a stall is only waited out). The first state of a run itself waits until a controller is on the graph and a
-/joint_states subscription is matched (at most ``resend_timeout`` s), so the race is rare.
+ever; later, reliable delivery loses nothing and a stall is only waited out). The first state
+of a run itself waits until a controller is on the graph and a /joint_states subscription is
+matched (at most ``resend_timeout`` s), so the race is rare.
 The controller answers a repeated stamp with its cached command, it does not step twice.
 
 ``paced``: step k is taken at wall time ``t0 + k dt / real_time_factor`` with the latest command
@@ -184,8 +185,6 @@ class SimulatorNode(Node):
         self._have_cmd = False
         self._dist = {}            # k -> (3,) disturbance
         self._latest_cmd = None    # paced
-        self._hold_since, self._hold_logged = None, False
-        self._k_start = 0
         self._last_pub_wall = time.monotonic()
         self._await_peer = None    # lockstep: monotonic time since the first state waits
         self._wait_dist = False
@@ -409,7 +408,7 @@ class SimulatorNode(Node):
         return {'steps': self.k, 'misses': d['misses'], 'late_commands': d['late'],
                 'late_max_ms': d['late_max_s'] * 1e3,
                 'late_mean_ms': d['late_sum_s'] / max(d['late'], 1) * 1e3,
-                'held_s': d.get('held_s', 0.0)}
+                'held_s': d['held_s']}
 
     def _end_line(self, state):
         t = self._timing()
@@ -680,7 +679,6 @@ class SimulatorNode(Node):
         follows) goes out again every 0.1 s (``resend_timeout`` if shorter) until a command
         comes: a sample sent before a reader matched is never repaired; after 5 s one log line
         says what the simulator waits for."""
-        self._paced_t0 = None
         if resend > 0 and now - self._last_pub_wall > min(resend, 0.1):
             self._tick_pending = True
             self._publish_state()
